@@ -1,0 +1,73 @@
+/* quadadrc core: scalar type, status codes and math wrappers shared by every module.
+ *
+ * Build with -DQUADADRC_FLOAT=1 to make every real a float (Cortex-M4F, single
+ * precision FPU); the default is double. No heap, no globals, no I/O anywhere in core/.
+ */
+#ifndef QUADADRC_QA_TYPES_H
+#define QUADADRC_QA_TYPES_H
+
+#include <math.h>
+
+#if defined(QUADADRC_FLOAT) && QUADADRC_FLOAT
+typedef float qa_real;
+#define QA_R(x) ((qa_real)(x##f))
+#define QA_SQRT sqrtf
+#define QA_SIN sinf
+#define QA_COS cosf
+#define QA_TAN tanf
+#define QA_ATAN atanf
+#define QA_ATAN2 atan2f
+#define QA_ASIN asinf
+#define QA_FABS fabsf
+#define QA_POW powf
+#define QA_EXP expf
+#define QA_CBRT cbrtf
+#define QA_EPS 1.1920929e-07f
+#else
+typedef double qa_real;
+#define QA_R(x) ((qa_real)(x))
+#define QA_SQRT sqrt
+#define QA_SIN sin
+#define QA_COS cos
+#define QA_TAN tan
+#define QA_ATAN atan
+#define QA_ATAN2 atan2
+#define QA_ASIN asin
+#define QA_FABS fabs
+#define QA_POW pow
+#define QA_EXP exp
+#define QA_CBRT cbrt
+#define QA_EPS 2.220446049250313e-16
+#endif
+
+#define QA_G QA_R(9.81)
+#define QA_PI QA_R(3.14159265358979323846)
+
+/* Status codes returned by every fallible core function (0 = success). The Python
+ * binding maps each to an exception whose message comes from qa_status_message(). */
+typedef enum {
+    QA_OK = 0,
+    QA_ERR_NULL = 1,          /* a required pointer argument is NULL */
+    QA_ERR_ORDER = 2,         /* observer order r outside 1..3 */
+    QA_ERR_NONFINITE = 3,     /* a parameter is NaN or infinite */
+    QA_ERR_NOT_HURWITZ = 4,   /* gains give a non-Hurwitz error polynomial */
+    QA_ERR_DT = 5,            /* time step not positive, or plant dt > controller Ts */
+    QA_ERR_METHOD = 6,        /* unknown discretization / integrator / kind */
+    QA_ERR_PARAM = 7,         /* a parameter is out of its allowed range */
+    QA_ERR_CAPACITY = 8,      /* caller-provided buffer too small */
+    QA_ERR_UNSTABLE = 9,      /* discretized observer not stable at this dt */
+    QA_ERR_DIVERGED = 10      /* the simulated state became non-finite or absurd */
+} qa_status;
+
+const char *qa_status_message(int status);
+
+/* Helpers used by several modules (defined in qa_util.c). */
+int qa_isfinite(qa_real v);
+qa_real qa_clamp(qa_real v, qa_real lo, qa_real hi);
+qa_real qa_sign(qa_real v);
+/* ⌈a⌋^p = |a|^p sign(a) (EQUATIONS.md notation) */
+qa_real qa_spow(qa_real a, qa_real p);
+/* wrap an angle to (-pi, pi] */
+qa_real qa_wrap_pi(qa_real a);
+
+#endif

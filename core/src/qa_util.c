@@ -1,0 +1,53 @@
+/* Shared scalar helpers and status messages. */
+#include "quadadrc/qa_types.h"
+
+const char *qa_status_message(int status)
+{
+    switch (status) {
+    case QA_OK: return "ok";
+    case QA_ERR_NULL: return "a required argument is NULL";
+    case QA_ERR_ORDER: return "observer order r must be 1, 2 or 3";
+    case QA_ERR_NONFINITE: return "a parameter is NaN or infinite";
+    case QA_ERR_NOT_HURWITZ: return "observer/control gains are not Hurwitz (every pole must have a negative real part)";
+    case QA_ERR_DT: return "time step must be positive and the plant step must not exceed the controller period";
+    case QA_ERR_METHOD: return "unknown method or kind";
+    case QA_ERR_PARAM: return "a parameter is out of its allowed range";
+    case QA_ERR_CAPACITY: return "output buffer too small for the requested run";
+    case QA_ERR_UNSTABLE: return "the discretized observer is unstable at this sample time (reduce dt or the observer bandwidth)";
+    case QA_ERR_DIVERGED: return "the simulated state diverged (non-finite or beyond 1e6)";
+    default: return "unknown status code";
+    }
+}
+
+int qa_isfinite(qa_real v)
+{
+    /* v - v is 0 for finite v and NaN for inf/NaN; avoids isfinite() on old libcs */
+    return (v - v) == (v - v) && v == v;
+}
+
+qa_real qa_clamp(qa_real v, qa_real lo, qa_real hi)
+{
+    if (v < lo) return lo;
+    if (v > hi) return hi;
+    return v;
+}
+
+qa_real qa_sign(qa_real v)
+{
+    return (v > 0) ? QA_R(1.0) : ((v < 0) ? QA_R(-1.0) : QA_R(0.0));
+}
+
+qa_real qa_spow(qa_real a, qa_real p)
+{
+    if (a == 0) return QA_R(0.0);
+    if (p == 0) return qa_sign(a);
+    return qa_sign(a) * QA_POW(QA_FABS(a), p);
+}
+
+qa_real qa_wrap_pi(qa_real a)
+{
+    if (!qa_isfinite(a)) return QA_R(0.0);
+    while (a > QA_PI) a -= QA_R(2.0) * QA_PI;
+    while (a <= -QA_PI) a += QA_R(2.0) * QA_PI;
+    return a;
+}
