@@ -6,6 +6,11 @@
 #ifndef QUADADRC_QA_TYPES_H
 #define QUADADRC_QA_TYPES_H
 
+/* QUADADRC_CDEF: set by the Python build when it preprocesses the headers into a cffi
+ * cdef; it sees only the declarations (double precision), no system headers. */
+#ifdef QUADADRC_CDEF
+typedef double qa_real;
+#else
 #include <math.h>
 
 #if defined(QUADADRC_FLOAT) && QUADADRC_FLOAT
@@ -39,9 +44,12 @@ typedef double qa_real;
 #define QA_CBRT cbrt
 #define QA_EPS 2.220446049250313e-16
 #endif
+#endif /* QUADADRC_CDEF */
 
+#ifndef QUADADRC_CDEF
 #define QA_G QA_R(9.81)
 #define QA_PI QA_R(3.14159265358979323846)
+#endif
 
 /* Status codes returned by every fallible core function (0 = success). The Python
  * binding maps each to an exception whose message comes from qa_status_message(). */

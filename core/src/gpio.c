@@ -1,0 +1,264 @@
+/* GPIO observer: gains (eq. 10), discretization (Euler / RK4 / ZOH) and the step. */
+#include "quadadrc/gpio.h"
+
+#define QA_AUG_MAX (QA_GPIO_MAX_N + 2) /* augmented [A B L; 0 0 0] for the discretization */
+#define QA_STATE_LIMIT QA_R(1e15)
+
+/* coefficients c[0..deg] of prod (s + roots) built incrementally: c <- c * (s + a) */
+static void poly_mul_linear(qa_real *c, int deg, qa_real a)
+{
+    int i;
+    c[deg + 1] = c[deg];
+    for (i = deg; i > 0; i--) c[i] = c[i - 1] + a * c[i];
+    c[0] = a * c[0];
+}
+
+static int check_order(int r)
+{
+    return (r >= 1 && r <= QA_GPIO_MAX_R) ? QA_OK : QA_ERR_ORDER;
+}
+
+int qa_gpio_gains_hurwitz(int r, qa_real zeta, qa_real wn, qa_real p, qa_real lambda_out[])
+{
+    qa_real c[QA_GPIO_MAX_N + 1];
+    int i, deg;
+    if (!lambda_out) return QA_ERR_NULL;
+    if (check_order(r) != QA_OK) return QA_ERR_ORDER;
+    if (!qa_isfinite(zeta) || !qa_isfinite(wn) || !qa_isfinite(p)) return QA_ERR_NONFINITE;
+    if (zeta <= 0 || wn <= 0) return QA_ERR_NOT_HURWITZ;
+    if (p <= 0) p = wn; /* the paper names only ζ and ωn: p = ωn by default */
+    /* s² + 2ζωn s + ωn² */
+    c[0] = wn * wn; c[1] = QA_R(2.0) * zeta * wn; c[2] = QA_R(1.0);
+    deg = 2;
+    for (i = 0; i < r; i++) { poly_mul_linear(c, deg, p); deg++; }
+    for (i = 0; i < deg; i++) lambda_out[i] = c[i];
+    for (i = deg; i < QA_GPIO_MAX_N; i++) lambda_out[i] = 0;
+    return QA_OK;
+}
+
+int qa_gpio_gains_bandwidth(int r, qa_real wo, qa_real lambda_out[])
+{
+    qa_real c[QA_GPIO_MAX_N + 1];
+    int i, deg;
+    if (!lambda_out) return QA_ERR_NULL;
+    if (check_order(r) != QA_OK) return QA_ERR_ORDER;
+    if (!qa_isfinite(wo)) return QA_ERR_NONFINITE;
+    if (wo <= 0) return QA_ERR_NOT_HURWITZ;
+    c[0] = QA_R(1.0);
+    deg = 0;
+    for (i = 0; i < r + 2; i++) { poly_mul_linear(c, deg, wo); deg++; }
+    for (i = 0; i < deg; i++) lambda_out[i] = c[i];
+    for (i = deg; i < QA_GPIO_MAX_N; i++) lambda_out[i] = 0;
+    return QA_OK;
+}
+
+int qa_poly_is_hurwitz(int n, const qa_real lambda[])
+{
+    /* Routh array of s^n + lambda[n-1] s^(n-1) + ... + lambda[0]; Hurwitz iff the first
+     * column stays strictly positive. */
+    qa_real row[2][QA_GPIO_MAX_N + 1];
+    qa_real a[QA_GPIO_MAX_N + 1];
+    int i, k, len0, len1;
+    if (!lambda) return QA_ERR_NULL;
+    if (n < 1 || n > QA_GPIO_MAX_N) return QA_ERR_ORDER;
+    for (i = 0; i < n; i++) {
+        if (!qa_isfinite(lambda[i])) return QA_ERR_NONFINITE;
+        if (lambda[i] <= 0) return QA_ERR_NOT_HURWITZ; /* necessary condition */
+    }
+    /* a[0] = leading coefficient ... a[n] = constant term */
+    a[0] = QA_R(1.0);
+    for (i = 1; i <= n; i++) a[i] = lambda[n - i];
+    len0 = 0; len1 = 0;
+    for (i = 0; i <= n; i += 2) row[0][len0++] = a[i];
+    for (i = 1; i <= n; i += 2) row[1][len1++] = a[i];
+    for (k = 0; k < n - 1; k++) {
+        qa_real next[QA_GPIO_MAX_N + 1];
+        int lenn = len0 - 1;
+        if (row[1][0] <= 0) return QA_ERR_NOT_HURWITZ;
+        for (i = 0; i < lenn; i++) {
+            qa_real b = (i + 1 < len1) ? row[1][i + 1] : QA_R(0.0);
+            next[i] = (row[1][0] * row[0][i + 1] - row[0][0] * b) / row[1][0];
+        }
+        for (i = 0; i < len1; i++) row[0][i] = row[1][i];
+        len0 = len1;
+        for (i = 0; i < lenn; i++) row[1][i] = next[i];
+        len1 = lenn;
+        if (len1 <= 0) break;
+    }
+    if (len1 > 0 && row[1][0] <= 0) return QA_ERR_NOT_HURWITZ;
+    return QA_OK;
+}
+
+int qa_poly_is_schur(int n, const qa_real a_in[])
+{
+    /* Schur–Cohn recursion: p_{k-1}(z) = (p_k(z) − γ z^k p_k(1/z)) / z, γ = a0/ak;
+     * all roots inside the unit circle iff |γ| < 1 at every stage. */
+    qa_real a[QA_GPIO_MAX_N + 2] = {0};
+    int i, k;
+    if (!a_in) return QA_ERR_NULL;
+    if (n < 1 || n > QA_GPIO_MAX_N + 1) return QA_ERR_ORDER;
+    for (i = 0; i <= n; i++) {
+        if (!qa_isfinite(a_in[i])) return QA_ERR_NONFINITE;
+        a[i] = a_in[i];
+    }
+    if (a[n] == 0) return QA_ERR_PARAM;
+    for (k = n; k >= 1; k--) {
+        qa_real gamma = a[0] / a[k];
+        qa_real b[QA_GPIO_MAX_N + 2];
+        if (!(QA_FABS(gamma) < QA_R(1.0))) return QA_ERR_UNSTABLE;
+        for (i = 0; i < k; i++) b[i] = a[i + 1] - gamma * a[k - 1 - i];
+        for (i = 0; i < k; i++) a[i] = b[i];
+    }
+    return QA_OK;
+}
+
+/* m-by-m matrix product c = a b (row-major, m <= QA_AUG_MAX) */
+static void mat_mul(int m, const qa_real *a, const qa_real *b, qa_real *c)
+{
+    int i, j, k;
+    for (i = 0; i < m; i++)
+        for (j = 0; j < m; j++) {
+            qa_real s = 0;
+            for (k = 0; k < m; k++) s += a[i * m + k] * b[k * m + j];
+            c[i * m + j] = s;
+        }
+}
+
+/* Taylor sum  sum_{k=0}^{order} M^k / k!  with scaling and squaring when squarings > 0. */
+static void mat_taylor(int m, const qa_real *mat, int order, int squarings, qa_real *out)
+{
+    qa_real term[QA_AUG_MAX * QA_AUG_MAX], tmp[QA_AUG_MAX * QA_AUG_MAX];
+    qa_real scaled[QA_AUG_MAX * QA_AUG_MAX];
+    qa_real scale = QA_R(1.0);
+    int i, k;
+    for (i = 0; i < squarings; i++) scale *= QA_R(0.5);
+    for (i = 0; i < m * m; i++) scaled[i] = mat[i] * scale;
+    for (i = 0; i < m * m; i++) { out[i] = 0; term[i] = 0; }
+    for (i = 0; i < m; i++) { out[i * m + i] = QA_R(1.0); term[i * m + i] = QA_R(1.0); }
+    for (k = 1; k <= order; k++) {
+        mat_mul(m, term, scaled, tmp);
+        for (i = 0; i < m * m; i++) { term[i] = tmp[i] / (qa_real)k; out[i] += term[i]; }
+    }
+    for (k = 0; k < squarings; k++) {
+        mat_mul(m, out, out, tmp);
+        for (i = 0; i < m * m; i++) out[i] = tmp[i];
+    }
+}
+
+int qa_gpio_init(qa_gpio *o, int r, const qa_real lambda[], qa_real dt, int method)
+{
+    qa_real aug[QA_AUG_MAX * QA_AUG_MAX], phi[QA_AUG_MAX * QA_AUG_MAX];
+    qa_real cp[QA_GPIO_MAX_N + 1];
+    int n, m, i, j, st;
+    if (!o || !lambda) return QA_ERR_NULL;
+    if (check_order(r) != QA_OK) return QA_ERR_ORDER;
+    n = 2 + r;
+    if (!qa_isfinite(dt)) return QA_ERR_NONFINITE;
+    if (dt <= 0) return QA_ERR_DT;
+    if (method != QA_DISC_EULER && method != QA_DISC_RK4 && method != QA_DISC_ZOH) return QA_ERR_METHOD;
+    st = qa_poly_is_hurwitz(n, lambda);
+    if (st != QA_OK) return st;
+
+    /* continuous observer, augmented with the held inputs u and y:
+     * d/dt [x; u; y] = [[A − L C, B, L]; 0] [x; u; y] with L = (λ(n−1), …, λ0) */
+    m = n + 2;
+    for (i = 0; i < m * m; i++) aug[i] = 0;
+    for (i = 0; i < n - 1; i++) aug[i * m + (i + 1)] = dt;          /* chain of integrators */
+    for (i = 0; i < n; i++) {
+        qa_real li = lambda[n - 1 - i];
+        aug[i * m + 0] -= li * dt;                                  /* − L C */
+        aug[i * m + (n + 1)] = li * dt;                             /* + L y */
+    }
+    aug[1 * m + n] = dt;                                            /* + B u (enters x2) */
+
+    if (method == QA_DISC_EULER) {
+        mat_taylor(m, aug, 1, 0, phi);
+    } else if (method == QA_DISC_RK4) {
+        /* RK4 on a linear system with held inputs is exactly its 4th-order Taylor map */
+        mat_taylor(m, aug, 4, 0, phi);
+    } else {
+        qa_real norm = 0;
+        int sq = 0;
+        for (i = 0; i < m; i++) {
+            qa_real rs = 0;
+            for (j = 0; j < m; j++) rs += QA_FABS(aug[i * m + j]);
+            if (rs > norm) norm = rs;
+        }
+        while (norm > QA_R(0.25) && sq < 60) { norm *= QA_R(0.5); sq++; }
+        mat_taylor(m, aug, 14, sq, phi);
+    }
+
+    o->r = r; o->n = n; o->method = method; o->dt = dt;
+    for (i = 0; i < QA_GPIO_MAX_N; i++) {
+        o->lambda[i] = (i < n) ? lambda[i] : QA_R(0.0);
+        o->bd[i] = 0; o->ld[i] = 0; o->x[i] = 0;
+        for (j = 0; j < QA_GPIO_MAX_N; j++) o->ad[i * QA_GPIO_MAX_N + j] = 0;
+    }
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++) {
+            if (!qa_isfinite(phi[i * m + j])) return QA_ERR_NONFINITE;
+            o->ad[i * QA_GPIO_MAX_N + j] = phi[i * m + j];
+        }
+        o->bd[i] = phi[i * m + n];
+        o->ld[i] = phi[i * m + n + 1];
+    }
+    st = qa_gpio_error_charpoly(o, cp);
+    if (st != QA_OK) return st;
+    if (qa_poly_is_schur(n, cp) != QA_OK) return QA_ERR_UNSTABLE;
+    return QA_OK;
+}
+
+void qa_gpio_set_state(qa_gpio *o, const qa_real x[])
+{
+    int i;
+    if (!o || !x) return;
+    for (i = 0; i < o->n; i++) o->x[i] = qa_isfinite(x[i]) ? x[i] : QA_R(0.0);
+}
+
+void qa_gpio_step(qa_gpio *o, qa_real y, qa_real u)
+{
+    qa_real xn[QA_GPIO_MAX_N];
+    int i, j, n;
+    if (!o) return;
+    n = o->n;
+    if (!qa_isfinite(u)) u = 0;
+    if (!qa_isfinite(y)) y = o->x[0]; /* dropout: no correction */
+    for (i = 0; i < n; i++) {
+        qa_real s = o->bd[i] * u + o->ld[i] * y;
+        for (j = 0; j < n; j++) s += o->ad[i * QA_GPIO_MAX_N + j] * o->x[j];
+        xn[i] = qa_clamp(s, -QA_STATE_LIMIT, QA_STATE_LIMIT);
+        if (!qa_isfinite(xn[i])) xn[i] = 0;
+    }
+    for (i = 0; i < n; i++) o->x[i] = xn[i];
+}
+
+int qa_gpio_error_charpoly(const qa_gpio *o, qa_real c[])
+{
+    /* Faddeev–LeVerrier: c(z) = det(zI − ad), c[n] = 1 */
+    qa_real mk[QA_GPIO_MAX_N * QA_GPIO_MAX_N], am[QA_GPIO_MAX_N * QA_GPIO_MAX_N];
+    qa_real a[QA_GPIO_MAX_N * QA_GPIO_MAX_N];
+    int n, i, j, k, l;
+    if (!o || !c) return QA_ERR_NULL;
+    n = o->n;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) a[i * n + j] = o->ad[i * QA_GPIO_MAX_N + j];
+    for (i = 0; i < n * n; i++) mk[i] = 0;
+    c[n] = QA_R(1.0);
+    for (k = 1; k <= n; k++) {
+        qa_real tr = 0;
+        /* M_k = A M_{k-1} + c_{n-k+1} I */
+        for (i = 0; i < n; i++)
+            for (j = 0; j < n; j++) {
+                qa_real s = 0;
+                for (l = 0; l < n; l++) s += a[i * n + l] * mk[l * n + j];
+                am[i * n + j] = s;
+            }
+        for (i = 0; i < n; i++) am[i * n + i] += c[n - k + 1];
+        for (i = 0; i < n * n; i++) mk[i] = am[i];
+        /* c_{n-k} = −tr(A M_k) / k */
+        for (i = 0; i < n; i++)
+            for (l = 0; l < n; l++) tr += a[i * n + l] * mk[l * n + i];
+        c[n - k] = -tr / (qa_real)k;
+    }
+    return QA_OK;
+}

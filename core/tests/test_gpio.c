@@ -1,0 +1,150 @@
+/* GPIO observer: gains of eq. (10), Hurwitz/Schur checks, discretization poles, and
+ * reconstruction of velocity and disturbances on a known signal. */
+#include "qa_test.h"
+#include "quadadrc/gpio.h"
+
+static double binom(int n, int k)
+{
+    double b = 1.0;
+    int i;
+    for (i = 1; i <= k; i++) b = b * (double)(n - k + i) / (double)i;
+    return b;
+}
+
+/* coefficients of (z - a)^n: c[i] = C(n,i) (-a)^(n-i) */
+static void pow_linear(int n, double a, double *c)
+{
+    int i;
+    for (i = 0; i <= n; i++) c[i] = binom(n, i) * pow(-a, (double)(n - i));
+}
+
+static void test_gains(void)
+{
+    qa_real l[QA_GPIO_MAX_N];
+    /* ζ = 4, ωn = 35, p = ωn → the paper's surviving λ0 = 42,875 and λ1 = 11,025 */
+    CHECK(qa_gpio_gains_hurwitz(1, 4.0, 35.0, 0.0, l) == QA_OK);
+    CHECK_NEAR(l[2], 315.0, 1e-9);
+    CHECK_NEAR(l[1], 11025.0, 1e-9);
+    CHECK_NEAR(l[0], 42875.0, 1e-9);
+    /* r = 2: (s + p)^2 (s² + 2ζωn s + ωn²) with ζ = 1, ωn = p = 10 → (s + 10)^4 */
+    CHECK(qa_gpio_gains_hurwitz(2, 1.0, 10.0, 10.0, l) == QA_OK);
+    CHECK_NEAR(l[3], 40.0, 1e-12);
+    CHECK_NEAR(l[2], 600.0, 1e-12);
+    CHECK_NEAR(l[1], 4000.0, 1e-12);
+    CHECK_NEAR(l[0], 10000.0, 1e-12);
+    CHECK(qa_gpio_gains_bandwidth(3, 2.0, l) == QA_OK); /* (s+2)^5 */
+    CHECK_NEAR(l[4], 10.0, 1e-12);
+    CHECK_NEAR(l[0], 32.0, 1e-12);
+    CHECK(qa_gpio_gains_hurwitz(0, 1.0, 1.0, 1.0, l) == QA_ERR_ORDER);
+    CHECK(qa_gpio_gains_hurwitz(4, 1.0, 1.0, 1.0, l) == QA_ERR_ORDER);
+    CHECK(qa_gpio_gains_hurwitz(1, -1.0, 1.0, 1.0, l) == QA_ERR_NOT_HURWITZ);
+    CHECK(qa_gpio_gains_hurwitz(1, NAN, 1.0, 1.0, l) == QA_ERR_NONFINITE);
+    CHECK(qa_gpio_gains_bandwidth(1, INFINITY, l) == QA_ERR_NONFINITE);
+}
+
+static void test_hurwitz(void)
+{
+    /* s³ + s² + s + 1 = (s + 1)(s² + 1): marginal, not Hurwitz */
+    qa_real marginal[3] = {1.0, 1.0, 1.0};
+    /* s³ + 2 s² + 3 s + 1: Routh 2·3 > 1 → Hurwitz */
+    qa_real good[3] = {1.0, 3.0, 2.0};
+    /* s³ + s² + s + 5: 1·1 < 5 → unstable pair */
+    qa_real bad[3] = {5.0, 1.0, 1.0};
+    qa_real neg[3] = {1.0, -3.0, 2.0};
+    qa_real l[QA_GPIO_MAX_N];
+    qa_gpio o;
+    CHECK(qa_poly_is_hurwitz(3, marginal) == QA_ERR_NOT_HURWITZ);
+    CHECK(qa_poly_is_hurwitz(3, good) == QA_OK);
+    CHECK(qa_poly_is_hurwitz(3, bad) == QA_ERR_NOT_HURWITZ);
+    CHECK(qa_poly_is_hurwitz(3, neg) == QA_ERR_NOT_HURWITZ);
+    CHECK(qa_gpio_init(&o, 1, bad, 1e-3, QA_DISC_EULER) == QA_ERR_NOT_HURWITZ);
+    CHECK(qa_gpio_init(&o, 1, good, 0.0, QA_DISC_EULER) == QA_ERR_DT);
+    CHECK(qa_gpio_init(&o, 1, good, 1e-3, 7) == QA_ERR_METHOD);
+    CHECK(qa_gpio_init(&o, 5, good, 1e-3, 0) == QA_ERR_ORDER);
+    /* 5th order Hurwitz check against a known polynomial: (s+1)^5 */
+    CHECK(qa_gpio_gains_bandwidth(3, 1.0, l) == QA_OK);
+    CHECK(qa_poly_is_hurwitz(5, l) == QA_OK);
+    /* Euler at ωn·dt = 2.5 puts 1 − 2.5 outside the unit circle */
+    CHECK(qa_gpio_gains_bandwidth(1, 2500.0, l) == QA_OK);
+    CHECK(qa_gpio_init(&o, 1, l, 1e-3, QA_DISC_EULER) == QA_ERR_UNSTABLE);
+    CHECK(qa_gpio_init(&o, 1, l, 1e-3, QA_DISC_ZOH) == QA_OK);
+}
+
+/* With all-pole tuning (s + ω)^n the continuous poles are −ω (n-fold); the discrete
+ * error transition must have the characteristic polynomial (z − μ)^n with
+ * μ = e^(−ω dt) (ZOH), 1 − ω dt (Euler), the 4th-order Taylor of e^(−ω dt) (RK4). */
+static void test_discrete_poles(void)
+{
+    int r, method;
+    const double w = 30.0, dt = 1e-3;
+    for (r = 1; r <= 3; r++) {
+        for (method = 0; method < 3; method++) {
+            qa_real l[QA_GPIO_MAX_N], c[QA_GPIO_MAX_N + 1];
+            double expect[QA_GPIO_MAX_N + 1], h = -w * dt, mu;
+            qa_gpio o;
+            int i, n = 2 + r;
+            CHECK(qa_gpio_gains_bandwidth(r, w, l) == QA_OK);
+            CHECK(qa_gpio_init(&o, r, l, dt, method) == QA_OK);
+            CHECK(qa_gpio_error_charpoly(&o, c) == QA_OK);
+            if (method == QA_DISC_EULER) mu = 1.0 + h;
+            else if (method == QA_DISC_RK4) mu = 1.0 + h + h * h / 2 + h * h * h / 6 + h * h * h * h / 24;
+            else mu = exp(h);
+            pow_linear(n, mu, expect);
+            for (i = 0; i <= n; i++) CHECK_NEAR(c[i], expect[i], 1e-9 * binom(n, i));
+        }
+    }
+}
+
+/* r = 2 observer on the known signal y = sin t with a ramp disturbance
+ * ξ = 0.5 + 0.2 t and the known input u = −sin t − ξ (so ÿ = u + ξ = −sin t holds):
+ * the observer must recover ẏ = cos t, ξ and ξ̇ = 0.2 from y and u alone.
+ * RK4 and ZOH see the held measurement inside the sample, which leaves a small sampled
+ * ripple (∝ |ẏ| dt λ0 / ω_sample) on the highest extended state: looser bound there. */
+static void test_reconstruction(void)
+{
+    const double dt = 1e-3;
+    qa_real l[QA_GPIO_MAX_N];
+    qa_gpio o;
+    int k, method;
+    for (method = 0; method < 3; method++) {
+        double maxerr_v = 0, maxerr_d = 0, maxerr_dd = 0;
+        CHECK(qa_gpio_gains_hurwitz(2, 1.0, 40.0, 40.0, l) == QA_OK);
+        CHECK(qa_gpio_init(&o, 2, l, dt, method) == QA_OK);
+        for (k = 0; k <= 10000; k++) {
+            double t = k * dt;
+            double xi = 0.5 + 0.2 * t;
+            if (t > 2.0) {
+                if (fabs(o.x[1] - cos(t)) > maxerr_v) maxerr_v = fabs(o.x[1] - cos(t));
+                if (fabs(o.x[2] - xi) > maxerr_d) maxerr_d = fabs(o.x[2] - xi);
+                if (fabs(o.x[3] - 0.2) > maxerr_dd) maxerr_dd = fabs(o.x[3] - 0.2);
+            }
+            qa_gpio_step(&o, sin(t), -sin(t) - xi);
+        }
+        printf("method %d: max |v err| %.3g, |xi err| %.3g, |dxi err| %.3g\n", method, maxerr_v, maxerr_d, maxerr_dd);
+        CHECK(maxerr_v < 1e-3);
+        CHECK(maxerr_d < (method == QA_DISC_EULER ? 2e-3 : 3e-2));
+        CHECK(maxerr_dd < (method == QA_DISC_EULER ? 2e-3 : 0.3));
+    }
+}
+
+static void test_nonfinite(void)
+{
+    qa_real l[QA_GPIO_MAX_N];
+    qa_gpio o;
+    int i;
+    CHECK(qa_gpio_gains_hurwitz(1, 1.0, 30.0, 0.0, l) == QA_OK);
+    CHECK(qa_gpio_init(&o, 1, l, 1e-3, QA_DISC_RK4) == QA_OK);
+    qa_gpio_step(&o, NAN, INFINITY);
+    qa_gpio_step(&o, 1e300, -1e300);
+    for (i = 0; i < o.n; i++) CHECK(qa_isfinite(o.x[i]));
+}
+
+int main(void)
+{
+    test_gains();
+    test_hurwitz();
+    test_discrete_poles();
+    test_reconstruction();
+    test_nonfinite();
+    TEST_MAIN_END();
+}
