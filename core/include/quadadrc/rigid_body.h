@@ -163,16 +163,17 @@ qa_status qa_rigid_outputs_eval(const qa_rigid_params *p, const qa_rigid_state *
 /* Normalise in place; a zero or non-finite quaternion becomes identity and returns
  * QA_ERR_PARAM. */
 qa_status qa_quat_normalize(qa_real q[4]);
-/* Body-to-world rotation matrix R (row-major 3x3) of q (normalised internally). */
-qa_status qa_quat_to_rotm(const qa_real q[4], qa_real R[3][3]);
-/* Unit quaternion (w >= 0) of a rotation matrix. */
-qa_status qa_rotm_to_quat(const qa_real R[3][3], qa_real q[4]);
+/* Body-to-world rotation matrix of q (normalised internally), row-major:
+ * R[3*i + j] = R_ij (flat arrays avoid C99's const 2-D array pitfall). */
+qa_status qa_quat_to_rotm(const qa_real q[4], qa_real R[9]);
+/* Unit quaternion (w >= 0) of a rotation matrix (row-major, as above). */
+qa_status qa_rotm_to_quat(const qa_real R[9], qa_real q[4]);
 /* ZYX Euler angles eta = (psi, theta, phi); theta in [−π/2, π/2]. */
 qa_status qa_quat_to_eta(const qa_real q[4], qa_real eta[3]);
 /* q = qz(psi) ⊗ qy(theta) ⊗ qx(phi). */
 qa_status qa_eta_to_quat(const qa_real eta[3], qa_real q[4]);
-/* R = Rz(psi) Ry(theta) Rx(phi). */
-qa_status qa_eta_to_rotm(const qa_real eta[3], qa_real R[3][3]);
+/* R = Rz(psi) Ry(theta) Rx(phi), row-major. */
+qa_status qa_eta_to_rotm(const qa_real eta[3], qa_real R[9]);
 /* Euler rates (psi_dot, theta_dot, phi_dot) from body rates (p, q, r) at attitude eta;
  * QA_ERR_PARAM at gimbal lock (|cos theta| < 1e-6). */
 qa_status qa_body_rates_to_eta_dot(const qa_real eta[3], const qa_real rates[3],
