@@ -1,0 +1,10 @@
+/* quadadrc numeric core: every public header. */
+#ifndef QUADADRC_H
+#define QUADADRC_H
+#include "quadadrc/qa_types.h"
+#include "quadadrc/gpio.h"
+#include "quadadrc/control.h"
+#include "quadadrc/plant.h"
+#include "quadadrc/reference.h"
+#include "quadadrc/sim.h"
+#endif

@@ -1,0 +1,28 @@
+"""quadadrc: linear ADRC with GPIO observers for quadrotor trajectory tracking.
+
+The numeric core is C (``core/``), bound with cffi as ``quadadrc._core``; the typed
+classes are in :mod:`quadadrc.core`. Names resolve lazily, so sub-packages that need no
+compiled code (``quadadrc.msp``) import without it.
+"""
+from __future__ import annotations
+
+__version__ = "0.1.0"
+
+_CORE_NAMES = {
+    "CoreError", "ConfigError", "GPIO", "AdrcZ", "AdrcXY", "AttitudeAdrc", "ContinuousTwisting",
+    "RobustExactDifferentiator", "Pid", "PaperPlant", "Reference", "SimResult", "simulate",
+    "simulate_batch", "gpio_gains_hurwitz", "gpio_gains_bandwidth", "angle_references",
+    "xy_accel_from_angles", "smooth_step", "SIGNALS",
+}
+
+
+def __getattr__(name: str):
+    if name in _CORE_NAMES:
+        from quadadrc import core
+
+        return getattr(core, name)
+    raise AttributeError(f"module 'quadadrc' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | _CORE_NAMES)

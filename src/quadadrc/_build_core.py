@@ -1,0 +1,52 @@
+"""cffi build script: the C core (core/src/*.c) compiled into ``quadadrc._core``.
+
+The cdef is the public headers run through the C preprocessor with ``QUADADRC_CDEF``
+defined, so cffi sees exactly the declarations the library is compiled with (double
+precision, no system headers). Run by ``pip install`` through ``setup.py``.
+"""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from cffi import FFI
+
+ROOT = Path(__file__).resolve().parents[2]
+CORE = ROOT / "core"
+UMBRELLA = CORE / "include" / "quadadrc" / "quadadrc.h"
+
+
+def _preprocessed_cdef() -> str:
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        sys.exit("quadadrc build: no C compiler found (install gcc, e.g. `apt-get install gcc`)")
+    out = subprocess.run(
+        [cc, "-E", "-P", "-DQUADADRC_CDEF", f"-I{CORE / 'include'}", str(UMBRELLA)],
+        check=True, capture_output=True, text=True,
+    ).stdout
+    # integer constants (array bounds etc.) stay visible to Python as ffi/lib constants
+    consts = []
+    included = re.findall(r'#include "quadadrc/(\w+\.h)"', UMBRELLA.read_text())
+    for header in (CORE / "include" / "quadadrc" / h for h in included):
+        for m in re.finditer(r"^#define\s+(QA_[A-Z0-9_]+)\s+(\d+)\s*$", header.read_text(), re.M):
+            consts.append(f"#define {m.group(1)} {m.group(2)}")
+    return out + "\n" + "\n".join(consts) + "\n"
+
+
+ffibuilder = FFI()
+ffibuilder.cdef(_preprocessed_cdef())
+ffibuilder.set_source(
+    "quadadrc._core",
+    '#include "quadadrc/quadadrc.h"\n',
+    sources=[str(p.relative_to(ROOT)) for p in sorted((CORE / "src").glob("*.c"))],
+    include_dirs=[str(CORE / "include")],
+    extra_compile_args=["-std=c99", "-O2", "-Wall", "-Wextra", "-Wno-unused-parameter"],
+    libraries=["m"],
+)
+
+if __name__ == "__main__":
+    ffibuilder.compile(verbose=True)
