@@ -15,6 +15,11 @@ def dist(constant=0.0, drag=0.0, sines=()):
     return {"constant": constant, "drag": drag, "amp": amp, "freq": freq, "phase": phase}
 
 
+def ct(L, nu_max, out_max):
+    return {"k1": 7 * L ** (2 / 3), "k2": 5 * L ** 0.5, "k3": 2.3 * L, "k4": 1.1 * L,
+            "nu_max": nu_max, "out_max": out_max}
+
+
 def paper_sim_config(outer="adrc", attitude="adrc", **over):
     obs = lambda wn: {"r": 1, "lambda": list(gpio_gains_hurwitz(1, 1.0, wn))}  # noqa: E731
     cfg = {
@@ -40,10 +45,9 @@ def paper_sim_config(outer="adrc", attitude="adrc", **over):
         "obs_att": [obs(60.0)] * 3,
         "att": [{"k0": 400.0, "k1": 40.0, "tau_max": 200.0}] * 3,
         "observer_init_from_state": 1,
-        "ct_pos": [{"k1": 7.0, "k2": 5.0, "k3": 2.3, "k4": 1.1, "nu_max": 20.0, "out_max": 30.0}] * 3,
-        "ct_att": [{"k1": 7 * 50 ** (2 / 3), "k2": 5 * 50 ** 0.5, "k3": 2.3 * 50, "k4": 1.1 * 50,
-                    "nu_max": 100.0, "out_max": 200.0}] * 3,
-        "ct_rate_source": "true", "red_L_pos": 5.0, "red_L_att": 50.0,
+        "ct_pos": [ct(0.5, 2.5, 30.0)] * 3,
+        "ct_att": [ct(100.0, 300.0, 500.0)] * 3,
+        "ct_rate_source": "red", "red_L_pos": 20.0, "red_L_att": 3000.0,
         "pid_pos": [{"kp": 4.0, "ki": 1.0, "kd": 4.0, "i_limit": 2.0, "out_limit": 20.0, "d_cutoff_hz": 20.0}] * 3,
         "pid_att": [{"kp_angle": 20.0, "rate_max": 10.0,
                      "rate": {"kp": 40.0, "ki": 20.0, "kd": 0.0, "i_limit": 20.0, "out_limit": 200.0,
