@@ -101,7 +101,12 @@ void qa_xy_angles_saturated(const qa_adrc_xy_params *p, const qa_real u[2], qa_r
     out->saturated = (ths != th) || (phs != ph);
     out->theta_ref = ths;
     out->phi_ref = phs;
-    qa_xy_accel_from_angles(ths, phs, psi, u_z, &out->u_applied[0], &out->u_applied[1]);
+    if (out->saturated) {
+        qa_xy_accel_from_angles(ths, phs, psi, u_z, &out->u_applied[0], &out->u_applied[1]);
+    } else { /* (13) ∘ (24)–(25) is the identity: skip the round trip */
+        out->u_applied[0] = out->u[0];
+        out->u_applied[1] = out->u[1];
+    }
 }
 
 void qa_adrc_xy(const qa_adrc_xy_params *p, const qa_real ref_pos[2], const qa_real ref_vel[2],

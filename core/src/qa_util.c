@@ -19,24 +19,6 @@ const char *qa_status_message(int status)
     }
 }
 
-int qa_isfinite(qa_real v)
-{
-    /* v - v is 0 for finite v and NaN for inf/NaN; avoids isfinite() on old libcs */
-    return (v - v) == (v - v) && v == v;
-}
-
-qa_real qa_clamp(qa_real v, qa_real lo, qa_real hi)
-{
-    if (v < lo) return lo;
-    if (v > hi) return hi;
-    return v;
-}
-
-qa_real qa_sign(qa_real v)
-{
-    return (v > 0) ? QA_R(1.0) : ((v < 0) ? QA_R(-1.0) : QA_R(0.0));
-}
-
 qa_real qa_spow(qa_real a, qa_real p)
 {
     if (a == 0) return QA_R(0.0);

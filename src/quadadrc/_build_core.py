@@ -44,7 +44,7 @@ ffibuilder.set_source(
     '#include "quadadrc/quadadrc.h"\n',
     sources=[str(p.relative_to(ROOT)) for p in sorted((CORE / "src").glob("*.c"))],
     include_dirs=[str(CORE / "include")],
-    extra_compile_args=["-std=c99", "-O2", "-Wall", "-Wextra", "-Wno-unused-parameter"],
+    extra_compile_args=["-std=c99", "-O2", "-fno-math-errno", "-Wall", "-Wextra", "-Wno-unused-parameter"],
     libraries=["m"],
 )
 

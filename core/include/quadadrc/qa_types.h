@@ -69,10 +69,23 @@ typedef enum {
 
 const char *qa_status_message(int status);
 
-/* Helpers used by several modules (defined in qa_util.c). */
-int qa_isfinite(qa_real v);
-qa_real qa_clamp(qa_real v, qa_real lo, qa_real hi);
-qa_real qa_sign(qa_real v);
+#ifndef QUADADRC_CDEF
+/* Small helpers used on every step: inline so the hot loops pay no call. */
+static inline int qa_isfinite(qa_real v)
+{
+    /* v − v is 0 for finite v and NaN for ±inf and NaN */
+    return (v - v) == (v - v);
+}
+static inline qa_real qa_clamp(qa_real v, qa_real lo, qa_real hi)
+{
+    return (v < lo) ? lo : ((v > hi) ? hi : v);
+}
+static inline qa_real qa_sign(qa_real v)
+{
+    return (v > 0) ? QA_R(1.0) : ((v < 0) ? QA_R(-1.0) : QA_R(0.0));
+}
+#endif
+/* Helpers defined in qa_util.c. */
 /* ⌈a⌋^p = |a|^p sign(a) (EQUATIONS.md notation) */
 qa_real qa_spow(qa_real a, qa_real p);
 /* wrap an angle to (-pi, pi] */
