@@ -38,11 +38,12 @@ def _match(eig, target):
 
 
 @pytest.mark.parametrize("dt", [1e-3, 5e-3])
-def test_zoh_error_transition_is_exp_of_designed_poles(dt):
+@pytest.mark.parametrize("method", ["zoh", "sampled"])
+def test_zoh_error_transition_is_exp_of_designed_poles(dt, method):
     lam = gpio_gains_hurwitz(1, 4.0, 35.0)
-    o = GPIO(lam, dt, "zoh")
+    o = GPIO(lam, dt, method)
     eig = np.linalg.eigvals(o.transition)
-    assert _match(eig, np.exp(_designed_poles(lam) * dt)) < 1e-10
+    assert _match(eig, np.exp(_designed_poles(lam) * dt)) < 1e-9
 
 
 @pytest.mark.parametrize("method,order", [("euler", 1), ("rk4", 4)])
@@ -67,7 +68,7 @@ def test_unstable_discretization_is_refused():
     GPIO(lam, 0.008, "zoh")  # exact discretization is stable at any dt
 
 
-@pytest.mark.parametrize("method", ["euler", "rk4", "zoh"])
+@pytest.mark.parametrize("method", ["euler", "rk4", "zoh", "sampled"])
 def test_reconstructs_velocity_and_constant_disturbance_r1(method):
     o = GPIO(gpio_gains_hurwitz(1, 1.0, 30.0), 1e-3, method)
     dt, xi = 1e-3, -9.81

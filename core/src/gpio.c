@@ -145,6 +145,112 @@ static void mat_taylor(int m, const qa_real *mat, int order, int squarings, qa_r
     }
 }
 
+/* Solve a x = b in place (n <= QA_GPIO_MAX_N) by Gaussian elimination with partial pivoting. */
+static int solve(int n, qa_real *a, qa_real *b)
+{
+    int i, j, k;
+    for (k = 0; k < n; k++) {
+        int piv = k;
+        for (i = k + 1; i < n; i++) if (QA_FABS(a[i * n + k]) > QA_FABS(a[piv * n + k])) piv = i;
+        if (a[piv * n + k] == 0) return QA_ERR_PARAM;
+        if (piv != k) {
+            qa_real t;
+            for (j = 0; j < n; j++) { t = a[k * n + j]; a[k * n + j] = a[piv * n + j]; a[piv * n + j] = t; }
+            t = b[k]; b[k] = b[piv]; b[piv] = t;
+        }
+        for (i = k + 1; i < n; i++) {
+            qa_real f = a[i * n + k] / a[k * n + k];
+            for (j = k; j < n; j++) a[i * n + j] -= f * a[k * n + j];
+            b[i] -= f * b[k];
+        }
+    }
+    for (i = n - 1; i >= 0; i--) {
+        qa_real acc = b[i];
+        for (j = i + 1; j < n; j++) acc -= a[i * n + j] * b[j];
+        b[i] = acc / a[i * n + i];
+    }
+    return QA_OK;
+}
+
+/* QA_DISC_SAMPLED: x̂[k+1] = Φ x̂ + Γ u + Ld (y − x̂1) with Φ = e^(A0 dt), Γ = ∫ e^(A0 s) B ds
+ * of the integrator chain (exact: A0 is nilpotent), and Ld by Ackermann so that
+ * det(zI − (Φ − Ld C)) = Π (z − e^(s_i dt)), the s_i being the roots of the designed
+ * continuous polynomial. The exact map of those roots is the ZOH of the continuous error
+ * dynamics, whose characteristic polynomial we already obtain from the matrix exponential
+ * of the companion matrix. Writes the augmented [Ad Bd Ld] into phi (stride m). */
+static int sampled_design(int n, const qa_real lambda[], qa_real dt, qa_real *phi, int m)
+{
+    qa_real comp[QA_AUG_MAX * QA_AUG_MAX], ecomp[QA_AUG_MAX * QA_AUG_MAX];
+    qa_real fi[QA_GPIO_MAX_N * QA_GPIO_MAX_N], pw[QA_GPIO_MAX_N * QA_GPIO_MAX_N], tmp[QA_GPIO_MAX_N * QA_GPIO_MAX_N];
+    qa_real pphi[QA_GPIO_MAX_N * QA_GPIO_MAX_N], obs[QA_GPIO_MAX_N * QA_GPIO_MAX_N], rhs[QA_GPIO_MAX_N];
+    qa_real cp[QA_GPIO_MAX_N + 1], gam[QA_GPIO_MAX_N];
+    qa_gpio probe;
+    int i, j, k, st;
+    qa_real fact;
+    /* desired discrete polynomial: characteristic polynomial of e^(C_λ dt), C_λ the companion
+     * matrix of the continuous error polynomial (its eigenvalues are e^(s_i dt)) */
+    for (i = 0; i < n * n; i++) comp[i] = 0;
+    for (i = 0; i < n - 1; i++) comp[i * n + i + 1] = dt;
+    for (j = 0; j < n; j++) comp[(n - 1) * n + j] = -lambda[j] * dt;
+    {
+        qa_real norm = 0;
+        int sq = 0;
+        for (i = 0; i < n; i++) {
+            qa_real rs = 0;
+            for (j = 0; j < n; j++) rs += QA_FABS(comp[i * n + j]);
+            if (rs > norm) norm = rs;
+        }
+        while (norm > QA_R(0.25) && sq < 60) { norm *= QA_R(0.5); sq++; }
+        mat_taylor(n, comp, 14, sq, ecomp);
+    }
+    probe.n = n;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++) probe.ad[i * QA_GPIO_MAX_N + j] = ecomp[i * n + j];
+    if ((st = qa_gpio_error_charpoly(&probe, cp)) != QA_OK) return st;
+    /* Φ of the chain: (A0 dt)^k / k! on the k-th superdiagonal; Γ = B dt^(1)/1! shifted */
+    for (i = 0; i < n * n; i++) fi[i] = 0;
+    for (i = 0; i < n; i++) {
+        fact = QA_R(1.0);
+        for (k = 0; i + k < n; k++) {
+            if (k > 0) fact *= dt / (qa_real)k;
+            fi[i * n + i + k] = fact;
+        }
+    }
+    /* u enters x2: Γ_i = dt^(2−i)/(2−i)! for i <= 1, i.e. Γ1 = dt, Γ0 = dt²/2, others 0 */
+    for (i = 0; i < n; i++) gam[i] = 0;
+    gam[0] = dt * dt / QA_R(2.0);
+    gam[1] = dt;
+    /* p(Φ) = Σ cp_k Φ^k */
+    for (i = 0; i < n * n; i++) { pphi[i] = 0; pw[i] = 0; }
+    for (i = 0; i < n; i++) pw[i * n + i] = QA_R(1.0);
+    for (k = 0; k <= n; k++) {
+        for (i = 0; i < n * n; i++) pphi[i] += cp[k] * pw[i];
+        mat_mul(n, pw, fi, tmp);
+        for (i = 0; i < n * n; i++) pw[i] = tmp[i];
+    }
+    /* observability matrix rows C Φ^k (C = e1ᵀ): row k = first row of Φ^k */
+    for (i = 0; i < n * n; i++) pw[i] = 0;
+    for (i = 0; i < n; i++) pw[i * n + i] = QA_R(1.0);
+    for (k = 0; k < n; k++) {
+        for (j = 0; j < n; j++) obs[k * n + j] = pw[j];
+        mat_mul(n, pw, fi, tmp);
+        for (i = 0; i < n * n; i++) pw[i] = tmp[i];
+    }
+    /* Ackermann: Ld = p(Φ) O⁻¹ e_n; solve O w = e_n, then Ld = p(Φ) w */
+    for (i = 0; i < n; i++) rhs[i] = (i == n - 1) ? QA_R(1.0) : QA_R(0.0);
+    if ((st = solve(n, obs, rhs)) != QA_OK) return st;
+    for (i = 0; i < m * m; i++) phi[i] = 0;
+    for (i = 0; i < n; i++) {
+        qa_real l = 0;
+        for (j = 0; j < n; j++) l += pphi[i * n + j] * rhs[j];
+        for (j = 0; j < n; j++) phi[i * m + j] = fi[i * n + j];
+        phi[i * m + 0] -= l;             /* Φ − Ld C */
+        phi[i * m + n] = gam[i];         /* Γ */
+        phi[i * m + n + 1] = l;          /* Ld */
+    }
+    return QA_OK;
+}
+
 int qa_gpio_init(qa_gpio *o, int r, const qa_real lambda[], qa_real dt, int method)
 {
     qa_real aug[QA_AUG_MAX * QA_AUG_MAX], phi[QA_AUG_MAX * QA_AUG_MAX];
@@ -155,7 +261,8 @@ int qa_gpio_init(qa_gpio *o, int r, const qa_real lambda[], qa_real dt, int meth
     n = 2 + r;
     if (!qa_isfinite(dt)) return QA_ERR_NONFINITE;
     if (dt <= 0) return QA_ERR_DT;
-    if (method != QA_DISC_EULER && method != QA_DISC_RK4 && method != QA_DISC_ZOH) return QA_ERR_METHOD;
+    if (method != QA_DISC_EULER && method != QA_DISC_RK4 && method != QA_DISC_ZOH && method != QA_DISC_SAMPLED)
+        return QA_ERR_METHOD;
     st = qa_poly_is_hurwitz(n, lambda);
     if (st != QA_OK) return st;
 
@@ -171,7 +278,10 @@ int qa_gpio_init(qa_gpio *o, int r, const qa_real lambda[], qa_real dt, int meth
     }
     aug[1 * m + n] = dt;                                            /* + B u (enters x2) */
 
-    if (method == QA_DISC_EULER) {
+    if (method == QA_DISC_SAMPLED) {
+        st = sampled_design(n, lambda, dt, phi, m);
+        if (st != QA_OK) return st;
+    } else if (method == QA_DISC_EULER) {
         mat_taylor(m, aug, 1, 0, phi);
     } else if (method == QA_DISC_RK4) {
         /* RK4 on a linear system with held inputs is exactly its 4th-order Taylor map */

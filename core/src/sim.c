@@ -95,7 +95,9 @@ int qa_sim_rows(const qa_sim_config *c)
 
 /* Everything a run keeps between controller samples. */
 typedef struct {
-    qa_gpio obs_pos[3], obs_att[3];
+    qa_outer outer;
+    qa_outer_output outer_out;
+    qa_gpio obs_att[3];
     qa_ct_state ct_pos[3], ct_att[3];
     qa_red red_pos[3], red_att[3];
     qa_pid_state pid_pos[3], pid_att[3];
@@ -111,17 +113,23 @@ typedef struct {
 static void init_memory(const qa_sim_config *c, sim_memory *m)
 {
     int i;
-    for (i = 0; i < 3; i++) {
-        if (c->outer == QA_OUTER_ADRC) {
-            qa_gpio_init(&m->obs_pos[i], c->obs_pos[i].r, c->obs_pos[i].lambda, c->ts_s, c->observer_method);
-            if (c->observer_init_from_state) {
-                qa_real x[QA_GPIO_MAX_N] = {0};
-                x[0] = c->x0[i];
-                x[1] = c->x0[QA_S_VX + i];
-                if (i == 2) x[2] = -c->plant.g;
-                qa_gpio_set_state(&m->obs_pos[i], x);
-            }
+    if (c->outer == QA_OUTER_ADRC) {
+        qa_outer_params op;
+        op.period_s = c->ts_s;
+        op.observer_method = c->observer_method;
+        for (i = 0; i < 3; i++) op.obs[i] = c->obs_pos[i];
+        op.z = c->z;
+        op.xy = c->xy;
+        op.k_psi = 0;          /* the paper model takes τψ directly: no rate-commanded yaw */
+        op.yaw_rate_max = 0;
+        op.g = c->plant.g;
+        qa_outer_init(&m->outer, &op, &c->x0[QA_S_X], &c->x0[QA_S_VX]);
+        if (!c->observer_init_from_state) {
+            qa_real zero[QA_GPIO_MAX_N] = {0};
+            for (i = 0; i < 3; i++) qa_gpio_set_state(&m->outer.obs[i], zero);
         }
+    }
+    for (i = 0; i < 3; i++) {
         if (c->attitude == QA_ATT_ADRC)
             qa_gpio_init(&m->obs_att[i], c->obs_att[i].r, c->obs_att[i].lambda, c->ts_s, c->observer_method);
         m->ct_pos[i].nu = 0; m->ct_att[i].nu = 0;
@@ -142,11 +150,14 @@ static void outer_step(const qa_sim_config *c, sim_memory *m, const qa_real *s,
     qa_real ts = c->ts_s, psi = s[QA_S_PSI];
     int i;
     if (c->outer == QA_OUTER_ADRC) {
-        qa_real zr[3], vel_hat[2], xi_hat[2];
-        zr[0] = r->pos[2]; zr[1] = r->vel[2]; zr[2] = r->acc[2];
-        qa_adrc_z(&c->z, zr, s[QA_S_Z], m->obs_pos[2].x[1], m->obs_pos[2].x[2], s[QA_S_THETA], s[QA_S_PHI], &zo);
-        for (i = 0; i < 2; i++) { vel_hat[i] = m->obs_pos[i].x[1]; xi_hat[i] = m->obs_pos[i].x[2]; }
-        qa_adrc_xy(&c->xy, r->pos, r->vel, r->acc, s, vel_hat, xi_hat, zo.u_z_applied, psi, &xo);
+        /* the shared outer loop; it also advances its observers with the applied inputs */
+        qa_outer_output *o = &m->outer_out;
+        qa_outer_step(&m->outer, s, 1, r, o);
+        u->thrust = o->thrust_n;
+        for (i = 0; i < 3; i++) u->u[i] = o->u[i];
+        u->eta_ref[0] = r->yaw; u->eta_ref[1] = o->theta_ref; u->eta_ref[2] = o->phi_ref;
+        u->sat_thrust = o->sat_thrust; u->sat_angle = o->sat_angle;
+        return;
     } else {
         qa_real v[3], uxy[2];
         for (i = 0; i < 3; i++) {
@@ -199,7 +210,6 @@ static void update_observers(const qa_sim_config *c, sim_memory *m, const qa_rea
 {
     int i;
     for (i = 0; i < 3; i++) {
-        if (c->outer == QA_OUTER_ADRC) qa_gpio_step(&m->obs_pos[i], s[i], u->u[i]); /* fed the applied input */
         if (c->attitude == QA_ATT_ADRC) {
             qa_real e = s[QA_S_PSI + i] - u->eta_ref[i];
             if (i == 0) e = qa_wrap_pi(e);
@@ -227,9 +237,9 @@ static void log_row(const qa_sim_config *c, const sim_memory *m, qa_real t, cons
         v[QA_SIG_PSI_REF + i] = u->eta_ref[i];
         v[QA_SIG_TAU_PSI + i] = u->tau[i];
         v[QA_SIG_UX + i] = u->u[i];
-        v[QA_SIG_X_HAT + i] = (c->outer == QA_OUTER_ADRC) ? m->obs_pos[i].x[0] : nan;
-        v[QA_SIG_VX_HAT + i] = (c->outer == QA_OUTER_ADRC) ? m->obs_pos[i].x[1] : nan;
-        v[QA_SIG_XI_X_HAT + i] = (c->outer == QA_OUTER_ADRC) ? m->obs_pos[i].x[2] : nan;
+        v[QA_SIG_X_HAT + i] = (c->outer == QA_OUTER_ADRC) ? m->outer_out.pos_hat[i] : nan;
+        v[QA_SIG_VX_HAT + i] = (c->outer == QA_OUTER_ADRC) ? m->outer_out.vel_hat[i] : nan;
+        v[QA_SIG_XI_X_HAT + i] = (c->outer == QA_OUTER_ADRC) ? m->outer_out.xi_hat[i] : nan;
         v[QA_SIG_EPSI_HAT + i] = (c->attitude == QA_ATT_ADRC) ? m->obs_att[i].x[0] : nan;
         v[QA_SIG_DEPSI_HAT + i] = (c->attitude == QA_ATT_ADRC) ? m->obs_att[i].x[1] : nan;
         v[QA_SIG_XI_PSI_HAT + i] = (c->attitude == QA_ATT_ADRC) ? m->obs_att[i].x[2] : nan;

@@ -78,7 +78,7 @@ static void test_discrete_poles(void)
     int r, method;
     const double w = 30.0, dt = 1e-3;
     for (r = 1; r <= 3; r++) {
-        for (method = 0; method < 3; method++) {
+        for (method = 0; method < 4; method++) {
             qa_real l[QA_GPIO_MAX_N], c[QA_GPIO_MAX_N + 1];
             double expect[QA_GPIO_MAX_N + 1], h = -w * dt, mu;
             qa_gpio o;
@@ -88,7 +88,7 @@ static void test_discrete_poles(void)
             CHECK(qa_gpio_error_charpoly(&o, c) == QA_OK);
             if (method == QA_DISC_EULER) mu = 1.0 + h;
             else if (method == QA_DISC_RK4) mu = 1.0 + h + h * h / 2 + h * h * h / 6 + h * h * h * h / 24;
-            else mu = exp(h);
+            else mu = exp(h); /* ZOH and SAMPLED */
             pow_linear(n, mu, expect);
             for (i = 0; i <= n; i++) CHECK_NEAR(c[i], expect[i], 1e-9 * binom(n, i));
         }
@@ -106,8 +106,9 @@ static void test_reconstruction(void)
     qa_real l[QA_GPIO_MAX_N];
     qa_gpio o;
     int k, method;
-    for (method = 0; method < 3; method++) {
+    for (method = 0; method < 4; method++) {
         double maxerr_v = 0, maxerr_d = 0, maxerr_dd = 0;
+        int tight = (method == QA_DISC_EULER || method == QA_DISC_SAMPLED);
         CHECK(qa_gpio_gains_hurwitz(2, 1.0, 40.0, 40.0, l) == QA_OK);
         CHECK(qa_gpio_init(&o, 2, l, dt, method) == QA_OK);
         for (k = 0; k <= 10000; k++) {
@@ -122,9 +123,29 @@ static void test_reconstruction(void)
         }
         printf("method %d: max |v err| %.3g, |xi err| %.3g, |dxi err| %.3g\n", method, maxerr_v, maxerr_d, maxerr_dd);
         CHECK(maxerr_v < 1e-3);
-        CHECK(maxerr_d < (method == QA_DISC_EULER ? 2e-3 : 3e-2));
-        CHECK(maxerr_dd < (method == QA_DISC_EULER ? 2e-3 : 0.3));
+        CHECK(maxerr_d < (tight ? 2e-3 : 3e-2));
+        CHECK(maxerr_dd < (tight ? 2e-3 : 0.3));
     }
+}
+
+/* A constant-velocity signal y = 2 t (u = 0, ξ = 0) at dt = 5 ms: the sampled design
+ * is exact for it (zero steady error), the held-measurement ZOH observer is biased. */
+static void test_sampled_is_unbiased(void)
+{
+    qa_real l[QA_GPIO_MAX_N];
+    qa_gpio o;
+    int k, method;
+    double err_xi[4] = {0, 0, 0, 0};
+    CHECK(qa_gpio_gains_hurwitz(1, 4.0, 35.0, 0.0, l) == QA_OK);
+    for (method = 1; method < 4; method++) {
+        CHECK(qa_gpio_init(&o, 1, l, 5e-3, method) == QA_OK);
+        for (k = 0; k < 2000; k++) qa_gpio_step(&o, 2.0 * k * 5e-3, 0.0);
+        err_xi[method] = fabs(o.x[2]);
+        printf("method %d: constant-velocity signal, |xi_hat| = %.3g, |v err| = %.3g\n", method, err_xi[method],
+               fabs(o.x[1] - 2.0));
+    }
+    CHECK(err_xi[QA_DISC_SAMPLED] < 1e-9);
+    CHECK(err_xi[QA_DISC_ZOH] > 1e-2); /* the bias the sampled design removes */
 }
 
 static void test_nonfinite(void)
@@ -145,6 +166,7 @@ int main(void)
     test_hurwitz();
     test_discrete_poles();
     test_reconstruction();
+    test_sampled_is_unbiased();
     test_nonfinite();
     TEST_MAIN_END();
 }

@@ -10,7 +10,7 @@ __version__ = "0.1.0"
 
 _CORE_NAMES = {
     "CoreError", "ConfigError", "GPIO", "AdrcZ", "AdrcXY", "AttitudeAdrc", "ContinuousTwisting",
-    "RobustExactDifferentiator", "Pid", "PaperPlant", "Reference", "SimResult", "simulate",
+    "RobustExactDifferentiator", "Pid", "OuterLoop", "PaperPlant", "Reference", "SimResult", "simulate",
     "simulate_batch", "gpio_gains_hurwitz", "gpio_gains_bandwidth", "angle_references",
     "xy_accel_from_angles", "smooth_step", "SIGNALS",
 }

@@ -16,7 +16,7 @@ __all__ = [
     "CoreError", "ConfigError", "check", "DISCRETIZATIONS", "gpio_gains_hurwitz",
     "gpio_gains_bandwidth", "is_hurwitz", "GPIO", "AdrcZ", "AdrcXY", "angle_references",
     "xy_accel_from_angles", "AttitudeAdrc", "ContinuousTwisting", "RobustExactDifferentiator",
-    "Pid", "PaperPlant", "Reference", "smooth_step", "SIGNALS", "SimResult", "simulate",
+    "Pid", "OuterLoop", "OuterOutput", "PaperPlant", "Reference", "smooth_step", "SIGNALS", "SimResult", "simulate",
     "simulate_batch", "new_sim_config", "fill_struct", "struct_to_dict",
 ]
 
@@ -57,7 +57,8 @@ def check(code: int, where: str) -> None:
         raise CoreError(code, where)
 
 
-DISCRETIZATIONS = {"euler": lib.QA_DISC_EULER, "rk4": lib.QA_DISC_RK4, "zoh": lib.QA_DISC_ZOH}
+DISCRETIZATIONS = {"euler": lib.QA_DISC_EULER, "rk4": lib.QA_DISC_RK4, "zoh": lib.QA_DISC_ZOH,
+                   "sampled": lib.QA_DISC_SAMPLED}
 INTEGRATORS = {"euler": lib.QA_INT_EULER, "rk4": lib.QA_INT_RK4}
 
 
@@ -114,8 +115,11 @@ class GPIO:
         Error polynomial coefficients, low to high (length r + 2).
     dt : float
         Sample time (s).
-    method : {"euler", "rk4", "zoh"}
-        Discretization, computed once here.
+    method : {"euler", "rk4", "zoh", "sampled"}
+        Discretization, computed once here. "euler", "rk4" and "zoh" discretize the
+        continuous observer with the measurement held over the sample; "sampled" designs
+        the observer on the exactly sampled plant (error poles at exp(s_i dt)), which
+        removes the velocity-proportional bias of ξ̂ that a held measurement causes.
 
     Raises
     ------
@@ -335,6 +339,78 @@ class Pid:
     def __call__(self, setpoint: float, meas: float, dt: float, rate_meas: float = float("nan")) -> float:
         """Output for setpoint and measurement over dt (rate_meas replaces differencing)."""
         return lib.qa_pid_step(self._p, self._s, setpoint, meas, rate_meas, dt)
+
+
+@dataclass(frozen=True)
+class OuterOutput:
+    """One sample of the outer loop: setpoints for the inner loop and the estimates used."""
+
+    thrust_n: float
+    theta_ref: float
+    phi_ref: float
+    psi_ref: float
+    yaw_rate_cmd: float
+    u: tuple
+    pos_hat: tuple
+    vel_hat: tuple
+    xi_hat: tuple
+    sat_thrust: bool
+    sat_angle: bool
+
+
+class OuterLoop:
+    """The outer ADRC position loop (observers + eqs. 12, 23–25 + heading loop) as used by
+    the simulators and the real-time runtime.
+
+    Parameters
+    ----------
+    params : mapping
+        Fields of ``qa_outer_params``: period_s, observer_method, obs (3 × {r, lambda}),
+        z, xy, k_psi, yaw_rate_max, g.
+    pos, vel : sequence of float, optional
+        Initial position and velocity estimates (ẑ3 starts at −g).
+    """
+
+    def __init__(self, params: Mapping[str, Any], pos: Sequence[float] = (0.0, 0.0, 0.0),
+                 vel: Sequence[float] = (0.0, 0.0, 0.0)):
+        p = dict(params)
+        if isinstance(p.get("observer_method"), str):
+            p["observer_method"] = _method(p["observer_method"], DISCRETIZATIONS, "observer_method")
+        self._p = ffi.new("qa_outer_params *")
+        fill_struct(self._p, p, "outer")
+        self._c = ffi.new("qa_outer *")
+        check(lib.qa_outer_init(self._c, self._p, ffi.new("qa_real[3]", list(pos)), ffi.new("qa_real[3]", list(vel))),
+              "OuterLoop parameters")
+        self._pose = ffi.new("qa_real[6]")
+        self._ref = ffi.new("qa_ref_sample *")
+        self._out = ffi.new("qa_outer_output *")
+
+    def step(self, pose: Sequence[float], ref: Mapping[str, Any], fresh: bool = True) -> OuterOutput:
+        """One controller sample.
+
+        Parameters
+        ----------
+        pose : sequence of 6 float
+            Measured (x, y, z, ψ, θ, φ).
+        ref : mapping
+            A reference sample (pos, vel, acc 3-vectors; yaw, yaw_rate), e.g. ``Reference(t)``.
+        fresh : bool
+            False when no new measurement arrived (the observers predict only).
+        """
+        for i in range(6):
+            self._pose[i] = float(pose[i])
+        r = self._ref
+        for key in ("pos", "vel", "acc"):
+            arr = getattr(r, key)
+            for i, v in enumerate(ref[key]):
+                arr[i] = float(v)
+        r.yaw = float(ref.get("yaw", 0.0))
+        r.yaw_rate = float(ref.get("yaw_rate", 0.0))
+        lib.qa_outer_step(self._c, self._pose, 1 if fresh else 0, r, self._out)
+        o = self._out
+        return OuterOutput(o.thrust_n, o.theta_ref, o.phi_ref, o.psi_ref, o.yaw_rate_cmd, tuple(o.u),
+                           tuple(o.pos_hat), tuple(o.vel_hat), tuple(o.xi_hat), bool(o.sat_thrust),
+                           bool(o.sat_angle))
 
 
 def smooth_step(s: float) -> np.ndarray:

@@ -18,7 +18,10 @@
 typedef enum {
     QA_DISC_EULER = 0, /* forward Euler (the paper's simulation) */
     QA_DISC_RK4 = 1,   /* classical Runge–Kutta 4, inputs held over the step (ode4) */
-    QA_DISC_ZOH = 2    /* exact zero-order hold: matrix exponential of the linear observer */
+    QA_DISC_ZOH = 2,   /* exact zero-order hold: matrix exponential of the linear observer */
+    QA_DISC_SAMPLED = 3 /* observer designed on the exactly sampled plant (Ackermann), error
+                         * poles at exp(s_i dt): unbiased for moving signals, unlike 0–2 whose
+                         * held measurement biases ξ̂ in proportion to the velocity */
 } qa_discretization;
 
 typedef struct {

@@ -6,5 +6,6 @@
 #include "quadadrc/control.h"
 #include "quadadrc/plant.h"
 #include "quadadrc/reference.h"
+#include "quadadrc/outer_loop.h"
 #include "quadadrc/sim.h"
 #endif

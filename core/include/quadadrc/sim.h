@@ -10,6 +10,7 @@
 #include "quadadrc/control.h"
 #include "quadadrc/plant.h"
 #include "quadadrc/reference.h"
+#include "quadadrc/outer_loop.h"
 
 typedef enum { QA_OUTER_ADRC = 0, QA_OUTER_CT = 1, QA_OUTER_PID = 2 } qa_outer_law;
 typedef enum { QA_ATT_ADRC = 0, QA_ATT_CT = 1, QA_ATT_PID = 2 } qa_attitude_law;
@@ -39,11 +40,6 @@ typedef enum {
 
 /* Name of a signal column with its unit, e.g. "thrust_n"; NULL when out of range. */
 const char *qa_signal_name(int sig);
-
-typedef struct {
-    int r;                         /* extended states, 1..3 */
-    qa_real lambda[QA_GPIO_MAX_N]; /* error polynomial coefficients (see gpio.h) */
-} qa_observer_gains;
 
 typedef struct {
     /* plant and scenario */

@@ -1,0 +1,53 @@
+/* The outer ADRC position loop as one object: GPIO observers on x, y, z (eqs. 7–10,
+ * 16–21), the direct z law (12), the indirect x–y law (23) with the angle references
+ * (24)–(25), and a heading loop for flight controllers whose yaw input is a rate.
+ * The paper-model stepper (sim.c), the flight-experiment stepper and the real-time
+ * runtime all call this, so the loop is written once. */
+#ifndef QUADADRC_OUTER_LOOP_H
+#define QUADADRC_OUTER_LOOP_H
+#include "quadadrc/qa_types.h"
+#include "quadadrc/gpio.h"
+#include "quadadrc/control.h"
+#include "quadadrc/reference.h"
+
+typedef struct {
+    int r;                         /* extended states, 1..3 */
+    qa_real lambda[QA_GPIO_MAX_N]; /* error polynomial coefficients (see gpio.h) */
+} qa_observer_gains;
+
+typedef struct {
+    qa_real period_s;              /* controller sample time Ts */
+    int observer_method;           /* qa_discretization */
+    qa_observer_gains obs[3];      /* x, y, z */
+    qa_adrc_z_params z;            /* controller's mass, k0z, k1z, thrust limits, tilt guard */
+    qa_adrc_xy_params xy;          /* k0, k1 per axis, angle limit, u_z guard */
+    qa_real k_psi;                 /* heading loop: ψ̇* = k_psi wrap(ψ* − ψ) + ψ̇*_ref (1/s) */
+    qa_real yaw_rate_max;          /* |ψ̇*| limit (rad/s) */
+    qa_real g;                     /* initial ẑ3 = −g */
+} qa_outer_params;
+
+typedef struct {
+    qa_outer_params p;
+    qa_gpio obs[3];
+} qa_outer;
+
+typedef struct {
+    qa_real thrust_n;              /* applied (saturated) F */
+    qa_real theta_ref, phi_ref;    /* (24)–(25), saturated */
+    qa_real psi_ref;               /* from the reference */
+    qa_real yaw_rate_cmd;          /* heading loop output, for rate-commanded yaw */
+    qa_real u[3];                  /* applied (u_x, u_y, u_z): what the observers are fed */
+    qa_real pos_hat[3], vel_hat[3], xi_hat[3]; /* estimates used by this step */
+    int sat_thrust, sat_angle;
+} qa_outer_output;
+
+int qa_outer_check(const qa_outer_params *p);
+/* Set gains and discretize the observers; estimates start at pos (velocity 0, ẑ3 = −g). */
+int qa_outer_init(qa_outer *c, const qa_outer_params *p, const qa_real pos[3], const qa_real vel[3]);
+/* One controller sample. pose = (x, y, z, ψ, θ, φ) measured; fresh = 0 when no new
+ * measurement arrived (observers then predict without correction). The laws use the
+ * estimates of this instant; the observers then advance with the applied inputs. */
+void qa_outer_step(qa_outer *c, const qa_real pose[6], int fresh, const qa_ref_sample *r,
+                   qa_outer_output *out);
+
+#endif
