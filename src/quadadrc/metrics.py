@@ -1,0 +1,277 @@
+"""Performance indices of the paper (eqs. 33–34) and measures of high-frequency content.
+
+Everything here is post-processing of logged, uniformly sampled signals; the control
+maths stays in the C core.
+"""
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+__all__ = [
+    "squared_norm", "rms_window", "rms", "sample_time", "hf_power_fraction",
+    "total_variation_rate", "settle_time", "controller_indices",
+]
+
+
+def squared_norm(s: np.ndarray) -> np.ndarray:
+    """‖s(t_k)‖² per sample: ``s**2`` for a scalar signal, the row sum for (n, m) arrays.
+
+    Parameters
+    ----------
+    s : numpy.ndarray
+        Shape (n,) or (n, m), one row per sample.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (n,).
+    """
+    s = np.asarray(s, dtype=float)
+    if s.ndim == 1:
+        return s * s
+    if s.ndim == 2:
+        return np.einsum("ij,ij->i", s, s)
+    raise ValueError(f"signal must be 1-D or 2-D (samples × components), got shape {s.shape}")
+
+
+def sample_time(t: np.ndarray) -> float:
+    """The uniform sample time of ``t`` (s); raises if the samples are not uniform.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Sample times, increasing.
+
+    Returns
+    -------
+    float
+    """
+    t = np.asarray(t, dtype=float)
+    if t.size < 2:
+        raise ValueError("need at least two samples to know the sample time")
+    d = np.diff(t)
+    h = float(np.mean(d))
+    if h <= 0 or np.max(np.abs(d - h)) > 1e-6 * h + 1e-12:
+        raise ValueError("samples are not uniformly spaced in time")
+    return h
+
+
+def rms_window(t: np.ndarray, s: np.ndarray, window_s: float) -> np.ndarray:
+    """Receding-horizon RMS, eqs. (33)–(34): sqrt((1/T) ∫_{t−T}^{t} ‖s(σ)‖² dσ), t ≥ T.
+
+    The integral is the rectangle rule over the N = round(T / h) samples ending at t_k
+    (samples k − N + 1 … k), computed for every k at once from one cumulative sum, O(n).
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Sample times (s), uniform, shape (n,).
+    s : numpy.ndarray
+        Signal, shape (n,) or (n, m) for a vector signal (its Euclidean norm is used).
+    window_s : float
+        Window width T (s), at least one sample.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (n,); NaN where t_k − t_0 < T (the index is not defined yet).
+    """
+    t = np.asarray(t, dtype=float)
+    e2 = squared_norm(s)
+    if e2.shape[0] != t.shape[0]:
+        raise ValueError(f"t has {t.shape[0]} samples but the signal has {e2.shape[0]}")
+    h = sample_time(t)
+    n_win = int(round(window_s / h))
+    if n_win < 1:
+        raise ValueError(f"window {window_s} s is shorter than one sample ({h} s)")
+    out = np.full(e2.shape, np.nan)
+    if n_win >= e2.size:
+        return out
+    c = np.concatenate(([0.0], np.cumsum(e2)))
+    k = np.arange(n_win, e2.size)                      # t_k − t_0 = k h ≥ T
+    mean = (c[k + 1] - c[k + 1 - n_win]) / n_win
+    out[k] = np.sqrt(np.maximum(mean, 0.0))            # cumsum round-off can go below 0
+    return out
+
+
+def rms(s: np.ndarray, t: np.ndarray | None = None, t_from: float = -np.inf) -> float:
+    """Whole-run RMS sqrt(mean ‖s‖²), optionally over samples with t ≥ ``t_from``.
+
+    Parameters
+    ----------
+    s : numpy.ndarray
+        Shape (n,) or (n, m).
+    t : numpy.ndarray, optional
+        Sample times, needed with ``t_from``.
+    t_from : float
+        First time included (s).
+
+    Returns
+    -------
+    float
+    """
+    e2 = squared_norm(s)
+    if t is not None:
+        e2 = e2[np.asarray(t) >= t_from - 1e-9]
+    return float(np.sqrt(np.mean(e2))) if e2.size else float("nan")
+
+
+def hf_power_fraction(s: np.ndarray, h: float, cutoff_hz: float) -> float:
+    """Fraction of a signal's AC power above ``cutoff_hz``, from its FFT.
+
+    The mean is removed first (so hover thrust does not count); for an (n, m) signal the
+    power of all components is summed. 0 for a signal without fluctuation.
+
+    Parameters
+    ----------
+    s : numpy.ndarray
+        Shape (n,) or (n, m), uniformly sampled.
+    h : float
+        Sample time (s).
+    cutoff_hz : float
+        Cut-off frequency (Hz).
+
+    Returns
+    -------
+    float
+        In [0, 1].
+    """
+    x = np.asarray(s, dtype=float)
+    x = x.reshape(x.shape[0], -1)
+    x = x - x.mean(axis=0)
+    p = np.abs(np.fft.rfft(x, axis=0)) ** 2
+    f = np.fft.rfftfreq(x.shape[0], d=h)
+    p[0] = 0.0
+    total = float(p.sum())
+    return float(p[f > cutoff_hz].sum() / total) if total > 0 else 0.0
+
+
+def total_variation_rate(s: np.ndarray, t: np.ndarray) -> float:
+    """Total variation per second, Σ‖s_{k+1} − s_k‖ / (t_end − t_0).
+
+    A smooth signal scores about its mean |ṡ|; chattering scores its switching amplitude
+    times the switching rate. For (n, m) signals the Euclidean norm of each increment.
+
+    Parameters
+    ----------
+    s : numpy.ndarray
+        Shape (n,) or (n, m).
+    t : numpy.ndarray
+        Sample times (s).
+
+    Returns
+    -------
+    float
+        Units of ``s`` per second.
+    """
+    d = np.diff(np.asarray(s, dtype=float), axis=0)
+    span = float(t[-1] - t[0])
+    return float(np.sqrt(squared_norm(d)).sum() / span) if span > 0 else float("nan")
+
+
+def settle_time(t: np.ndarray, index: np.ndarray, fraction: float) -> float:
+    """First time after which ``index`` stays below ``fraction`` × its peak.
+
+    Parameters
+    ----------
+    t, index : numpy.ndarray
+        Time (s) and an index such as :func:`rms_window`'s output (NaN where undefined).
+    fraction : float
+        In (0, 1).
+
+    Returns
+    -------
+    float
+        Time (s); NaN when the index never settles.
+    """
+    ok = np.isfinite(index)
+    if not ok.any():
+        return float("nan")
+    peak = float(np.nanmax(index))
+    above = np.flatnonzero(ok & (index >= fraction * peak))
+    if above.size == 0:
+        return float(t[np.flatnonzero(ok)[0]])
+    last = above[-1]
+    return float(t[last + 1]) if last + 1 < t.size else float("nan")
+
+
+def _stack(sig: Mapping[str, np.ndarray], names: tuple[str, ...]) -> np.ndarray:
+    return np.column_stack([sig[n] for n in names])
+
+
+POSITION = ("x_m", "y_m", "z_m")
+POSITION_REF = ("x_ref_m", "y_ref_m", "z_ref_m")
+ANGLES = ("psi_rad", "theta_rad", "phi_rad")
+ANGLES_REF = ("psi_ref_rad", "theta_ref_rad", "phi_ref_rad")
+TORQUES = ("tau_psi_radps2", "tau_theta_radps2", "tau_phi_radps2")
+
+
+def position_error(sig: Mapping[str, np.ndarray]) -> np.ndarray:
+    """e = q − q* (m), shape (n, 3)."""
+    return _stack(sig, POSITION) - _stack(sig, POSITION_REF)
+
+
+def orientation_error(sig: Mapping[str, np.ndarray]) -> np.ndarray:
+    """e_η = η − η* (rad), shape (n, 3); ψ error wrapped to (−π, π]."""
+    e = _stack(sig, ANGLES) - _stack(sig, ANGLES_REF)
+    e[:, 0] = np.angle(np.exp(1j * e[:, 0]))
+    return e
+
+
+def controller_indices(sig: Mapping[str, np.ndarray], window_s: float, transient_s: float,
+                       cutoff_hz: float, settle_fraction: float) -> tuple[dict, dict]:
+    """The indices reported for one run: receding-horizon series and scalar measures.
+
+    Parameters
+    ----------
+    sig : mapping of str to numpy.ndarray
+        Logged signals (the core's names).
+    window_s : float
+        RMS window T (s).
+    transient_s : float
+        High-frequency measures use t ≥ transient_s (steady tracking).
+    cutoff_hz : float
+        Cut-off of :func:`hf_power_fraction`.
+    settle_fraction : float
+        Threshold of :func:`settle_time`.
+
+    Returns
+    -------
+    series : dict of str to numpy.ndarray
+        ``rms_position_error_m``, ``rms_orientation_error_rad``, ``rms_thrust_n``,
+        ``rms_torque_radps2``, ``rms_theta_ref_rad``, ``rms_phi_ref_rad`` over time.
+    scalars : dict of str to float
+        High-frequency fractions and total-variation rates of thrust and torques,
+        settle times of the position and orientation indices, transient peaks.
+    """
+    t = np.asarray(sig["t_s"])
+    h = sample_time(t)
+    eq, eo = position_error(sig), orientation_error(sig)
+    tau = _stack(sig, TORQUES)
+    series = {
+        "rms_position_error_m": rms_window(t, eq, window_s),
+        "rms_orientation_error_rad": rms_window(t, eo, window_s),
+        "rms_thrust_n": rms_window(t, sig["thrust_n"], window_s),
+        "rms_torque_radps2": rms_window(t, tau, window_s),
+        "rms_theta_ref_rad": rms_window(t, sig["theta_ref_rad"], window_s),
+        "rms_phi_ref_rad": rms_window(t, sig["phi_ref_rad"], window_s),
+    }
+    steady = t >= transient_s - 1e-9
+    early = ~steady
+    scalars = {
+        "thrust_hf_fraction": hf_power_fraction(sig["thrust_n"][steady], h, cutoff_hz),
+        "torque_hf_fraction": hf_power_fraction(tau[steady], h, cutoff_hz),
+        "thrust_tv_n_per_s": total_variation_rate(sig["thrust_n"][steady], t[steady]),
+        "torque_tv_radps2_per_s": total_variation_rate(tau[steady], t[steady]),
+        "position_index_settle_s": settle_time(t, series["rms_position_error_m"], settle_fraction),
+        "orientation_index_settle_s": settle_time(t, series["rms_orientation_error_rad"], settle_fraction),
+        "transient_max_position_error_m": float(np.sqrt(squared_norm(eq[early])).max()) if early.any() else 0.0,
+        "transient_max_orientation_error_rad":
+            float(np.sqrt(squared_norm(eo[early])).max()) if early.any() else 0.0,
+        "transient_orientation_error_rms_rad": rms(eo[early]) if early.any() else 0.0,
+        "thrust_energy_n2s": float(np.sum(sig["thrust_n"] ** 2) * h),
+        "torque_energy": float(np.sum(squared_norm(tau)) * h),
+    }
+    return series, scalars
