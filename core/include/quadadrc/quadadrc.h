@@ -8,4 +8,7 @@
 #include "quadadrc/reference.h"
 #include "quadadrc/outer_loop.h"
 #include "quadadrc/sim.h"
+#include "quadadrc/rigid_body.h"
+#include "quadadrc/stick_map.h"
+#include "quadadrc/betaflight_like.h"
 #endif
