@@ -71,9 +71,10 @@ void qa_angle_references(qa_real u_x, qa_real u_y, qa_real u_z, qa_real psi,
                          qa_real *theta_ref, qa_real *phi_ref)
 {
     qa_real cp = QA_COS(psi), sp = QA_SIN(psi);
-    qa_real th = QA_ATAN((u_x * cp + u_y * sp) / u_z);           /* eq. (24) */
-    *theta_ref = th;
-    *phi_ref = QA_ATAN(QA_COS(th) * (u_x * sp - u_y * cp) / u_z); /* eq. (25) */
+    qa_real a = (u_x * cp + u_y * sp) / u_z;
+    *theta_ref = QA_ATAN(a);                                                /* eq. (24) */
+    /* cos θ* = cos(atan a) = 1 / sqrt(1 + a²) */
+    *phi_ref = QA_ATAN((u_x * sp - u_y * cp) / (u_z * QA_SQRT(QA_R(1.0) + a * a))); /* eq. (25) */
 }
 
 void qa_xy_accel_from_angles(qa_real theta, qa_real phi, qa_real psi, qa_real u_z,

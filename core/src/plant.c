@@ -32,8 +32,28 @@ qa_real qa_disturbance_eval(const qa_disturbance *d, qa_real t, qa_real rate)
 void qa_paper_plant_xi(const qa_paper_plant *p, qa_real t, const qa_real s[QA_STATE_N],
                        qa_real xi[QA_CH_N])
 {
-    int c;
-    for (c = 0; c < QA_CH_N; c++) xi[c] = qa_disturbance_eval(&p->dist[c], t, s[QA_S_VX + c]);
+    /* qa_disturbance_eval per channel, with each distinct sine (ω, phase) evaluated once:
+     * the §7 defaults share sin t across four channels */
+    qa_real w_seen[QA_CH_N * QA_DIST_SINES], ph_seen[QA_CH_N * QA_DIST_SINES], v_seen[QA_CH_N * QA_DIST_SINES];
+    int c, i, j, n_seen = 0;
+    for (c = 0; c < QA_CH_N; c++) {
+        const qa_disturbance *d = &p->dist[c];
+        qa_real v = d->constant + d->slope * t - d->drag * s[QA_S_VX + c];
+        for (i = 0; i < QA_DIST_SINES; i++) {
+            qa_real sn;
+            if (d->amp[i] == 0) continue;
+            for (j = 0; j < n_seen; j++)
+                if (w_seen[j] == d->freq[i] && ph_seen[j] == d->phase[i]) break;
+            if (j == n_seen) {
+                w_seen[j] = d->freq[i]; ph_seen[j] = d->phase[i];
+                v_seen[j] = QA_SIN(d->freq[i] * t + d->phase[i]);
+                n_seen++;
+            }
+            sn = v_seen[j];
+            v += d->amp[i] * sn;
+        }
+        xi[c] = v;
+    }
     xi[QA_CH_Z] -= p->g;
     if (p->gyroscopic) {
         qa_real dpsi = s[QA_S_DPSI], dth = s[QA_S_DTHETA], dphi = s[QA_S_DPHI];
