@@ -179,3 +179,9 @@ def test_paper_config_loads_the_scenario_file():
     assert cfg["plant"]["mass_kg"] == 1.0
     cfg["plant"]["mass_kg"] = 5.0          # a copy: the next call is unaffected
     assert paper_sim_config()["plant"]["mass_kg"] == 1.0
+
+
+def test_ct_rate_source_names_map_to_the_core():
+    scn = load_scenario(PAPER, ["controller.ct.rate_source=true_state"])
+    assert core_config(scn, "ct")["ct_rate_source"] == "true"
+    assert core_config(load_scenario(PAPER), "ct")["ct_rate_source"] == "red"

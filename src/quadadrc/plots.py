@@ -21,7 +21,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from quadadrc.metrics import ANGLES, ANGLES_REF, TORQUES, position_error  # noqa: E402
 
 __all__ = [
-    "CONTROLLER_COLOURS", "CONTROLLER_LABELS", "colour", "figure_paths_3d", "figure_controls",
+    "CONTROLLER_COLOURS", "CONTROLLER_LABELS", "CONTROLLER_STYLES", "colour", "figure_paths_3d", "figure_controls",
     "figure_position_errors", "figure_orientation", "figure_rms_controls", "figure_rms_errors",
     "FIGURES", "write_figures",
 ]
@@ -31,6 +31,8 @@ Signals = Mapping[str, np.ndarray]
 #: Fixed colour per controller, kept across every figure.
 CONTROLLER_COLOURS = {"adrc": "#1f77b4", "ct": "#d62728", "pid": "#2ca02c"}
 CONTROLLER_LABELS = {"adrc": "ADRC (GPIO)", "ct": "Continuous twisting", "pid": "PID"}
+#: Line style per controller in overlaid panels (PID dashed: it often lies on top of ADRC).
+CONTROLLER_STYLES = {"adrc": "-", "ct": "-", "pid": "--"}
 REFERENCE_STYLE = {"color": "black", "linestyle": "--", "linewidth": 1.0}
 _EXTRA = ["#9467bd", "#8c564b", "#e377c2", "#7f7f7f"]
 
@@ -60,7 +62,7 @@ def figure_paths_3d(runs: Mapping[str, Signals]) -> Figure:
         ax.set_title(_label(name))
         ax.legend(loc="upper left", fontsize=8)
     fig.suptitle("3-D trajectory tracking")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
     return fig
 
 
@@ -90,7 +92,8 @@ def figure_position_errors(runs: Mapping[str, Signals]) -> Figure:
     for name, s in runs.items():
         e = position_error(s)
         for i, ax in enumerate(axes):
-            ax.plot(s["t_s"], e[:, i], color=colour(name), linewidth=0.9, label=_label(name))
+            ax.plot(s["t_s"], e[:, i], color=colour(name), linestyle=CONTROLLER_STYLES.get(name, "-"),
+                    linewidth=0.9, label=_label(name))
     for ax, axis in zip(axes, "xyz"):
         ax.set_ylabel(f"e_{axis} = {axis} − {axis}* (m)")
         ax.grid(alpha=0.3)
@@ -125,7 +128,8 @@ def _rms_panels(runs, series, panels, title, logy) -> Figure:
     fig, axes = plt.subplots(len(panels), 1, figsize=(8.0, 2.3 * len(panels) + 0.6), sharex=True, squeeze=False)
     for name, s in runs.items():
         for ax, (key, _) in zip(axes[:, 0], panels):
-            ax.plot(s["t_s"], series[name][key], color=colour(name), linewidth=1.0, label=_label(name))
+            ax.plot(s["t_s"], series[name][key], color=colour(name), linestyle=CONTROLLER_STYLES.get(name, "-"),
+                    linewidth=1.0, label=_label(name))
     for ax, (key, ylabel) in zip(axes[:, 0], panels):
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3, which="both")

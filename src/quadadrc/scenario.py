@@ -373,7 +373,7 @@ class CtChannel(_Strict):
 class CtController(_Strict):
     """Continuous twisting on position and orientation, σ̇ from the true state or a RED."""
 
-    rate_source: Literal["true", "red"] = "red"
+    rate_source: Literal["true_state", "red"] = "red"  # σ̇ from the true state, or from a RED
     red_L_pos: PositiveFloat
     red_L_att: PositiveFloat
     position: CtChannel
@@ -837,7 +837,7 @@ def core_config(scn: Scenario, outer: str, attitude: str | None = None) -> dict:
         })
     if ct:
         cfg.update({"ct_pos": [ct.position.gains()] * 3, "ct_att": [ct.attitude.gains()] * 3,
-                    "ct_rate_source": ct.rate_source, "red_L_pos": ct.red_L_pos, "red_L_att": ct.red_L_att})
+                    "ct_rate_source": {"true_state": "true", "red": "red"}[ct.rate_source], "red_L_pos": ct.red_L_pos, "red_L_att": ct.red_L_att})
     if pid:
         a = pid.attitude
         cfg.update({"pid_pos": [_pid(pid.position)] * 3,
