@@ -11,4 +11,7 @@
 #include "quadadrc/rigid_body.h"
 #include "quadadrc/stick_map.h"
 #include "quadadrc/betaflight_like.h"
+#include "quadadrc/sensing.h"
+#include "quadadrc/wind.h"
+#include "quadadrc/flight_sim.h"
 #endif

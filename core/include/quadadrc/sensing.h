@@ -32,7 +32,8 @@ qa_real qa_rng_uniform(qa_rng *r);
 qa_real qa_rng_gauss(qa_rng *r);
 
 /* ---- motion capture ---- */
-#define QA_MOCAP_RING 64       /* frames in flight: latency_s * rate_hz <= QA_MOCAP_RING - 2 */
+/* frames in flight: latency_s * rate_hz <= QA_MOCAP_RING - 2 */
+#define QA_MOCAP_RING 64
 
 typedef struct {
     qa_real rate_hz;           /* sample rate (VICON about 200, §8) */
@@ -77,8 +78,9 @@ int qa_mocap_capture(qa_mocap *m, qa_real t, const qa_real pos_m[3], const qa_re
 int qa_mocap_read(qa_mocap *m, qa_real t, qa_mocap_frame *out);
 
 /* ---- setpoint link ---- */
-#define QA_LINK_QUEUE 32       /* packets in flight */
-#define QA_LINK_WIDTH 4        /* values per packet (RC roll, pitch, throttle, yaw µs) */
+/* packets in flight; values per packet (RC roll, pitch, throttle, yaw µs) */
+#define QA_LINK_QUEUE 32
+#define QA_LINK_WIDTH 4
 
 /* Delay of a packet = latency_s + jitter_s · U[0, 1): latency_s is the minimum
  * transport delay, the jitter a uniform extra (mean latency + jitter/2, std
