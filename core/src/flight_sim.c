@@ -177,16 +177,14 @@ typedef struct {
     qa_mocap mocap;
     qa_link link;
     qa_wind wind;
-    qa_gpio obs[3];
+    qa_outer outer;
 } fs_world;
 
 typedef struct {
     qa_ref_sample r;
     qa_real meas_pos[3], meas_eta[3];
     int fresh;
-    qa_adrc_z_out zo;
-    qa_adrc_xy_out xo;
-    qa_real yaw_rate_cmd;
+    qa_outer_output oo;            /* the shared outer loop's output this tick */
     qa_rc_channels rc_sent;
     int lost;
 } fs_tick;
@@ -208,20 +206,20 @@ static void fs_log(const fs_world *w, const fs_tick *k, qa_real t,
         v[QA_FS_X_REF + i] = k->r.pos[i];
         v[QA_FS_VX_REF + i] = k->r.vel[i];
         v[QA_FS_AX_REF + i] = k->r.acc[i];
-        v[QA_FS_X_HAT + i] = w->obs[i].x[0];
-        v[QA_FS_VX_HAT + i] = w->obs[i].x[1];
-        v[QA_FS_XI_X_HAT + i] = w->obs[i].x[2];
+        v[QA_FS_X_HAT + i] = k->oo.pos_hat[i];
+        v[QA_FS_VX_HAT + i] = k->oo.vel_hat[i];
+        v[QA_FS_XI_X_HAT + i] = k->oo.xi_hat[i];
         v[QA_FS_WIND_X + i] = air[i];
     }
     v[QA_FS_MOCAP_FRESH] = (qa_real)k->fresh;
     v[QA_FS_PSI_REF] = k->r.yaw;
-    v[QA_FS_THETA_REF] = k->xo.theta_ref;
-    v[QA_FS_PHI_REF] = k->xo.phi_ref;
-    v[QA_FS_YAW_RATE_CMD] = k->yaw_rate_cmd;
-    v[QA_FS_THRUST_CMD] = k->zo.thrust_n;
-    v[QA_FS_UX] = k->xo.u_applied[0];
-    v[QA_FS_UY] = k->xo.u_applied[1];
-    v[QA_FS_UZ] = k->zo.u_z_applied;
+    v[QA_FS_THETA_REF] = k->oo.theta_ref;
+    v[QA_FS_PHI_REF] = k->oo.phi_ref;
+    v[QA_FS_YAW_RATE_CMD] = k->oo.yaw_rate_cmd;
+    v[QA_FS_THRUST_CMD] = k->oo.thrust_n;
+    v[QA_FS_UX] = k->oo.u[0];
+    v[QA_FS_UY] = k->oo.u[1];
+    v[QA_FS_UZ] = k->oo.u[2];
     v[QA_FS_RC_ROLL_SENT] = k->rc_sent.roll_us;
     v[QA_FS_RC_PITCH_SENT] = k->rc_sent.pitch_us;
     v[QA_FS_RC_THROTTLE_SENT] = k->rc_sent.throttle_us;
@@ -237,8 +235,8 @@ static void fs_log(const fs_world *w, const fs_tick *k, qa_real t,
         v[QA_FS_THRUST_TRUE] = w->body.k_thrust * f;
     }
     v[QA_FS_LINK_LOST] = (qa_real)k->lost;
-    v[QA_FS_SAT_THRUST] = (qa_real)k->zo.saturated;
-    v[QA_FS_SAT_ANGLE] = (qa_real)k->xo.saturated;
+    v[QA_FS_SAT_THRUST] = (qa_real)k->oo.sat_thrust;
+    v[QA_FS_SAT_ANGLE] = (qa_real)k->oo.sat_angle;
     for (i = 0; i < QA_FS_COUNT; i++) out[(long)i * capacity + row] = v[i];
 }
 
@@ -251,7 +249,7 @@ static void rc_to_array(const qa_rc_channels *rc, qa_real v[QA_LINK_WIDTH])
 static void outer_tick(const qa_flight_config *c, fs_world *w, qa_real t, fs_tick *k)
 {
     qa_mocap_frame f;
-    qa_real zr[3], vel_hat[2], xi_hat[2], v[QA_LINK_WIDTH], rate;
+    qa_real pose[6], v[QA_LINK_WIDTH];
     qa_stick_setpoint sp;
     int i;
     qa_reference_eval(&c->reference, t, &k->r);
@@ -259,27 +257,17 @@ static void outer_tick(const qa_flight_config *c, fs_world *w, qa_real t, fs_tic
     if (f.index >= 0) {
         for (i = 0; i < 3; i++) { k->meas_pos[i] = f.pos_m[i]; k->meas_eta[i] = f.eta_rad[i]; }
     } /* else: no frame yet, keep the initial pose set by the caller */
-    zr[0] = k->r.pos[2]; zr[1] = k->r.vel[2]; zr[2] = k->r.acc[2];
-    qa_adrc_z(&c->z, zr, k->meas_pos[2], w->obs[2].x[1], w->obs[2].x[2], k->meas_eta[1], k->meas_eta[2], &k->zo);
-    for (i = 0; i < 2; i++) { vel_hat[i] = w->obs[i].x[1]; xi_hat[i] = w->obs[i].x[2]; }
-    qa_adrc_xy(&c->xy, k->r.pos, k->r.vel, k->r.acc, k->meas_pos, vel_hat, xi_hat, k->zo.u_z_applied,
-               k->meas_eta[0], &k->xo);
-    rate = k->r.yaw_rate + c->k_psi * qa_wrap_pi(k->r.yaw - k->meas_eta[0]);
-    k->yaw_rate_cmd = qa_clamp(rate, -c->yaw_rate_max_rad_s, c->yaw_rate_max_rad_s);
-    sp.roll_rad = k->xo.phi_ref;
-    sp.pitch_rad = k->xo.theta_ref;
-    sp.yaw_rate_rad_s = k->yaw_rate_cmd;
-    sp.thrust_n = k->zo.thrust_n;
+    /* the shared outer loop: laws on this instant's estimates, then the observers advance
+     * (correction only with a new frame, prediction otherwise) */
+    for (i = 0; i < 3; i++) { pose[i] = k->meas_pos[i]; pose[3 + i] = k->meas_eta[i]; }
+    qa_outer_step(&w->outer, pose, k->fresh, &k->r, &k->oo);
+    sp.roll_rad = k->oo.phi_ref;
+    sp.pitch_rad = k->oo.theta_ref;
+    sp.yaw_rate_rad_s = k->oo.yaw_rate_cmd;
+    sp.thrust_n = k->oo.thrust_n;
     (void)qa_stick_map_to_rc(&c->bf.sticks, &sp, &k->rc_sent);
     rc_to_array(&k->rc_sent, v);
     k->lost = !qa_link_send(&w->link, t, v);
-    /* observers: the correction only with a new frame (else prediction only) */
-    {
-        qa_real nan = (qa_real)NAN;
-        qa_real u[3];
-        u[0] = k->xo.u_applied[0]; u[1] = k->xo.u_applied[1]; u[2] = k->zo.u_z_applied;
-        for (i = 0; i < 3; i++) qa_gpio_step(&w->obs[i], k->fresh ? k->meas_pos[i] : nan, u[i]);
-    }
 }
 
 static int fs_state_ok(const qa_rigid_state *s)
@@ -327,13 +315,21 @@ int qa_flight_run(const qa_flight_config *c, qa_real *out, int capacity, qa_flig
     initial[2] = c->bf.sticks.us_min; initial[3] = c->bf.sticks.us_mid;
     qa_link_init(&w.link, &c->link, initial);
     qa_wind_init(&w.wind, &c->wind);
-    for (i = 0; i < 3; i++) {
-        qa_gpio_init(&w.obs[i], c->obs[i].r, c->obs[i].lambda, c->outer_period_s, c->observer_method);
-        if (c->observer_init_from_state) {
-            qa_real x[QA_GPIO_MAX_N] = { 0 };
-            x[0] = c->pos0_m[i];
-            if (i == 2) x[2] = -QA_G;
-            qa_gpio_set_state(&w.obs[i], x);
+    {
+        qa_outer_params op;
+        qa_real zero[3] = { 0 };
+        op.period_s = c->outer_period_s;
+        op.observer_method = c->observer_method;
+        for (i = 0; i < 3; i++) op.obs[i] = c->obs[i];
+        op.z = c->z;
+        op.xy = c->xy;
+        op.k_psi = c->k_psi;
+        op.yaw_rate_max = c->yaw_rate_max_rad_s;
+        op.g = QA_G;
+        qa_outer_init(&w.outer, &op, c->pos0_m, zero);
+        if (!c->observer_init_from_state) {
+            qa_real x0[QA_GPIO_MAX_N] = { 0 };
+            for (i = 0; i < 3; i++) qa_gpio_set_state(&w.outer.obs[i], x0);
         }
     }
     n_in = fs_multiple(c->outer_period_s, dt);
@@ -371,16 +367,16 @@ int qa_flight_run(const qa_flight_config *c, qa_real *out, int capacity, qa_flig
                     e2 += e * e;
                 }
                 ey = qa_wrap_pi(eta[0] - k.r.yaw);
-                acc_e2 += e2; acc_y2 += ey * ey; acc_f2 += k.zo.thrust_n * k.zo.thrust_n;
+                acc_e2 += e2; acc_y2 += ey * ey; acc_f2 += k.oo.thrust_n * k.oo.thrust_n;
                 if (QA_SQRT(e2) > sum->max_position_error_m) {
                     sum->max_position_error_m = QA_SQRT(e2);
                     sum->max_position_error_at_s = t;
                 }
                 n_stat++;
             }
-            sum->thrust_saturated_steps += k.zo.saturated;
-            sum->angle_saturated_steps += k.xo.saturated;
-            sat_run = k.zo.saturated ? sat_run + 1 : 0;
+            sum->thrust_saturated_steps += k.oo.sat_thrust;
+            sum->angle_saturated_steps += k.oo.sat_angle;
+            sat_run = k.oo.sat_thrust ? sat_run + 1 : 0;
             if (sat_run > sat_run_max) sat_run_max = sat_run;
             if (out && kk % c->log_every == 0) fs_log(&w, &k, t, eta, &held, &bo, air, out, capacity, row++);
             if (J == n_total) break;
