@@ -1,0 +1,751 @@
+"""The safety supervisor: a pure, clock-injected state machine over :class:`FlightState`.
+
+It owns the decision "may the outer loop command the drone this iteration, and if not,
+what is sent instead". It does no I/O and never raises for bad inputs: a NaN pose, a
+malformed status, time going backwards all become logged notes or transitions.
+
+State machine (every arrow carries a reason string, recorded in ``events``)::
+
+                 arm cmd, all preflight checks pass
+    PREFLIGHT ─────────────────────────────────────▶ ARMING ──FC reports armed──▶ FLYING
+        │                                              │                      │  ▲
+        │ land / link lost                             │ timeout, link lost,  │  │ pose back
+        ▼                                              │ pose lost, land,     │  │ (resume_on_pose_back)
+    DISARMED ◀─────────────────────────────────────────┘ throttle high        │  │
+        ▲  ▲                                                                  │  │
+        │  │                                           pose lost > timeout    ▼  │
+        │  │                                        ┌───────────────────────  HOLD
+        │  │ landed / descent time over /           │   hold_duration_s over,    │
+        │  │ link lost / FC disarmed                ▼   pose still lost          │
+        │  └──────────────────────────────────── DESCEND ◀──────────────────────┘
+        │                                           ▲
+        │   geofence / tilt breach:                 │ land cmd, breach (breach_action="descend")
+        └── breach_action="disarm", link lost,      │
+            FC reports disarmed (from FLYING/HOLD)  FLYING / HOLD
+
+    any state except DISARMED ──kill / Ctrl-C──▶ KILLED (immediate disarm, terminal)
+    DISARMED and KILLED are terminal for a session.
+
+Defaults worth knowing: a geofence or tilt breach goes to DESCEND (``breach_action =
+"descend"``): a controlled, level descent is safer indoors than dropping a drone from
+2 m onto people or equipment; set ``"disarm"`` for cages where a drop is harmless.
+Pose back during HOLD resumes FLYING (``resume_on_pose_back = True``) after
+``pose_back_samples`` consecutive good samples.
+
+Descent: level attitude, zero yaw rate. With pose (fresh samples), thrust is closed on
+z around a ramp ``z_ref = z0 − v t`` (m (k_p e + k_d ė) + hover thrust); without
+pose it is open-loop: ``hover − m a`` for ``v / a`` seconds (accelerating to the
+descent rate ``v``), then hover thrust (constant-velocity coast) until the expected
+height ``landed_height_m`` is reached from the last known height, then minimum thrust
+for ``spool_down_s``, then DISARMED. A descent never lasts longer than
+``max_descent_s``.
+"""
+from __future__ import annotations
+
+import collections
+import dataclasses
+import enum
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Literal, Sequence
+
+from quadadrc.runtime.types import AttitudeSetpoint, FlightState, Pose, SafetyDecision
+
+__all__ = [
+    "SafetyLimits", "SafetySupervisor", "FcStatus", "OperatorCommand", "PreflightCheck",
+    "SafetyEvent", "STATE_CODES", "state_from_code", "IDLE_SETPOINT", "limits_from_mapping",
+]
+
+G_MPS2 = 9.81
+
+#: Numeric code of each state, for the flight log's ``state_code`` column (stable order).
+STATE_CODES: dict[FlightState, int] = {s: i for i, s in enumerate(FlightState)}
+
+
+def state_from_code(code: float) -> FlightState | None:
+    """The :class:`FlightState` for a logged ``state_code`` (None if unknown)."""
+    try:
+        return list(FlightState)[int(code)]
+    except (ValueError, IndexError, TypeError, OverflowError):
+        return None
+
+
+#: Motors at minimum, level, no yaw rate: what is sent whenever the supervisor is not flying.
+IDLE_SETPOINT = AttitudeSetpoint(roll_rad=0.0, pitch_rad=0.0, yaw_rate_rad_s=0.0, thrust_n=0.0)
+
+
+@dataclass
+class SafetyLimits:
+    """Every threshold the supervisor uses (SI units; LAB.toml ``[limits]`` has the same names).
+
+    Attributes
+    ----------
+    geofence_min_m, geofence_max_m : tuple of 3 float
+        Box (x, y, z) in the motion-capture world frame the drone must stay inside.
+    tilt_limit_rad : float
+        Largest tilt acos(cosθ cosφ) allowed in flight.
+    pose_timeout_s : float
+        Pose loss longer than this in FLYING → HOLD (default 0.1 s).
+    hold_duration_s : float
+        Time in HOLD with the pose still lost before DESCEND.
+    descent_rate_mps : float
+        Target descent speed.
+    descent_accel_mps2 : float
+        Open-loop acceleration used to reach the descent speed.
+    landed_height_m : float
+        Height at (or below) which the drone counts as landed.
+    spool_down_s : float
+        Time at minimum thrust after the (open-loop) descent before DISARMED.
+    max_descent_s : float
+        Hard cap on any descent.
+    descent_kp, descent_kd : float
+        Gains of s² + kd s + kp for the closed-loop descent on z.
+    max_jump_m, max_jump_rad : float
+        Largest change between two consecutive pose samples (per nominal sample period;
+        scaled by the number of periods since the last accepted sample).
+    jump_reanchor_samples : int
+        After this many consecutive, mutually consistent samples all rejected as a jump
+        from the last accepted one, the new position is accepted (the old one was wrong).
+    pose_rate_hz : float
+        Nominal pose rate, for scaling the jump threshold.
+    hover_thrust_n : float
+        Thrust that holds the drone (m g); used by HOLD and DESCEND.
+    link_timeout_s : float
+        Flight-controller link down longer than this → DISARMED (the FC's own
+        failsafe is then in charge).
+    arm_timeout_s : float
+        Time allowed for the FC to report armed after ARM is asserted.
+    preflight_samples : int
+        Consecutive valid pose samples needed before arming.
+    throttle_low_us : float
+        Throttle at or below this counts as low (Betaflight ``min_check``).
+    breach_action : {"descend", "disarm"}
+        What a geofence or tilt breach does (default "descend", see module docs).
+    resume_on_pose_back : bool
+        Pose back during HOLD → FLYING (True) or → DESCEND (False).
+    pose_back_samples : int
+        Consecutive good samples that count as "pose back".
+    fc_status_timeout_s : float
+        A status older than this no longer counts as "FC answering".
+    """
+
+    geofence_min_m: tuple = (-2.0, -2.0, -0.2)
+    geofence_max_m: tuple = (2.0, 2.0, 2.5)
+    tilt_limit_rad: float = math.radians(45.0)
+    pose_timeout_s: float = 0.1
+    hold_duration_s: float = 1.0
+    descent_rate_mps: float = 0.3
+    descent_accel_mps2: float = 1.0
+    landed_height_m: float = 0.08
+    spool_down_s: float = 0.5
+    max_descent_s: float = 15.0
+    descent_kp: float = 4.0
+    descent_kd: float = 4.0
+    max_jump_m: float = 0.1
+    max_jump_rad: float = 0.35
+    jump_reanchor_samples: int = 10
+    pose_rate_hz: float = 200.0
+    hover_thrust_n: float = 0.45 * G_MPS2
+    link_timeout_s: float = 0.5
+    arm_timeout_s: float = 2.0
+    preflight_samples: int = 20
+    throttle_low_us: float = 1050.0
+    breach_action: Literal["descend", "disarm"] = "descend"
+    resume_on_pose_back: bool = True
+    pose_back_samples: int = 3
+    fc_status_timeout_s: float = 1.0
+
+    def __post_init__(self):
+        self.geofence_min_m = tuple(float(v) for v in self.geofence_min_m)
+        self.geofence_max_m = tuple(float(v) for v in self.geofence_max_m)
+        problems = []
+        if len(self.geofence_min_m) != 3 or len(self.geofence_max_m) != 3:
+            problems.append("geofence_min_m and geofence_max_m need 3 values each")
+        elif any(not (lo < hi) for lo, hi in zip(self.geofence_min_m, self.geofence_max_m)):
+            problems.append(f"geofence_min_m {self.geofence_min_m} must be below geofence_max_m "
+                            f"{self.geofence_max_m} on every axis")
+        for name in ("pose_timeout_s", "descent_rate_mps", "descent_accel_mps2", "max_jump_m",
+                     "max_jump_rad", "pose_rate_hz", "hover_thrust_n", "link_timeout_s",
+                     "arm_timeout_s", "tilt_limit_rad", "max_descent_s", "descent_kp", "descent_kd",
+                     "fc_status_timeout_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                problems.append(f"{name} = {v!r}: must be a finite number > 0")
+        for name in ("hold_duration_s", "landed_height_m", "spool_down_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                problems.append(f"{name} = {v!r}: must be a finite number >= 0")
+        for name in ("preflight_samples", "pose_back_samples", "jump_reanchor_samples"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                problems.append(f"{name} = {v!r}: must be an integer >= 1")
+        if self.breach_action not in ("descend", "disarm"):
+            problems.append(f"breach_action = {self.breach_action!r}: must be 'descend' or 'disarm'")
+        if problems:
+            raise ValueError("invalid SafetyLimits: " + "; ".join(problems))
+
+    @property
+    def mass_kg(self) -> float:
+        """Mass implied by the hover thrust (hover / g)."""
+        return self.hover_thrust_n / G_MPS2
+
+
+@dataclass(frozen=True)
+class FcStatus:
+    """What the flight controller last told us (from MSP_STATUS and, optionally, MSP_RC).
+
+    Attributes
+    ----------
+    armed : bool
+        The FC's armed flag (``quadadrc.msp.commands.Status.armed``).
+    t_s : float or None
+        Monotonic time the reply was received (None: "now").
+    throttle_us : float or None
+        Throttle channel the FC sees (MSP_RC channel 2), when read back.
+    arming_disable_names : tuple of str
+        Names of the set arming-disable flags, for the arming-timeout reason.
+    """
+
+    armed: bool
+    t_s: float | None = None
+    throttle_us: float | None = None
+    arming_disable_names: tuple = ()
+
+    @classmethod
+    def from_msp(cls, status: Any, t_s: float | None = None, rc_us: Sequence[int] | None = None) -> "FcStatus":
+        """Build from a decoded ``MSP_STATUS`` (:class:`quadadrc.msp.commands.Status`) and ``MSP_RC``."""
+        names = ()
+        try:
+            names = tuple(status.arming_disable_names())
+        except Exception:  # noqa: BLE001 - informational only
+            pass
+        thr = float(rc_us[2]) if rc_us is not None and len(rc_us) > 2 else None
+        return cls(armed=bool(status.armed), t_s=t_s, throttle_us=thr, arming_disable_names=names)
+
+
+class OperatorCommand(str, enum.Enum):
+    """Operator commands; plain strings with these values are accepted too."""
+
+    ARM = "arm"
+    LAND = "land"
+    KILL = "kill"
+
+
+@dataclass(frozen=True)
+class PreflightCheck:
+    """One line of :meth:`SafetySupervisor.preflight_report`."""
+
+    name: str
+    ok: bool
+    reason: str
+
+
+@dataclass(frozen=True)
+class SafetyEvent:
+    """One state transition."""
+
+    t_s: float
+    from_state: FlightState
+    to_state: FlightState
+    reason: str
+
+
+_TERMINAL = (FlightState.DISARMED, FlightState.KILLED)
+_AIRBORNE = (FlightState.FLYING, FlightState.HOLD, FlightState.DESCEND)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class SafetySupervisor:
+    """The failsafe state machine (see the module docstring for the diagram).
+
+    Parameters
+    ----------
+    limits : SafetyLimits
+    clock : callable, optional
+        Monotonic clock returning seconds; used only where ``update`` is not given a time
+        (e.g. :meth:`kill` from a signal handler). Tests pass a fake clock.
+    max_notes : int
+        Bound on :attr:`notes` (older notes are dropped; counters keep counting).
+
+    Attributes
+    ----------
+    state : FlightState
+    events : list of SafetyEvent
+        Every transition (time, from, to, reason).
+    notes : collections.deque of (t_s, kind, message)
+        Non-transition happenings: rejected samples, refused commands, ignored inputs.
+    rejected_samples, missing_samples : int
+        Samples rejected (NaN, malformed, jump) and iterations without a usable sample.
+    """
+
+    def __init__(self, limits: SafetyLimits | None = None, clock: Callable[[], float] | None = None,
+                 max_notes: int = 1000):
+        import time
+        self.limits = limits if limits is not None else SafetyLimits()
+        self.clock = clock if clock is not None else time.monotonic
+        self.state = FlightState.PREFLIGHT
+        self.events: list[SafetyEvent] = []
+        self.notes: collections.deque = collections.deque(maxlen=max_notes)
+        self.rejected_samples = 0
+        self.missing_samples = 0
+        self._now = -math.inf
+        self._state_t = None            # time the current state was entered
+        self._last_pose: Pose | None = None   # last accepted sample
+        self._last_pose_t = -math.inf   # when it was accepted (our clock)
+        self._prev_pose: Pose | None = None   # the one before (for a velocity estimate)
+        self._prev_pose_t = -math.inf
+        self._good_run = 0              # consecutive accepted samples
+        self._jump_run: list[Pose] = []
+        self._last_link_ok_t = None
+        self._fc: FcStatus | None = None
+        self._fc_t = -math.inf
+        self._pending_kill: str | None = None
+        self._descent: dict | None = None
+        self._last_decision: SafetyDecision | None = None
+
+    # ----------------------------------------------------------------- public API
+
+    def update(self, now_s: float, pose: Pose | None = None, fc_status: Any = None, link_ok: bool = True,
+               operator_cmd: Any = None) -> SafetyDecision:
+        """Advance the state machine by one loop iteration.
+
+        Parameters
+        ----------
+        now_s : float
+            Monotonic time of this iteration (non-finite or decreasing values are replaced
+            by the last good time, with a note).
+        pose : Pose or None
+            The sample that arrived since the last iteration (None: none arrived).
+        fc_status : FcStatus, msp Status or None
+            A status reply that arrived this iteration (None: no news; the last one is
+            kept). Pass each reply once, or give ``FcStatus.t_s``: a status passed again
+            without a time counts as new, so a stale "disarmed" would read as fresh.
+        link_ok : bool
+            Whether the FC transport is healthy this iteration.
+        operator_cmd : OperatorCommand, str or None
+            "arm", "land" or "kill".
+
+        Returns
+        -------
+        SafetyDecision
+        """
+        try:
+            return self._update(now_s, pose, fc_status, link_ok, operator_cmd)
+        except Exception as exc:  # noqa: BLE001 - the supervisor must never raise in the loop
+            return self._internal_error(exc)
+
+    def kill(self, reason: str = "operator kill (Ctrl-C)") -> None:
+        """Request KILLED from outside the loop (e.g. a SIGINT handler); applied at the next update
+        and reflected in :attr:`state` immediately."""
+        self._pending_kill = reason
+        if self.state is not FlightState.KILLED and self.state is not FlightState.DISARMED:
+            self._transition(self._time_or_clock(), FlightState.KILLED, reason)
+
+    def preflight_report(self, now_s: float | None = None) -> list[PreflightCheck]:
+        """Each preflight check with pass/fail and a reason (uses the inputs seen so far)."""
+        now = self._time_or_clock() if now_s is None else float(now_s)
+        lim = self.limits
+        out = []
+        age = now - self._last_pose_t
+        if self._last_pose is None:
+            out.append(PreflightCheck("pose_stream", False, "no valid pose sample received"))
+        elif age > lim.pose_timeout_s:
+            out.append(PreflightCheck("pose_stream", False, f"last valid pose {age * 1e3:.0f} ms ago "
+                                                           f"(> {lim.pose_timeout_s * 1e3:.0f} ms)"))
+        elif self._good_run < lim.preflight_samples:
+            out.append(PreflightCheck("pose_stream", False, f"{self._good_run} consecutive valid samples, "
+                                                           f"need {lim.preflight_samples}"))
+        else:
+            out.append(PreflightCheck("pose_stream", True, f"{self._good_run} consecutive valid samples, "
+                                                          f"last {age * 1e3:.0f} ms ago"))
+        if self._last_pose is None:
+            out.append(PreflightCheck("pose_plausible", False, "no pose to check"))
+        else:
+            why = self._breach(self._last_pose)
+            out.append(PreflightCheck("pose_plausible", why is None,
+                                      why or f"inside geofence, tilt {math.degrees(self._tilt(self._last_pose)):.1f}°"))
+        link_fresh = self._last_link_ok_t is not None and now - self._last_link_ok_t <= lim.link_timeout_s
+        if self._fc is None:
+            out.append(PreflightCheck("fc_answering", False, "no status from the flight controller yet"))
+        elif now - self._fc_t > lim.fc_status_timeout_s:
+            out.append(PreflightCheck("fc_answering", False, f"last FC status {now - self._fc_t:.2f} s ago"))
+        elif not link_fresh:
+            out.append(PreflightCheck("fc_answering", False, "FC link down"))
+        else:
+            out.append(PreflightCheck("fc_answering", True, f"status {(now - self._fc_t) * 1e3:.0f} ms ago"))
+        if self._fc is None:
+            out.append(PreflightCheck("fc_disarmed", False, "FC state unknown"))
+        else:
+            out.append(PreflightCheck("fc_disarmed", not self._fc.armed,
+                                      "FC reports armed (disarm it first)" if self._fc.armed else "FC reports disarmed"))
+        thr = None if self._fc is None else self._fc.throttle_us
+        if thr is None:
+            out.append(PreflightCheck("throttle_low", True, "no RC read-back; commanded throttle is minimum"))
+        elif thr <= lim.throttle_low_us:
+            out.append(PreflightCheck("throttle_low", True, f"throttle {thr:.0f} µs <= {lim.throttle_low_us:.0f} µs"))
+        else:
+            out.append(PreflightCheck("throttle_low", False, f"throttle {thr:.0f} µs > {lim.throttle_low_us:.0f} µs"))
+        return out
+
+    def preflight_ok(self, now_s: float | None = None) -> bool:
+        """Whether every preflight check passes."""
+        return all(c.ok for c in self.preflight_report(now_s))
+
+    @property
+    def last_pose(self) -> Pose | None:
+        """The last accepted pose sample."""
+        return self._last_pose
+
+    # ----------------------------------------------------------------- internals
+
+    def _time_or_clock(self) -> float:
+        if math.isfinite(self._now):
+            return self._now
+        try:
+            t = float(self.clock())
+            return t if math.isfinite(t) else 0.0
+        except Exception:  # noqa: BLE001
+            return 0.0
+
+    def _note(self, t: float, kind: str, msg: str) -> None:
+        self.notes.append((t, kind, msg))
+
+    def _transition(self, t: float, to: FlightState, reason: str) -> None:
+        frm = self.state
+        if to is frm:
+            return
+        self.events.append(SafetyEvent(t, frm, to, reason))
+        self.state = to
+        self._state_t = t
+        self._transition_reason = reason
+        if to is FlightState.DESCEND:
+            self._start_descent(t)
+
+    def _internal_error(self, exc: Exception) -> SafetyDecision:
+        t = self._time_or_clock()
+        msg = f"internal error in the supervisor: {type(exc).__name__}: {exc}"
+        self._note(t, "error", msg)
+        try:
+            if self.state in (FlightState.FLYING, FlightState.HOLD):
+                self._transition(t, FlightState.DESCEND, msg)
+            elif self.state in (FlightState.PREFLIGHT, FlightState.ARMING):
+                self._transition(t, FlightState.DISARMED, msg)
+            if self.state is FlightState.DESCEND:
+                sp = AttitudeSetpoint(0.0, 0.0, 0.0, self._safe_thrust(self.limits.hover_thrust_n * 0.9))
+                return SafetyDecision(self.state, True, False, sp, msg)
+        except Exception:  # noqa: BLE001
+            pass
+        return SafetyDecision(self.state, False, False, IDLE_SETPOINT, msg)
+
+    def _clean_time(self, now_s: Any) -> float:
+        try:
+            t = float(now_s)
+        except (TypeError, ValueError):
+            t = math.nan
+        if not math.isfinite(t) or t < self._now:
+            good = self._now if math.isfinite(self._now) else self._time_or_clock()
+            self._note(good, "input", f"bad or decreasing time {now_s!r}; using {good:.6f}")
+            t = good
+        return t
+
+    @staticmethod
+    def _command(cmd: Any) -> OperatorCommand | None:
+        if cmd is None:
+            return None
+        if isinstance(cmd, OperatorCommand):
+            return cmd
+        try:
+            return OperatorCommand(str(cmd).strip().lower())
+        except ValueError:
+            return None
+
+    def _coerce_fc(self, s: Any, t: float) -> FcStatus | None:
+        if s is None:
+            return None
+        if isinstance(s, FcStatus):
+            return s
+        armed = getattr(s, "armed", None)
+        if isinstance(armed, bool):
+            return FcStatus.from_msp(s, t)
+        return None
+
+    def _update(self, now_s, pose, fc_status, link_ok, operator_cmd) -> SafetyDecision:
+        t = self._clean_time(now_s)
+        self._now = t
+        if self._state_t is None:
+            self._state_t = t
+        lim = self.limits
+        self._transition_reason = None
+
+        # --- inputs
+        if link_ok is True:
+            self._last_link_ok_t = t
+        elif link_ok is not False:
+            self._note(t, "input", f"link_ok = {link_ok!r} is not a bool; treated as False")
+        fc = self._coerce_fc(fc_status, t)
+        if fc is not None:
+            self._fc = fc
+            self._fc_t = t if fc.t_s is None or not math.isfinite(fc.t_s) or fc.t_s > t else fc.t_s
+        elif fc_status is not None:
+            self._note(t, "input", f"unusable fc_status {type(fc_status).__name__}; ignored")
+        fresh = self._take_pose(t, pose)
+        cmd = self._command(operator_cmd)
+        if operator_cmd is not None and cmd is None:
+            self._note(t, "command", f"unknown operator command {operator_cmd!r}; ignored")
+
+        link_down_s = (t - self._last_link_ok_t) if self._last_link_ok_t is not None else math.inf
+        pose_age = t - self._last_pose_t
+        st = self.state
+
+        # --- kill first, from anywhere but the terminal states
+        if self._pending_kill is not None or cmd is OperatorCommand.KILL:
+            reason = self._pending_kill or "operator kill"
+            self._pending_kill = None
+            if st not in _TERMINAL:
+                self._transition(t, FlightState.KILLED, reason)
+            elif st is FlightState.DISARMED:
+                self._note(t, "command", "kill while DISARMED: already disarmed")
+            return self._decide(t, fresh)
+
+        if st is FlightState.PREFLIGHT:
+            if cmd is OperatorCommand.LAND:
+                self._transition(t, FlightState.DISARMED, "land commanded before arming: session ended")
+            elif cmd is OperatorCommand.ARM:
+                report = self.preflight_report(t)
+                failed = [c for c in report if not c.ok]
+                if failed:
+                    self._note(t, "command", "arm refused: " + "; ".join(f"{c.name}: {c.reason}" for c in failed))
+                else:
+                    self._transition(t, FlightState.ARMING, "operator arm; preflight passed (" +
+                                     "; ".join(f"{c.name}: {c.reason}" for c in report) + ")")
+        elif st is FlightState.ARMING:
+            waited = t - self._state_t
+            thr = None if self._fc is None else self._fc.throttle_us
+            if cmd is OperatorCommand.LAND:
+                self._transition(t, FlightState.DISARMED, "land commanded while arming: arming aborted")
+            elif link_down_s > lim.link_timeout_s:
+                self._transition(t, FlightState.DISARMED, f"FC link down {link_down_s:.2f} s while arming")
+            elif thr is not None and thr > lim.throttle_low_us:
+                self._transition(t, FlightState.DISARMED, f"throttle {thr:.0f} µs high while arming")
+            elif pose_age > lim.pose_timeout_s:
+                self._transition(t, FlightState.DISARMED, f"pose lost {pose_age * 1e3:.0f} ms while arming")
+            elif fresh is not None and self._breach(fresh) is not None:
+                self._transition(t, FlightState.DISARMED, f"{self._breach(fresh)} while arming")
+            elif self._fc is not None and self._fc.armed and self._fc_t >= self._state_t:
+                self._transition(t, FlightState.FLYING, f"FC reports armed after {waited:.2f} s")
+            elif waited > lim.arm_timeout_s:
+                why = ""
+                if self._fc is not None and self._fc.arming_disable_names:
+                    why = "; arming disabled by: " + ", ".join(self._fc.arming_disable_names)
+                self._transition(t, FlightState.DISARMED,
+                                 f"FC did not report armed within {lim.arm_timeout_s:.2f} s{why}")
+        elif st in _AIRBORNE:
+            self._airborne(t, st, cmd, fresh, link_down_s, pose_age)
+        return self._decide(t, fresh)
+
+    def _airborne(self, t, st, cmd, fresh, link_down_s, pose_age) -> None:
+        lim = self.limits
+        if link_down_s > lim.link_timeout_s:
+            self._transition(t, FlightState.DISARMED, f"FC link down {link_down_s:.2f} s "
+                                                      f"(> {lim.link_timeout_s:.2f} s); FC failsafe in charge")
+            return
+        if self._fc is not None and not self._fc.armed and self._fc_t > self._state_t_armed():
+            self._transition(t, FlightState.DISARMED, "FC reports disarmed (its failsafe or the pilot)")
+            return
+        if fresh is not None:
+            why = self._breach(fresh)
+            if why is not None:
+                if lim.breach_action == "disarm":
+                    self._transition(t, FlightState.DISARMED, f"{why}: disarm (breach_action)")
+                    return
+                if st is not FlightState.DESCEND:
+                    self._transition(t, FlightState.DESCEND, f"{why}: descend (breach_action)")
+                    return
+        if st is FlightState.FLYING:
+            if cmd is OperatorCommand.LAND:
+                self._transition(t, FlightState.DESCEND, "operator land")
+            elif pose_age > lim.pose_timeout_s:
+                self._transition(t, FlightState.HOLD, f"pose lost {pose_age * 1e3:.0f} ms "
+                                                      f"(> {lim.pose_timeout_s * 1e3:.0f} ms): hold level at hover thrust")
+        elif st is FlightState.HOLD:
+            held = t - self._state_t
+            if cmd is OperatorCommand.LAND:
+                self._transition(t, FlightState.DESCEND, "operator land")
+            elif fresh is not None and self._good_run >= lim.pose_back_samples:
+                if lim.resume_on_pose_back:
+                    self._transition(t, FlightState.FLYING, f"pose back after {held:.2f} s in hold")
+                else:
+                    self._transition(t, FlightState.DESCEND, f"pose back after {held:.2f} s in hold; "
+                                                             "resume disabled: descend")
+            elif held >= lim.hold_duration_s:
+                self._transition(t, FlightState.DESCEND, f"pose still lost after {held:.2f} s in hold")
+        elif st is FlightState.DESCEND:
+            d = self._descent
+            elapsed = t - d["t0"]
+            if fresh is not None and fresh.position_m[2] <= lim.landed_height_m:
+                self._transition(t, FlightState.DISARMED, f"landed: z = {fresh.position_m[2]:.3f} m "
+                                                          f"<= {lim.landed_height_m:.3f} m")
+            elif elapsed >= d["t_end"]:
+                self._transition(t, FlightState.DISARMED, f"descent time over ({elapsed:.2f} s)")
+
+    def _state_t_armed(self) -> float:
+        """Time the drone was confirmed armed (the ARMING → FLYING transition)."""
+        for e in reversed(self.events):
+            if e.from_state is FlightState.ARMING and e.to_state is FlightState.FLYING:
+                return e.t_s
+        return -math.inf
+
+    # --- pose handling
+
+    def _take_pose(self, t: float, pose: Any) -> Pose | None:
+        """Validate one sample; returns it when accepted, else None (counted as missing)."""
+        if t - self._last_pose_t > self.limits.pose_timeout_s:
+            self._good_run = 0          # the stream was interrupted: start counting again
+        if pose is None:
+            self.missing_samples += 1
+            return None
+        why = None
+        try:
+            p = tuple(float(v) for v in pose.position_m)
+            e = tuple(float(v) for v in pose.euler_rad)
+            if len(p) != 3 or len(e) != 3:
+                why = f"malformed pose: {len(p)} position and {len(e)} angle values"
+            elif not all(math.isfinite(v) for v in p + e):
+                why = f"non-finite pose value (position {p}, angles {e})"
+        except Exception as exc:  # noqa: BLE001
+            why = f"malformed pose: {type(exc).__name__}: {exc}"
+        if why is None and self._last_pose is not None:
+            jump = self._jump(self._last_pose, p, e, t - self._last_pose_t)
+            if jump is not None:
+                run = self._jump_run
+                if run and self._jump(run[-1], p, e, 0.0) is None:
+                    run.append(pose)
+                else:
+                    run[:] = [pose]
+                if len(run) >= self.limits.jump_reanchor_samples:
+                    self._note(t, "pose", f"re-anchored after {len(run)} consistent samples ({jump})")
+                    run.clear()
+                else:
+                    why = jump
+        if why is not None:
+            self.rejected_samples += 1
+            self.missing_samples += 1
+            self._good_run = 0
+            self._note(t, "pose", "sample rejected: " + why)
+            return None
+        self._jump_run.clear()
+        clean = Pose(t_s=getattr(pose, "t_s", t), position_m=p, euler_rad=e,
+                     frame=getattr(pose, "frame", 0), source_time_s=getattr(pose, "source_time_s", None))
+        self._prev_pose, self._prev_pose_t = self._last_pose, self._last_pose_t
+        self._last_pose, self._last_pose_t = clean, t
+        self._good_run += 1
+        return clean
+
+    def _jump(self, ref: Pose, p, e, dt: float) -> str | None:
+        lim = self.limits
+        periods = max(1.0, dt * lim.pose_rate_hz)
+        dp = math.dist(ref.position_m, p)
+        if dp > lim.max_jump_m * periods:
+            return f"position jump {dp:.3f} m > {lim.max_jump_m * periods:.3f} m"
+        da = max(abs(_wrap(a - b)) for a, b in zip(e, ref.euler_rad))
+        if da > lim.max_jump_rad * periods:
+            return f"angle jump {da:.3f} rad > {lim.max_jump_rad * periods:.3f} rad"
+        return None
+
+    @staticmethod
+    def _tilt(pose: Pose) -> float:
+        _, th, ph = pose.euler_rad
+        c = max(-1.0, min(1.0, math.cos(th) * math.cos(ph)))
+        return math.acos(c)
+
+    def _breach(self, pose: Pose) -> str | None:
+        lim = self.limits
+        for i, axis in enumerate("xyz"):
+            v = pose.position_m[i]
+            if not (lim.geofence_min_m[i] <= v <= lim.geofence_max_m[i]):
+                return (f"geofence breach: {axis} = {v:.3f} m outside "
+                        f"[{lim.geofence_min_m[i]:.3f}, {lim.geofence_max_m[i]:.3f}] m")
+        tilt = self._tilt(pose)
+        if tilt > lim.tilt_limit_rad:
+            return f"tilt breach: {math.degrees(tilt):.1f}° > {math.degrees(lim.tilt_limit_rad):.1f}°"
+        return None
+
+    # --- descent
+
+    def _start_descent(self, t: float) -> None:
+        lim = self.limits
+        z0 = self._last_pose.position_m[2] if self._last_pose is not None else lim.geofence_max_m[2]
+        z0 = min(max(z0, lim.landed_height_m), lim.geofence_max_m[2])
+        t_acc = lim.descent_rate_mps / lim.descent_accel_mps2
+        # distance covered while accelerating: ½ v t_acc; the rest at constant v
+        d = max(0.0, z0 - lim.landed_height_m)
+        t_coast = max(0.0, (d - 0.5 * lim.descent_rate_mps * t_acc) / lim.descent_rate_mps)
+        t_land = t_acc + t_coast
+        self._descent = {"t0": t, "z0": z0, "t_acc": t_acc, "t_land": t_land,
+                         "t_end": min(lim.max_descent_s, t_land + lim.spool_down_s)}
+
+    def _vz(self) -> float:
+        if self._prev_pose is None or self._last_pose is None:
+            return 0.0
+        dt = self._last_pose_t - self._prev_pose_t
+        if not (dt > 0):
+            return 0.0
+        return (self._last_pose.position_m[2] - self._prev_pose.position_m[2]) / dt
+
+    def _safe_thrust(self, f: float) -> float:
+        hi = 2.0 * self.limits.hover_thrust_n
+        return 0.0 if not math.isfinite(f) else min(max(f, 0.0), hi)
+
+    def _descent_thrust(self, t: float) -> float:
+        lim, d = self.limits, self._descent
+        tau = t - d["t0"]
+        hover, m, v = lim.hover_thrust_n, lim.mass_kg, lim.descent_rate_mps
+        pose_age = t - self._last_pose_t
+        if pose_age <= lim.pose_timeout_s and tau < d["t_land"] + lim.spool_down_s:
+            # closed on z around the ramp z0 - v tau (velocity ramps in over t_acc)
+            if tau < d["t_acc"]:
+                z_ref = d["z0"] - 0.5 * lim.descent_accel_mps2 * tau * tau
+                vz_ref = -lim.descent_accel_mps2 * tau
+            else:
+                z_ref = d["z0"] - 0.5 * v * d["t_acc"] - v * (tau - d["t_acc"])
+                vz_ref = -v
+            z_ref = max(z_ref, lim.landed_height_m - 0.2)
+            e, ed = z_ref - self._last_pose.position_m[2], vz_ref - self._vz()
+            return self._safe_thrust(hover + m * (lim.descent_kp * e + lim.descent_kd * ed))
+        if tau < d["t_acc"]:
+            return self._safe_thrust(hover - m * lim.descent_accel_mps2)
+        if tau < d["t_land"]:
+            return self._safe_thrust(hover)
+        return 0.0
+
+    # --- output
+
+    def _decide(self, t: float, fresh: Pose | None) -> SafetyDecision:
+        st = self.state
+        reason = self._transition_reason
+        if st is FlightState.FLYING:
+            dec = SafetyDecision(st, True, True, None, reason)
+        elif st is FlightState.ARMING:
+            dec = SafetyDecision(st, True, False, IDLE_SETPOINT, reason)
+        elif st is FlightState.HOLD:
+            dec = SafetyDecision(st, True, False, AttitudeSetpoint(0.0, 0.0, 0.0, self._safe_thrust(
+                self.limits.hover_thrust_n)), reason)
+        elif st is FlightState.DESCEND:
+            dec = SafetyDecision(st, True, False, AttitudeSetpoint(0.0, 0.0, 0.0, self._descent_thrust(t)), reason)
+        else:
+            dec = SafetyDecision(st, False, False, IDLE_SETPOINT, reason)
+        self._last_decision = dec
+        return dec
+
+
+def limits_from_mapping(values: dict) -> SafetyLimits:
+    """A :class:`SafetyLimits` from a mapping of its field names (unknown keys are an error)."""
+    names = {f.name for f in dataclasses.fields(SafetyLimits)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ValueError(f"unknown SafetyLimits fields: {', '.join(unknown)}")
+    return SafetyLimits(**values)
+

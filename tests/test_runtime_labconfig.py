@@ -1,0 +1,156 @@
+"""LAB.toml: the examples load, conversions to the core and supervisor, and one clear
+error line per bad field."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from quadadrc.core import OuterLoop, struct_to_dict
+from quadadrc.runtime.labconfig import (LabConfigError, load_lab_config, outer_params, safety_limits,
+                                        stick_map, validate_lab_config)
+from quadadrc.runtime.safety import SafetyLimits
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "examples" / "lab-paper.toml"
+SITL = ROOT / "examples" / "lab-sitl.toml"
+
+
+def test_paper_example():
+    cfg = load_lab_config(PAPER)
+    assert cfg.pose.kind == "motioncapture" and cfg.pose.system == "vicon"
+    assert cfg.rates.loop_hz == 200.0
+    g = cfg.gains
+    assert (g.observer.zeta, g.observer.wn, g.k1z, g.k0z, g.k1xy, g.k0xy, g.mass_kg) == (4, 35, 6, 9, 3, 2.25, 0.45)
+    p = outer_params(cfg)
+    assert p["obs"][2]["lambda"] == pytest.approx([42875.0, 11025.0, 315.0])   # EQUATIONS.md eq. (10)
+    OuterLoop(p)                                        # the core accepts it
+    lim = safety_limits(cfg)
+    assert isinstance(lim, SafetyLimits) and lim.hover_thrust_n == pytest.approx(0.45 * 9.81)
+    m = struct_to_dict(stick_map(cfg))
+    assert m["angle_limit_deg"] == 60.0 and m["angle_from_rates"] == 1 and m["rates_type"] == 1
+
+
+def test_sitl_example():
+    cfg = load_lab_config(SITL)
+    assert cfg.fc.kind == "tcp" and cfg.fc.port_number == 5761 and cfg.fc.host == "127.0.0.1"
+    assert cfg.mode == "rx_msp" and cfg.pose.kind == "sim"
+    assert Path(cfg.pose.scenario).is_absolute() and Path(cfg.pose.scenario).is_file()
+
+
+def test_overrides_apply():
+    cfg = load_lab_config(PAPER, ["rates.loop_hz=100", 'limits.breach_action="disarm"'])
+    assert cfg.rates.loop_hz == 100 and safety_limits(cfg).breach_action == "disarm"
+
+
+def test_limits_cover_every_supervisor_field():
+    import dataclasses
+
+    from quadadrc.runtime.labconfig import Limits
+    assert {f.name for f in dataclasses.fields(SafetyLimits)} == set(Limits.model_fields)
+
+
+def test_thrust_table_reaches_the_core():
+    data = {"mode": "rx_msp", "pose": {"kind": "udp", "port": 9000}, "fc": {"kind": "serial", "port": "/dev/x"},
+            "gains": {"mass_kg": 0.45, "observer": {"zeta": 1.0, "wn": 30.0}, "k1z": 6, "k0z": 9,
+                      "k1xy": 3, "k0xy": 2.25},
+            "stick_map": {"thrust_table": {"us": [1050.0, 1500.0, 2000.0], "thrust_n": [0.0, 5.0, 12.0]}}}
+    cfg = validate_lab_config(data)
+    m = struct_to_dict(stick_map(cfg))
+    assert m["thrust_table_len"] == 3 and m["thrust_table_n"][:3] == [0.0, 5.0, 12.0]
+
+
+BAD = [
+    # (override, the dotted field the message must name, a word of what is allowed)
+    ('pose.kind="kinect"', "pose.kind = 'kinect'", "motioncapture"),
+    ('pose.system="optitrak"', "pose.system = 'optitrak'", "vicon"),
+    ('pose.hostname=""', "pose.hostname = ''", "at least 1"),
+    ("pose.extra=1", "pose.extra: unknown key", "hostname"),
+    ('fc.kind="can"', "fc.kind = 'can'", "serial"),
+    ("fc.baud=0", "fc.baud = 0", "greater than 0"),
+    ('fc.betaflight_version="3.5"', "fc.betaflight_version = '3.5'", "4.5"),
+    ('mode="acro"', "mode = 'acro'", "rx_msp"),
+    ("rates.loop_hz=0", "rates.loop_hz = 0", "greater than 0"),
+    ("rates.telemetry_hz=300", "rates.telemetry_hz = 300", "less than or equal"),
+    ("rates.loop_hz=5", "rates.telemetry_hz = 10.0", "loop_hz"),
+    ("gains.mass_kg=-1", "gains.mass_kg = -1", "greater than 0"),
+    ("gains.observer.zeta=0", "gains.observer.zeta = 0", "greater than 0"),
+    ("gains.observer.r=4", "gains.observer.r = 4", "less than or equal to 3"),
+    ('gains.observer.method="rk45"', "gains.observer.method = 'rk45'", "sampled"),
+    ("gains.k1z=nan", "gains.k1z = nan", "finite"),
+    ('gains.k0xy="2"', "gains.k0xy = '2'", "valid number"),
+    ("limits.geofence_min_m=[0, 0]", "limits.geofence_min_m = [0, 0]", "at least 3"),
+    ("limits.geofence_max_m=[1, 1, -1]", "limits.geofence_max_m = [1.0, 1.0, -1.0]", "z must exceed"),
+    ("limits.pose_timeout_s=0.001", "limits.pose_timeout_s = 0.001", "one loop period"),
+    ('limits.breach_action="panic"', "limits.breach_action = 'panic'", "descend"),
+    ("limits.preflight_samples=0", "limits.preflight_samples = 0", "greater than or equal to 1"),
+    ("stick_map.angle_limit_deg=100", "stick_map.angle_limit_deg = 100", "less than or equal to 85"),
+    ("stick_map.angle_limit_deg=45.5", "stick_map.angle_limit_deg = 45.5", "whole number"),
+    ('stick_map.rates_type="kiss"', "stick_map.rates_type = 'kiss'", "actual"),
+    ("stick_map.rates.roll.expo=101", "stick_map.rates.roll.expo = 101", "less than or equal to 100"),
+    ("stick_map.thrust_table={us=[1000, 1500], thrust_n=[0, 5]}", "stick_map.thrust_hover", "not both"),
+    ("stick_map.thrust_hover.us=2500", "stick_map.thrust_hover.us = 2500", "less than 2000"),
+    ("aux.angle=1", "aux.angle = 1", "differ from arm"),
+    ("aux.override=2", "aux.override = 2", "differ"),
+    ("aux.range_us=[1710, 2100]", "aux.range_us = [1710, 2100]", "25"),
+    ("aux.range_us=[1800, 1900]", "aux.on_us = 2000", "inside range_us"),
+    ("log_dir=3", "log_dir = 3", "valid string"),
+    ("bogus=1", "bogus: unknown key", "allowed keys here: name, mode, pose"),
+]
+
+
+@pytest.mark.parametrize("override, where, allowed", BAD, ids=[b[0] for b in BAD])
+def test_each_bad_field_is_named(override, where, allowed):
+    with pytest.raises(LabConfigError) as exc:
+        load_lab_config(PAPER, [override])
+    err = exc.value
+    assert err.source == str(PAPER) or err.source == "overrides"
+    line = next((p for p in err.problems if p.startswith(where)), None)
+    assert line is not None, err.problems
+    assert allowed in line, line
+
+
+def test_udp_link_address_checked():
+    with pytest.raises(LabConfigError) as exc:
+        load_lab_config(SITL, ['fc.address="localhost"'])
+    assert exc.value.problems == ["fc.address = 'localhost': must be HOST:PORT with a port in 1…65535, "
+                                  "e.g. '192.168.4.1:8888'"]
+
+
+def test_several_problems_reported_at_once():
+    with pytest.raises(LabConfigError) as exc:
+        load_lab_config(PAPER, ["rates.loop_hz=0", "gains.mass_kg=0", "aux.arm=20"])
+    assert len(exc.value.problems) == 3
+    assert str(exc.value).startswith(f"invalid lab configuration {PAPER}:\n  ")
+
+
+def test_missing_file_syntax_and_required(tmp_path):
+    with pytest.raises(LabConfigError, match="cannot read"):
+        load_lab_config(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("mode = \n")
+    with pytest.raises(LabConfigError, match="TOML syntax error"):
+        load_lab_config(bad)
+    empty = tmp_path / "empty.toml"
+    empty.write_text("")
+    with pytest.raises(LabConfigError) as exc:
+        load_lab_config(empty)
+    assert set(exc.value.problems) == {"mode: required field missing", "pose: required field missing",
+                                       "fc: required field missing", "gains: required field missing"}
+
+
+def test_replay_log_must_exist(tmp_path):
+    with pytest.raises(LabConfigError, match=r"pose.log = 'missing.qalog': file not found"):
+        load_lab_config(SITL, ['pose={kind="replay", log="missing.qalog"}'])
+    with pytest.raises(LabConfigError, match="--set"):
+        load_lab_config(SITL, ["no_equals_sign"])
+
+
+def test_nothing_written(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(LabConfigError):
+        load_lab_config(PAPER, ["rates.loop_hz=0"])
+    load_lab_config(PAPER)
+    assert list(tmp_path.iterdir()) == []
+    assert math.isfinite(load_lab_config(PAPER).hover_thrust_n)

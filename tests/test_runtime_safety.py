@@ -1,0 +1,460 @@
+"""The safety supervisor: every state × event, timing of hold/descent, preflight, and
+random event sequences (hypothesis). Fake time only: deterministic and quick."""
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from quadadrc.runtime.safety import (IDLE_SETPOINT, STATE_CODES, FcStatus, OperatorCommand, SafetyLimits,
+                                     SafetySupervisor, state_from_code)
+from quadadrc.runtime.types import FlightState, Pose
+
+S = FlightState
+DT = 0.005
+HOVER = 0.45 * 9.81
+
+
+class Rig:
+    """Drives a supervisor at 200 Hz on a fake clock."""
+
+    def __init__(self, **limits):
+        self.t = 0.0
+        self.limits = SafetyLimits(**limits)
+        self.sup = SafetySupervisor(self.limits, clock=lambda: self.t)
+        self.pos = [0.0, 0.0, 0.02]
+        self.euler = [0.0, 0.0, 0.0]
+        self.armed = False
+        self.auto_arm = True
+        self.decisions = []
+
+    def pose(self, **kw):
+        p = list(self.pos)
+        e = list(self.euler)
+        for i, a in enumerate("xyz"):
+            p[i] = kw.get(a, p[i])
+        e[1] = kw.get("theta", e[1])
+        e[2] = kw.get("phi", e[2])
+        return Pose(t_s=self.t, position_m=tuple(p), euler_rad=tuple(e))
+
+    def step(self, pose="good", fc="auto", link=True, cmd=None):
+        self.t += DT
+        if isinstance(pose, str) and pose == "good":
+            pose = self.pose()
+        if isinstance(fc, str) and fc == "auto":
+            fc = FcStatus(armed=self.armed, t_s=self.t, throttle_us=1000.0)
+        d = self.sup.update(self.t, pose, fc, link, cmd)
+        self.decisions.append(d)
+        # a plausible FC: arms when asked, disarms when ARM drops
+        if d.arm and d.state is S.ARMING and self.auto_arm:
+            self.armed = True
+        if not d.arm:
+            self.armed = False
+        return d
+
+    def run(self, seconds, **kw):
+        d = None
+        for _ in range(max(1, round(seconds / DT))):
+            d = self.step(**kw)
+        return d
+
+    @property
+    def state(self):
+        return self.sup.state
+
+
+def bring_to(state: FlightState, **limits) -> Rig:
+    r = Rig(**limits)
+    if state is S.PREFLIGHT:
+        r.run(0.2)
+        return r
+    if state in (S.DISARMED, S.KILLED):
+        r.run(0.05)
+        r.step(cmd="land" if state is S.DISARMED else "kill")
+        assert r.state is state
+        return r
+    r.run(0.2)
+    assert r.sup.preflight_ok(), r.sup.preflight_report()
+    r.auto_arm = False
+    r.step(cmd="arm", fc=FcStatus(armed=False, t_s=r.t + DT, throttle_us=1000.0))
+    assert r.state is S.ARMING
+    if state is S.ARMING:
+        return r
+    r.armed = r.auto_arm = True
+    r.step()          # FC now reports armed
+    assert r.state is S.FLYING, r.sup.events
+    r.pos = [0.0, 0.0, 1.0]
+    # climb in small steps so no sample is a jump
+    for z in [0.02 + 0.01 * k for k in range(1, 99)]:
+        r.pos[2] = z
+        r.step()
+    assert r.state is S.FLYING, r.sup.events
+    if state is S.FLYING:
+        return r
+    if state is S.HOLD:
+        r.run(0.12, pose=None)
+        assert r.state is S.HOLD
+        return r
+    if state is S.DESCEND:
+        r.step(cmd="land")
+        assert r.state is S.DESCEND
+        return r
+    raise AssertionError(state)
+
+
+# ----------------------------------------------------------------- events
+
+def ev_pose_loss_short(r):
+    r.run(0.05, pose=None)
+    r.step()
+
+
+def ev_pose_loss_long(r):
+    r.run(0.2, pose=None)
+
+
+def ev_pose_back(r):
+    r.run(0.2, pose=None)
+    r.run(0.03)
+
+
+def ev_link_loss(r):
+    r.run(1.0, link=False, fc=None)
+
+
+def ev_nan(r):
+    r.step(pose=r.pose(x=math.nan))
+
+
+def ev_jump(r):
+    r.step(pose=r.pose(x=20.0))
+
+
+def ev_geofence(r):
+    for k in range(1, 42):
+        r.pos[0] = 0.05 * k        # drifts out through x = 2 m
+        r.step()
+
+
+def ev_tilt(r):
+    for k in range(1, 11):
+        r.euler[2] = 0.09 * k      # ramps to 0.9 rad > 45°
+        r.step()
+
+
+def ev_land(r):
+    r.step(cmd="land")
+
+
+def ev_kill(r):
+    r.step(cmd=OperatorCommand.KILL)
+
+
+def ev_fc_not_arming(r):
+    for _ in range(round(3.0 / DT)):
+        r.t += DT
+        r.decisions.append(r.sup.update(r.t, r.pose(), FcStatus(armed=False, t_s=r.t), True, None))
+
+
+EVENTS = {
+    "pose_loss_short": ev_pose_loss_short, "pose_loss_long": ev_pose_loss_long, "pose_back": ev_pose_back,
+    "link_loss": ev_link_loss, "nan_pose": ev_nan, "jump": ev_jump, "geofence": ev_geofence, "tilt": ev_tilt,
+    "land": ev_land, "kill": ev_kill, "fc_not_arming": ev_fc_not_arming,
+}
+
+P, A, F, H, D, X, K = S.PREFLIGHT, S.ARMING, S.FLYING, S.HOLD, S.DESCEND, S.DISARMED, S.KILLED
+#            short long back link nan jump fence tilt land kill fc-not-arming/disarmed
+TABLE = {
+    P: (P, P, P, P, P, P, P, P, X, K, P),
+    A: (A, X, X, X, A, A, X, X, X, K, X),
+    F: (F, H, F, X, F, F, D, D, D, K, X),
+    H: (H, H, F, X, H, H, D, D, D, K, X),
+    D: (D, D, D, X, D, D, D, D, D, K, X),
+    X: (X,) * 11,
+    K: (K,) * 11,
+}
+CASES = [(s, e, TABLE[s][i]) for s in TABLE for i, e in enumerate(EVENTS)]
+
+
+@pytest.mark.parametrize("start, event, expected", CASES, ids=[f"{s.name}-{e}" for s, e, _ in CASES])
+def test_state_by_event(start, event, expected):
+    # hold and descents long enough that the event itself decides
+    r = bring_to(start, hold_duration_s=5.0, max_descent_s=30.0)
+    n_events = len(r.sup.events)
+    EVENTS[event](r)
+    assert r.state is expected, (r.sup.events[n_events:], list(r.sup.notes)[-3:])
+    for e in r.sup.events:
+        assert e.reason
+    changed = [d for d in r.decisions if d.reason is not None]
+    assert len(changed) == len(r.sup.events) - 0  # one reasoned decision per transition
+    if expected is not start:
+        assert r.sup.events[-1].to_state is expected
+
+
+@pytest.mark.parametrize("event", ["nan_pose", "jump"])
+def test_bad_samples_are_rejected_and_logged(event):
+    r = bring_to(S.FLYING)
+    before = r.sup.rejected_samples
+    EVENTS[event](r)
+    assert r.sup.rejected_samples == before + 1
+    kind, msg = r.sup.notes[-1][1:]
+    assert kind == "pose" and "rejected" in msg
+    assert ("non-finite" in msg) if event == "nan_pose" else ("jump" in msg)
+    assert r.sup.last_pose.position_m[0] == 0.0   # the bad sample was not used
+
+
+# ----------------------------------------------------------------- timing and outputs
+
+def test_hold_is_level_at_hover_then_descends_after_hold_duration():
+    r = bring_to(S.FLYING, hold_duration_s=1.0)
+    d = r.run(0.12, pose=None)
+    assert d.state is S.HOLD and d.arm and not d.use_controller
+    assert (d.override.roll_rad, d.override.pitch_rad, d.override.yaw_rate_rad_s) == (0, 0, 0)
+    assert d.override.thrust_n == pytest.approx(HOVER)
+    r.run(0.85, pose=None)
+    assert r.state is S.HOLD
+    r.run(0.2, pose=None)
+    assert r.state is S.DESCEND
+    assert "still lost" in r.sup.events[-1].reason
+
+
+def test_open_loop_descent_profile_then_disarm():
+    lim = dict(hold_duration_s=0.0, descent_rate_mps=0.5, descent_accel_mps2=1.0, spool_down_s=0.5)
+    r = bring_to(S.FLYING, **lim)        # at z = 1.0 m
+    r.run(0.12, pose=None)
+    assert r.state in (S.HOLD, S.DESCEND)
+    r.step(pose=None)
+    assert r.state is S.DESCEND
+    t0 = r.sup.events[-1].t_s
+    thrusts = []
+    while r.state is S.DESCEND and r.t - t0 < 10:
+        d = r.step(pose=None)
+        thrusts.append((r.t - t0, d.override.thrust_n if d.override else None, d.state))
+    assert r.state is S.DISARMED and "descent time over" in r.sup.events[-1].reason
+    m = HOVER / 9.81
+    accel = [f for t, f, s in thrusts if s is S.DESCEND and t < 0.45]
+    assert accel and all(f == pytest.approx(HOVER - m * 1.0) for f in accel)   # below hover
+    coast = [f for t, f, s in thrusts if s is S.DESCEND and 0.6 < t < 1.8]
+    assert coast and all(f == pytest.approx(HOVER) for f in coast)
+    # ½·0.5·0.5 + 0.5·t_coast = 1.0 − 0.08 → t_land ≈ 0.5 + 1.59; then 0.5 s at zero thrust
+    total = thrusts[-1][0]
+    assert 2.4 < total < 2.7
+    assert all(f == 0.0 for t, f, s in thrusts if s is S.DESCEND and t > 2.15)
+
+
+def test_closed_loop_descent_follows_ramp_and_disarms_when_landed():
+    r = bring_to(S.FLYING, descent_rate_mps=0.5)
+    r.step(cmd="land")
+    z, vz, m = r.pos[2], 0.0, HOVER / 9.81
+    for _ in range(round(6.0 / DT)):
+        d = r.step()
+        if r.state is not S.DESCEND:
+            break
+        # point mass under the commanded thrust, level
+        acc = d.override.thrust_n / m - 9.81
+        vz += acc * DT
+        z += vz * DT
+        r.pos[2] = z
+        assert d.override.roll_rad == 0 and d.override.pitch_rad == 0
+    assert r.state is S.DISARMED and "landed" in r.sup.events[-1].reason
+    assert vz == pytest.approx(-0.5, abs=0.15)
+
+
+def test_pose_back_with_resume_disabled_descends():
+    r = bring_to(S.FLYING, resume_on_pose_back=False, hold_duration_s=5.0)
+    ev_pose_back(r)
+    assert r.state is S.DESCEND and "resume disabled" in r.sup.events[-1].reason
+
+
+@pytest.mark.parametrize("event", ["geofence", "tilt"])
+def test_breach_action_disarm(event):
+    r = bring_to(S.FLYING, breach_action="disarm")
+    EVENTS[event](r)
+    assert r.state is S.DISARMED and "breach" in r.sup.events[-1].reason
+
+
+def test_default_breach_action_is_descend():
+    assert SafetyLimits().breach_action == "descend"
+
+
+def test_arming_timeout_names_the_blocking_flags():
+    r = bring_to(S.ARMING)
+    for _ in range(round(2.5 / DT)):
+        r.t += DT
+        r.sup.update(r.t, r.pose(), FcStatus(False, r.t, 1000.0, ("RXLOSS", "ANGLE")), True, None)
+    assert r.state is S.DISARMED
+    assert "did not report armed" in r.sup.events[-1].reason and "RXLOSS" in r.sup.events[-1].reason
+
+
+def test_arming_asserts_arm_with_idle_throttle():
+    r = bring_to(S.ARMING)
+    d = r.decisions[-1]
+    assert d.arm and not d.use_controller and d.override == IDLE_SETPOINT
+
+
+# ----------------------------------------------------------------- preflight
+
+def test_preflight_report_lists_each_check():
+    r = Rig()
+    names = [c.name for c in r.sup.preflight_report(0.0)]
+    assert names == ["pose_stream", "pose_plausible", "fc_answering", "fc_disarmed", "throttle_low"]
+    assert not any(c.ok for c in r.sup.preflight_report(0.0)[:4])
+    r.run(0.2)
+    assert all(c.ok for c in r.sup.preflight_report()), r.sup.preflight_report()
+
+
+@pytest.mark.parametrize("fault, check", [
+    ("throttle_high", "throttle_low"), ("fc_armed", "fc_disarmed"), ("no_fc", "fc_answering"),
+    ("few_samples", "pose_stream"), ("outside", "pose_plausible"), ("link_down", "fc_answering"),
+])
+def test_arm_refused_when_a_check_fails(fault, check):
+    r = Rig()
+    kw = {}
+    if fault == "throttle_high":
+        kw["fc"] = FcStatus(False, None, 1300.0)
+    elif fault == "fc_armed":
+        kw["fc"] = FcStatus(True, None, 1000.0)
+    elif fault == "no_fc":
+        kw["fc"] = None
+    elif fault == "outside":
+        r.pos = [5.0, 0.0, 0.0]
+    elif fault == "link_down":
+        kw["link"] = False
+    r.run(0.02 if fault == "few_samples" else 0.2, **kw)
+    r.step(cmd="arm", **kw)
+    assert r.state is S.PREFLIGHT
+    report = {c.name: c for c in r.sup.preflight_report()}
+    assert not report[check].ok and report[check].reason
+    assert r.sup.notes[-1][1] == "command" and "arm refused" in r.sup.notes[-1][2] and check in r.sup.notes[-1][2]
+    assert not any(d.arm for d in r.decisions)
+
+
+def test_throttle_high_while_arming_aborts():
+    r = bring_to(S.ARMING)
+    r.step(fc=FcStatus(False, r.t + DT, 1500.0))
+    assert r.state is S.DISARMED and "throttle" in r.sup.events[-1].reason
+    assert not r.decisions[-1].arm
+
+
+# ----------------------------------------------------------------- robustness
+
+def test_kill_from_signal_handler_is_immediate():
+    r = bring_to(S.FLYING)
+    r.sup.kill("SIGINT")
+    assert r.state is S.KILLED
+    d = r.step()
+    assert d.state is S.KILLED and not d.arm and r.sup.events[-1].reason == "SIGINT"
+
+
+def test_jump_reanchors_after_consistent_samples():
+    r = bring_to(S.FLYING, jump_reanchor_samples=5)
+    r.pos[0] = 1.5                       # the mocap re-identified the body 1.5 m away
+    for _ in range(4):
+        r.step()
+    assert r.sup.last_pose.position_m[0] == 0.0
+    r.step()
+    assert r.sup.last_pose.position_m[0] == 1.5
+    assert any("re-anchored" in n[2] for n in r.sup.notes)
+
+
+def test_jump_threshold_scales_with_the_gap():
+    r = bring_to(S.FLYING)
+    r.run(0.12, pose=None)               # 24 periods: 2.4 m allowed
+    r.pos[0] = 1.0
+    r.run(0.03)
+    assert r.state is S.FLYING and r.sup.last_pose.position_m[0] == 1.0
+
+
+@pytest.mark.parametrize("bad", [
+    dict(now_s=math.nan), dict(now_s=-5.0), dict(now_s="x"), dict(pose="not a pose"),
+    dict(pose=Pose(0.0, (1, 2), (0, 0, 0))), dict(pose=Pose(0.0, (0, 0, math.inf), (0, 0, 0))),
+    dict(fc_status=object()), dict(fc_status=42), dict(link_ok=None), dict(operator_cmd="dance"),
+    dict(operator_cmd=3),
+])
+def test_bad_inputs_never_raise(bad):
+    r = bring_to(S.FLYING)
+    args = dict(now_s=r.t + DT, pose=r.pose(), fc_status=None, link_ok=True, operator_cmd=None)
+    args.update(bad)
+    d = r.sup.update(**args)
+    assert d.state in (S.FLYING, S.HOLD)
+    assert r.sup.notes
+
+
+def test_state_codes_roundtrip():
+    for s, c in STATE_CODES.items():
+        assert state_from_code(float(c)) is s
+    assert state_from_code(99) is None and state_from_code(math.nan) is None
+
+
+def test_limits_are_checked():
+    with pytest.raises(ValueError, match="pose_timeout_s"):
+        SafetyLimits(pose_timeout_s=0)
+    with pytest.raises(ValueError, match="geofence"):
+        SafetyLimits(geofence_min_m=(0, 0, 0), geofence_max_m=(1, 1, 0))
+    with pytest.raises(ValueError, match="breach_action"):
+        SafetyLimits(breach_action="panic")
+
+
+# ----------------------------------------------------------------- random sequences
+
+ACTIONS = st.sampled_from(["good", "none", "nan", "jump", "outside", "tilted", "drift"])
+STEP = st.tuples(
+    ACTIONS,
+    st.sampled_from(["armed", "disarmed", "none", "high_throttle", "garbage"]),
+    st.booleans() | st.just(True),
+    st.sampled_from([None, None, None, None, "arm", "land", "kill", "bogus"]),
+    st.sampled_from([0.0, 0.001, 0.005, 0.005, 0.005, 0.02, 0.15, 0.6, -0.01]),
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(STEP, min_size=1, max_size=120), st.sampled_from(["descend", "disarm"]), st.booleans())
+def test_random_sequences_keep_the_invariants(steps, breach_action, resume):
+    lim = SafetyLimits(breach_action=breach_action, resume_on_pose_back=resume, preflight_samples=3,
+                       hold_duration_s=0.2)
+    t = [0.0]
+    sup = SafetySupervisor(lim, clock=lambda: t[0])
+    pos = [0.0, 0.0, 0.5]
+    prev_state, prev_arm, last_thr = sup.state, False, None
+    for action, fc_kind, link, cmd, dt in steps:
+        t[0] += dt
+        if action == "good":
+            pose = Pose(t[0], tuple(pos), (0.0, 0.0, 0.0))
+        elif action == "drift":
+            pos[0] += 0.01
+            pose = Pose(t[0], tuple(pos), (0.0, 0.0, 0.0))
+        elif action == "none":
+            pose = None
+        elif action == "nan":
+            pose = Pose(t[0], (math.nan, 0.0, 0.5), (0.0, 0.0, 0.0))
+        elif action == "jump":
+            pose = Pose(t[0], (pos[0] + 50.0, 0.0, 0.5), (0.0, 0.0, 0.0))
+        elif action == "outside":
+            pose = Pose(t[0], (pos[0], 0.0, 2.6), (0.0, 0.0, 0.0))
+        else:
+            pose = Pose(t[0], tuple(pos), (0.0, 0.0, 1.2))
+        fc = {"armed": FcStatus(True, t[0], 1000.0), "disarmed": FcStatus(False, t[0], 1000.0), "none": None,
+              "high_throttle": FcStatus(False, t[0], 1600.0), "garbage": "??"}[fc_kind]
+        if isinstance(fc, FcStatus):
+            last_thr = fc.throttle_us
+        d = sup.update(t[0], pose, fc, link, cmd)
+        assert isinstance(d.state, FlightState)
+        if prev_state in (S.KILLED, S.DISARMED):
+            assert d.state is prev_state                                  # terminal
+        if d.arm and not prev_arm:
+            assert d.state is S.ARMING and d.override == IDLE_SETPOINT    # arming with idle throttle
+            assert last_thr is None or last_thr <= lim.throttle_low_us     # never with high throttle
+        if d.state is not prev_state:
+            assert d.reason                                               # every transition has a reason
+            assert sup.events[-1].to_state is d.state and sup.events[-1].reason == d.reason
+        if d.state in (S.KILLED, S.DISARMED, S.PREFLIGHT):
+            assert not d.arm
+        if d.override is not None:
+            assert all(math.isfinite(v) for v in (d.override.roll_rad, d.override.pitch_rad,
+                                                   d.override.yaw_rate_rad_s, d.override.thrust_n))
+            assert 0.0 <= d.override.thrust_n <= 2 * lim.hover_thrust_n
+        prev_state, prev_arm = d.state, d.arm
+    for e in sup.events:
+        assert e.reason and e.from_state is not e.to_state
