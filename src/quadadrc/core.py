@@ -442,18 +442,24 @@ def fill_struct(cdata: Any, values: Mapping[str, Any], path: str = "") -> None:
                 raise ConfigError(f"{where} must be a table of fields, got {val!r}")
             fill_struct(getattr(cdata, key), val, where)
         elif ftype.kind == "array":
-            arr = getattr(cdata, key)
-            if not isinstance(val, (Sequence, np.ndarray)) or isinstance(val, (str, bytes)):
-                raise ConfigError(f"{where} must be a list of {ftype.length}, got {val!r}")
-            if len(val) > ftype.length:
-                raise ConfigError(f"{where} has {len(val)} entries; at most {ftype.length} allowed")
-            for i, item in enumerate(val):
-                if ftype.item.kind == "struct":
-                    fill_struct(arr[i], item, f"{where}[{i}]")
-                else:
-                    arr[i] = _number(item, f"{where}[{i}]", ftype.item)
+            _fill_array(getattr(cdata, key), ftype, val, where)
         else:
             setattr(cdata, key, _number(val, where, ftype))
+
+
+def _fill_array(arr: Any, ftype: Any, val: Any, where: str) -> None:
+    """Copy a (possibly nested) list into a cffi array of numbers or structs."""
+    if not isinstance(val, (Sequence, np.ndarray)) or isinstance(val, (str, bytes)):
+        raise ConfigError(f"{where} must be a list of {ftype.length}, got {val!r}")
+    if len(val) > ftype.length:
+        raise ConfigError(f"{where} has {len(val)} entries; at most {ftype.length} allowed")
+    for i, item in enumerate(val):
+        if ftype.item.kind == "struct":
+            fill_struct(arr[i], item, f"{where}[{i}]")
+        elif ftype.item.kind == "array":
+            _fill_array(arr[i], ftype.item, item, f"{where}[{i}]")
+        else:
+            arr[i] = _number(item, f"{where}[{i}]", ftype.item)
 
 
 def _number(val: Any, where: str, ftype: Any):
@@ -477,10 +483,18 @@ def struct_to_dict(cdata: Any) -> dict:
         if f.type.kind == "struct":
             out[name] = struct_to_dict(v)
         elif f.type.kind == "array":
-            out[name] = [struct_to_dict(x) if f.type.item.kind == "struct" else x for x in v]
+            out[name] = _array_to_list(v, f.type)
         else:
             out[name] = v
     return out
+
+
+def _array_to_list(v: Any, atype: Any) -> list:
+    if atype.item.kind == "struct":
+        return [struct_to_dict(x) for x in v]
+    if atype.item.kind == "array":
+        return [_array_to_list(x, atype.item) for x in v]
+    return list(v)
 
 
 class PaperPlant:

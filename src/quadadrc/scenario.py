@@ -34,9 +34,10 @@ from quadadrc import core
 from quadadrc._core import lib
 
 __all__ = [
-    "CONTROLLERS", "ScenarioError", "Scenario", "load_scenario", "parse_overrides",
+    "CONTROLLERS", "ScenarioError", "Scenario", "FlightScenario", "load_scenario", "parse_overrides",
     "apply_overrides", "validate_scenario", "core_config", "check_with_core",
-    "observer_gains",
+    "observer_gains", "flight_config", "flight_variants", "check_flight_with_core",
+    "is_flight",
 ]
 
 #: Controller names a scenario may define; each selects the same outer and attitude law.
@@ -113,8 +114,63 @@ class PaperPlant(_Strict):
     gyroscopic: bool = True
 
 
-#: Discriminated on ``model``; a rigid-body plant with rotors and its inner loop joins here.
-Plant = Annotated[Union[PaperPlant], Field(discriminator="model")]
+class RigidInertia(_Strict):
+    """Body-frame inertia about the centre of mass (kg·m²): principal moments and products."""
+
+    xx: PositiveFloat
+    yy: PositiveFloat
+    zz: PositiveFloat
+    xy: FiniteFloat = 0.0
+    xz: FiniteFloat = 0.0
+    yz: FiniteFloat = 0.0
+
+    def matrix(self) -> list[list[float]]:
+        """The symmetric 3 × 3 matrix."""
+        return [[self.xx, self.xy, self.xz], [self.xy, self.yy, self.yz], [self.xz, self.yz, self.zz]]
+
+
+NonNegativeVec3 = Annotated[list[NonNegativeFloat], Field(min_length=3, max_length=3)]
+
+
+class RigidPlant(_Strict):
+    """Rigid body with four rotors (``rigid_body.h``): the flight experiment's plant (§8).
+
+    6-DoF Newton–Euler, rotors f_i = k ω_i² and yaw moments c ω_i², first-order motor lag
+    between ω_min (command 0) and ω_max (command 1), linear and quadratic body drag on the
+    air-relative velocity, rotational damping. Motor order and spin as in Betaflight
+    QUADX / QUADP (``spin_dir``: +1 counter-clockwise seen from above, −1 clockwise).
+    """
+
+    model: Literal["rigid"]
+    frame: Literal["x", "plus"] = "x"
+    mass_kg: PositiveFloat
+    inertia_kgm2: RigidInertia
+    arm_m: PositiveFloat
+    k_thrust: PositiveFloat
+    c_yaw: PositiveFloat
+    spin_dir: Annotated[list[Literal[-1, 1]], Field(min_length=4, max_length=4)] = [-1, 1, 1, -1]
+    motor_tau_s: NonNegativeFloat
+    omega_min_rad_s: NonNegativeFloat
+    omega_max_rad_s: PositiveFloat
+    drag_lin: NonNegativeVec3
+    drag_quad: NonNegativeVec3
+    drag_rot: NonNegativeVec3 = [0.0, 0.0, 0.0]
+    integrator: Literal["euler", "rk4"] = "rk4"
+    ground_z_m: FiniteFloat | None = Field(
+        None, description="floor: lowest centre-of-mass height; None: no floor")
+
+    @model_validator(mode="after")
+    def _speeds(self) -> "RigidPlant":
+        if self.omega_max_rad_s <= self.omega_min_rad_s:
+            raise PydanticCustomError(
+                "omega_range", "must exceed omega_min_rad_s = {lo}",
+                {"field": "omega_max_rad_s", "value": self.omega_max_rad_s, "lo": self.omega_min_rad_s})
+        return self
+
+
+#: Discriminated on ``model``: "paper" (eqs. 1–4, :class:`Scenario`) or "rigid" (rigid
+#: body with rotors behind a Betaflight-like inner loop, :class:`FlightScenario`).
+Plant = Annotated[Union[PaperPlant, RigidPlant], Field(discriminator="model")]
 
 
 class InitialState(_Strict):
@@ -478,6 +534,9 @@ class Scenario(_Strict):
 
     @model_validator(mode="after")
     def _controllers_defined(self) -> "Scenario":
+        if not isinstance(self.plant, PaperPlant):  # a rigid plant is read by FlightScenario
+            raise PydanticCustomError("plant_model", "this table layout is for model = 'paper'",
+                                      {"field": "plant.model", "value": self.plant.model})
         missing = [c for c in self.run.controllers if getattr(self.controller, c) is None]
         if missing:
             raise PydanticCustomError(
@@ -491,6 +550,336 @@ class Scenario(_Strict):
         return [c for c in CONTROLLERS if getattr(self.controller, c) is not None]
 
 
+# --------------------------------------------------------------------------- flight (§8)
+#
+# A scenario with ``plant.model = "rigid"`` is the flight experiment in silico
+# (``flight_sim.h``): rigid body with rotors, Betaflight-like inner loop, motion capture,
+# setpoint link, wind, and the shared outer ADRC loop. Its tables differ from the paper
+# model's: ``inner_loop``, ``sensing``, ``wind`` and a flight ``outer_loop``. Fields of the
+# inner loop, the stick map and the seeds may be left out: the core's documented
+# defaults (Betaflight 4.4, ``qa_bf_params_default`` / ``qa_stick_map_default``) apply.
+
+OptNonNeg = NonNegativeFloat | None
+OptPos = PositiveFloat | None
+OptNonNegVec3 = NonNegativeVec3 | None
+Fraction = Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)]
+Seed = Annotated[int, Field(ge=0, le=2**31 - 1)]
+
+
+def _strictly_increasing(xs: Sequence[float]) -> bool:
+    return all(b > a for a, b in zip(xs, xs[1:]))
+
+
+class FlightInitialState(_Strict):
+    """Start: at rest, level, rotors at idle, at ``position_m`` with heading ``yaw_rad``."""
+
+    position_m: Vec3
+    yaw_rad: FiniteFloat = 0.0
+
+
+class RateCurve(_Strict):
+    """One axis of a Betaflight rate profile in the CLI's integer units (``qa_rate_curve``)."""
+
+    rc_rate: NonNegativeFloat
+    super_rate: NonNegativeFloat
+    expo: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)] = 0.0
+
+
+class AxisRates(_Strict):
+    """Rates of roll, pitch and yaw."""
+
+    roll: RateCurve
+    pitch: RateCurve
+    yaw: RateCurve
+
+
+class ThrustFromPlant(_Strict):
+    """Throttle → thrust identified from the plant and mixer (``qa_flight_thrust_map_from_plant``)."""
+
+    source: Literal["from_plant"]
+
+
+class ThrustTable(_Strict):
+    """A measured throttle (µs) → thrust (N) table, piecewise-linear, strictly increasing."""
+
+    source: Literal["table"]
+    us: Annotated[list[FiniteFloat], Field(min_length=2, max_length=lib.QA_STICK_TABLE_MAX)]
+    thrust_n: Annotated[list[NonNegativeFloat], Field(min_length=2, max_length=lib.QA_STICK_TABLE_MAX)]
+
+    @model_validator(mode="after")
+    def _table(self) -> "ThrustTable":
+        if len(self.us) != len(self.thrust_n):
+            raise PydanticCustomError("table_len", "has {n} entries but us has {m}",
+                                      {"field": "thrust_n", "value": self.thrust_n, "n": len(self.thrust_n),
+                                       "m": len(self.us)})
+        for key in ("us", "thrust_n"):
+            if not _strictly_increasing(getattr(self, key)):
+                raise PydanticCustomError("increasing", "must be strictly increasing",
+                                          {"field": key, "value": getattr(self, key)})
+        return self
+
+
+class ThrustCurve(_Strict):
+    """The parametric curve F(t) = max_n (offset + (1 − offset) t)^gamma on the throttle fraction t."""
+
+    source: Literal["curve"]
+    max_n: PositiveFloat
+    gamma: PositiveFloat
+    offset: Fraction = 0.0
+
+
+ThrustMap = Annotated[Union[ThrustFromPlant, ThrustTable, ThrustCurve], Field(discriminator="source")]
+
+
+class StickCalibration(_Strict):
+    """The stick map (``stick_map.h``): setpoints ↔ RC µs, shared by the simulator and the sender."""
+
+    us_min: FiniteFloat | None = None
+    us_mid: FiniteFloat | None = None
+    us_max: FiniteFloat | None = None
+    deadband_us: OptNonNeg = None
+    yaw_deadband_us: OptNonNeg = None
+    min_check_us: FiniteFloat | None = None
+    rates_type: Literal["actual", "betaflight"] | None = None
+    rates: AxisRates | None = None
+    rate_limit_dps: OptNonNegVec3 = None
+    angle_limit_deg: Annotated[float, Field(gt=0, lt=90, allow_inf_nan=False)] | None = None
+    angle_from_rates: bool | None = None
+    thrust: ThrustMap
+
+
+class InnerLoop(_Strict):
+    """The Betaflight-like angle-mode loop (``betaflight_like.h``), Betaflight units."""
+
+    loop_hz: Annotated[float, Field(ge=100, le=100000, allow_inf_nan=False)]
+    pid_p: OptNonNegVec3 = None
+    pid_i: OptNonNegVec3 = None
+    pid_d: OptNonNegVec3 = None
+    pid_f_yaw: OptNonNeg = None
+    angle_strength: OptPos = None
+    angle_feedforward: OptNonNeg = None
+    angle_ff_lpf_hz: OptPos = None
+    angle_earth_ref: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)] | None = None
+    attitude_lpf_hz: OptNonNeg = None
+    iterm_limit: OptNonNeg = None
+    iterm_windup: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] | None = None
+    iterm_relax: bool | None = None
+    iterm_relax_cutoff_hz: OptPos = None
+    iterm_relax_threshold_dps: OptPos = None
+    pidsum_limit: OptPos = None
+    pidsum_limit_yaw: OptPos = None
+    gyro_lpf1_hz: OptNonNeg = None
+    gyro_lpf2_hz: OptNonNeg = None
+    dterm_lpf1_hz: OptNonNeg = None
+    dterm_lpf2_hz: OptNonNeg = None
+    rc_smoothing_hz: OptNonNeg = None
+    motor_idle: Fraction | None = None
+    motor_max: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] | None = None
+    airmode: bool | None = None
+    sticks: StickCalibration
+
+
+class MocapSpec(_Strict):
+    """Motion capture (``qa_mocap_params``): rate, latency, white noise, dropped frames."""
+
+    rate_hz: PositiveFloat
+    latency_s: NonNegativeFloat
+    pos_noise_m: NonNegativeFloat
+    ang_noise_rad: NonNegativeFloat
+    drop_prob: Fraction
+    seed: Seed | None = None
+
+
+class LinkSpec(_Strict):
+    """The setpoint link (``qa_link_params``): delay latency + U[0, jitter), loss."""
+
+    latency_s: NonNegativeFloat
+    jitter_s: NonNegativeFloat
+    loss_prob: Fraction
+    seed: Seed | None = None
+
+
+class Sensing(_Strict):
+    """Pose measurement and the setpoint link."""
+
+    mocap: MocapSpec
+    link: LinkSpec
+
+
+class FanTable(_Strict):
+    """Air speed against distance along the fan's axis (Table 1 of the paper)."""
+
+    distance_m: Annotated[list[PositiveFloat], Field(min_length=1, max_length=lib.QA_WIND_TABLE_MAX)]
+    speed_mps: Annotated[list[NonNegativeFloat], Field(min_length=1, max_length=lib.QA_WIND_TABLE_MAX)]
+
+    @model_validator(mode="after")
+    def _table(self) -> "FanTable":
+        if len(self.distance_m) != len(self.speed_mps):
+            raise PydanticCustomError("table_len", "has {n} entries but distance_m has {m}",
+                                      {"field": "speed_mps", "value": self.speed_mps, "n": len(self.speed_mps),
+                                       "m": len(self.distance_m)})
+        if not _strictly_increasing(self.distance_m):
+            raise PydanticCustomError("increasing", "must be strictly increasing",
+                                      {"field": "distance_m", "value": self.distance_m})
+        return self
+
+
+class FanCone(_Strict):
+    """The jet's widening cone: radius r(d) = radius_m + spread (d − ref_distance_m)."""
+
+    radius_m: PositiveFloat
+    ref_distance_m: NonNegativeFloat
+    spread: NonNegativeFloat
+    edge: Annotated[float, Field(gt=0, le=2, allow_inf_nan=False)]
+
+
+class Fan(_Strict):
+    """A fan at a fixed point blowing along ``axis`` (``wind.h``)."""
+
+    enabled: bool = True
+    position_m: Vec3
+    axis: Vec3
+    table: FanTable
+    beyond: Literal["taper", "zero"] = "taper"
+    taper_m: PositiveFloat
+    cone: FanCone
+
+    @model_validator(mode="after")
+    def _axis(self) -> "Fan":
+        if not any(abs(a) > 0 for a in self.axis):
+            raise PydanticCustomError("axis_zero", "must not be the zero vector",
+                                      {"field": "axis", "value": self.axis})
+        return self
+
+
+class Turbulence(_Strict):
+    """First-order Gauss–Markov turbulence: std = sigma_mps + intensity · local fan speed."""
+
+    sigma_mps: NonNegativeVec3 = [0.0, 0.0, 0.0]
+    intensity: NonNegativeFloat = 0.0
+    tau_s: PositiveFloat
+
+
+class WindSpec(_Strict):
+    """Air velocity field: optional fan, uniform wind, optional turbulence."""
+
+    fan: Fan | None = None
+    uniform_mps: Vec3 = [0.0, 0.0, 0.0]
+    turbulence: Turbulence | None = None
+    seed: Seed | None = None
+
+    def active(self) -> bool:
+        """Whether any wind blows (fan on, uniform wind or turbulence)."""
+        fan = self.fan is not None and self.fan.enabled
+        turb = self.turbulence is not None and (any(self.turbulence.sigma_mps) or self.turbulence.intensity > 0)
+        return fan or any(self.uniform_mps) or bool(turb)
+
+
+class PositionObservers(_Strict):
+    """One GPIO per position axis (x, y, z); the attitude is Betaflight's."""
+
+    x: Observer
+    y: Observer
+    z: Observer
+
+
+class Heading(_Strict):
+    """Yaw: r* = clamp(ψ̇* + k_psi_per_s · wrap(ψ* − ψ), ±yaw_rate_max_radps) (a body-rate stick)."""
+
+    k_psi_per_s: NonNegativeFloat
+    yaw_rate_max_radps: PositiveFloat
+
+
+class FlightOuterLoop(_Strict):
+    """The outer ADRC loop of the experiment (on the PC): period, observers, gains, limits."""
+
+    period_s: PositiveFloat
+    mass_kg: PositiveFloat = Field(description="the mass the controller uses (the plant's may differ)")
+    observer_method: Literal["euler", "rk4", "zoh"]
+    observer_init_from_state: bool = True
+    observer: PositionObservers
+    gains: AdrcPosition
+    heading: Heading
+    thrust_min_n: NonNegativeFloat | None = Field(
+        None, description="default: F at throttle min_check, from the stick map")
+    thrust_max_n: PositiveFloat | None = Field(
+        None, description="default: 0.8 × F at full throttle, from the stick map")
+    tilt_cos_min: Annotated[float, Field(gt=0, lt=1)]
+    angle_max_rad: Annotated[float, Field(gt=0, lt=1.5)]
+    u_z_min_mps2: PositiveFloat
+
+    @model_validator(mode="after")
+    def _thrust_range(self) -> "FlightOuterLoop":
+        if self.thrust_max_n is not None and self.thrust_min_n is not None and self.thrust_max_n <= self.thrust_min_n:
+            raise PydanticCustomError(
+                "thrust_range", "must exceed thrust_min_n = {lo}",
+                {"field": "thrust_max_n", "value": self.thrust_max_n, "lo": self.thrust_min_n})
+        return self
+
+
+class FlightRun(_Strict):
+    """Duration and logging of a flight run; ``compare_without_wind`` also runs the no-wind twin."""
+
+    duration_s: PositiveFloat
+    transient_s: NonNegativeFloat = 0.0
+    log_every: Annotated[int, Field(ge=1)] = 1
+    compare_without_wind: bool = False
+
+
+class FlightScenario(_Strict):
+    """A whole flight scenario file (``plant.model = "rigid"``)."""
+
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+    description: str = ""
+    plant: Plant
+    initial_state: FlightInitialState
+    reference: ReferenceSpec
+    inner_loop: InnerLoop
+    sensing: Sensing
+    wind: WindSpec = WindSpec()
+    outer_loop: FlightOuterLoop
+    run: FlightRun
+    metrics: MetricSettings = MetricSettings()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "FlightScenario":
+        if not isinstance(self.plant, RigidPlant):
+            raise PydanticCustomError("plant_model", "this table layout is for model = 'rigid'",
+                                      {"field": "plant.model", "value": self.plant.model})
+        dt, ts, run = 1.0 / self.inner_loop.loop_hz, self.outer_loop.period_s, self.run
+        if not _multiple(ts, dt):
+            raise PydanticCustomError(
+                "period_multiple", "not an integer multiple of the inner-loop step 1/loop_hz = {dt:g} s",
+                {"field": "outer_loop.period_s", "value": ts, "dt": dt})
+        if not _multiple(run.duration_s, ts):
+            raise PydanticCustomError(
+                "duration_multiple", "not an integer multiple of outer_loop.period_s = {ts}",
+                {"field": "run.duration_s", "value": run.duration_s, "ts": ts})
+        if run.transient_s >= run.duration_s:
+            raise PydanticCustomError(
+                "transient", "must be below duration_s = {d}",
+                {"field": "run.transient_s", "value": run.transient_s, "d": run.duration_s})
+        if self.plant.ground_z_m is not None and self.initial_state.position_m[2] < self.plant.ground_z_m:
+            raise PydanticCustomError(
+                "below_floor", "starts below the floor plant.ground_z_m = {z}",
+                {"field": "initial_state.position_m", "value": self.initial_state.position_m,
+                 "z": self.plant.ground_z_m})
+        if run.compare_without_wind and not self.wind.active():
+            raise PydanticCustomError(
+                "no_wind", "needs a wind to compare against (wind.fan enabled, uniform_mps or turbulence)",
+                {"field": "run.compare_without_wind", "value": True})
+        return self
+
+    def defined_controllers(self) -> list[str]:
+        """The flight chain runs the outer ADRC loop only."""
+        return ["adrc"]
+
+
+def is_flight(scn: Any) -> bool:
+    """Whether ``scn`` is a flight scenario (rigid plant)."""
+    return isinstance(scn, FlightScenario)
+
+
 # --------------------------------------------------------------------------- loading
 
 def _fmt_value(v: Any) -> str:
@@ -502,12 +891,16 @@ def _path(loc: Iterable[Any]) -> str:
     return ".".join(str(p) for p in loc)
 
 
+#: Discriminator keys of the scenario's tagged unions.
+_TAGS = ("model", "kind", "tuning", "source")
+
+
 def _strip_tags(loc: tuple, data: Any) -> tuple:
     """Remove the discriminator tags pydantic inserts into error locations."""
     out, node = [], data
     for part in loc:
         if isinstance(node, Mapping) and isinstance(part, str) and part not in node and \
-                part in {node.get(k) for k in ("model", "kind", "tuning")}:
+                part in {node.get(k) for k in _TAGS}:
             continue
         out.append(part)
         if isinstance(node, Mapping):
@@ -519,9 +912,9 @@ def _strip_tags(loc: tuple, data: Any) -> tuple:
     return tuple(out)
 
 
-def _model_at(loc: tuple, data: Any) -> type[BaseModel] | None:
+def _model_at(loc: tuple, data: Any, root: type[BaseModel] | None = None) -> type[BaseModel] | None:
     """The scenario table class at ``loc`` (tags already stripped), for listing allowed keys."""
-    ann: Any = Scenario
+    ann: Any = root if root is not None else Scenario
     node = data
     for part in loc:
         ann = _pick(ann, node)
@@ -552,7 +945,7 @@ def _pick(ann: Any, node: Any) -> Any:
                 continue
             chosen = None
             for m in models:
-                for key in ("model", "kind", "tuning"):
+                for key in _TAGS:
                     f = m.model_fields.get(key)
                     if f is not None and isinstance(node, Mapping) and node.get(key) in typing.get_args(f.annotation):
                         chosen = m
@@ -561,14 +954,14 @@ def _pick(ann: Any, node: Any) -> Any:
             return ann
 
 
-def _problems(err: ValidationError, data: Any) -> list[str]:
+def _problems(err: ValidationError, data: Any, root: type[BaseModel] | None = None) -> list[str]:
     lines = []
     for e in err.errors():
         loc = _strip_tags(tuple(e["loc"]), data)
         where = _path(loc)
         kind, val = e["type"], e.get("input")
         if kind == "extra_forbidden":
-            parent = _model_at(loc[:-1], data)
+            parent = _model_at(loc[:-1], data, root)
             allowed = ", ".join(parent.model_fields) if parent else "see the scenario reference"
             lines.append(f"{where}: unknown key (value {_fmt_value(val)}); allowed keys here: {allowed}")
         elif kind == "missing":
@@ -699,8 +1092,17 @@ def _read_toml(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     return _deep_merge(_read_toml(ppath, seen + (path.resolve(),)), data)
 
 
-def validate_scenario(data: Mapping[str, Any], source: str = "") -> Scenario:
+def _scenario_class(data: Mapping[str, Any]) -> type[BaseModel]:
+    """The top-level model for a raw scenario: :class:`FlightScenario` for a rigid plant."""
+    plant = data.get("plant") if isinstance(data, Mapping) else None
+    return FlightScenario if isinstance(plant, Mapping) and plant.get("model") == "rigid" else Scenario
+
+
+def validate_scenario(data: Mapping[str, Any], source: str = "") -> Scenario | FlightScenario:
     """Validate a raw scenario mapping.
+
+    ``plant.model`` selects the layout: "paper" → :class:`Scenario`, "rigid" →
+    :class:`FlightScenario`.
 
     Parameters
     ----------
@@ -711,20 +1113,21 @@ def validate_scenario(data: Mapping[str, Any], source: str = "") -> Scenario:
 
     Returns
     -------
-    Scenario
+    Scenario or FlightScenario
 
     Raises
     ------
     ScenarioError
         With one line per problem.
     """
+    cls = _scenario_class(data)
     try:
-        return Scenario.model_validate(data)
+        return cls.model_validate(data)
     except ValidationError as exc:
-        raise ScenarioError(_problems(exc, data), source) from None
+        raise ScenarioError(_problems(exc, data, cls), source) from None
 
 
-def load_scenario(path: str | Path, overrides: Sequence[str] = (), check: bool = True) -> Scenario:
+def load_scenario(path: str | Path, overrides: Sequence[str] = (), check: bool = True) -> Scenario | FlightScenario:
     """Read, override, validate and (by default) check a scenario against the core.
 
     Parameters
@@ -738,7 +1141,7 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = (), check: bool =
 
     Returns
     -------
-    Scenario
+    Scenario or FlightScenario
 
     Raises
     ------
@@ -798,6 +1201,9 @@ def core_config(scn: Scenario, outer: str, attitude: str | None = None) -> dict:
     dict
         Accepted by :func:`quadadrc.core.simulate`.
     """
+    if isinstance(scn, FlightScenario):
+        raise ScenarioError([f"plant.model = 'rigid': scenario {scn.name!r} is a flight scenario; "
+                             "use flight_config()"])
     attitude = outer if attitude is None else attitude
     for which, name in (("outer", outer), ("attitude", attitude)):
         if name not in CONTROLLERS:
@@ -856,6 +1262,9 @@ def check_with_core(scn: Scenario, controllers: Sequence[str] | None = None, sou
     ScenarioError
         One line per refusal, naming the scenario field and the core's reason.
     """
+    if isinstance(scn, FlightScenario):
+        check_flight_with_core(scn, source=source)
+        return
     problems: list[str] = []
 
     def attempt(where: str, fn, *args, **kw):
@@ -892,5 +1301,219 @@ def check_with_core(scn: Scenario, controllers: Sequence[str] | None = None, sou
                 problems.append(f"controller.{name}: refused by the core: {exc}")
             except ScenarioError as exc:
                 problems.extend(exc.problems)
+    if problems:
+        raise ScenarioError(problems, source)
+
+
+# --------------------------------------------------------------------------- flight to the core
+
+def _given(model: BaseModel, keys: Iterable[str]) -> dict:
+    """Fields of ``model`` that are set (not None), bools as ints, by their own names."""
+    out = {}
+    for k in keys:
+        v = getattr(model, k)
+        if v is not None:
+            out[k] = int(v) if isinstance(v, bool) else v
+    return out
+
+
+_BF_KEYS = ("loop_hz", "pid_p", "pid_i", "pid_d", "pid_f_yaw", "angle_strength", "angle_feedforward",
+            "angle_ff_lpf_hz", "angle_earth_ref", "attitude_lpf_hz", "iterm_limit", "iterm_windup", "iterm_relax",
+            "iterm_relax_cutoff_hz", "iterm_relax_threshold_dps", "pidsum_limit", "pidsum_limit_yaw",
+            "gyro_lpf1_hz", "gyro_lpf2_hz", "dterm_lpf1_hz", "dterm_lpf2_hz", "rc_smoothing_hz", "motor_idle",
+            "motor_max", "airmode")
+_STICK_KEYS = ("us_min", "us_mid", "us_max", "deadband_us", "yaw_deadband_us", "min_check_us", "rate_limit_dps",
+               "angle_limit_deg", "angle_from_rates")
+
+
+def _sticks(st: StickCalibration) -> tuple[dict, str]:
+    """``qa_stick_map`` fields and the binding's ``thrust_map`` mode."""
+    d = _given(st, _STICK_KEYS)
+    if st.rates_type is not None:
+        d["rates_type"] = {"actual": lib.QA_RATES_ACTUAL, "betaflight": lib.QA_RATES_BETAFLIGHT}[st.rates_type]
+    if st.rates is not None:
+        d["rates"] = [st.rates.roll.model_dump(), st.rates.pitch.model_dump(), st.rates.yaw.model_dump()]
+    th = st.thrust
+    if isinstance(th, ThrustTable):
+        d.update(thrust_table_len=len(th.us), thrust_table_us=th.us, thrust_table_n=th.thrust_n)
+        return d, "as_given"
+    if isinstance(th, ThrustCurve):
+        d.update(thrust_table_len=0, thrust_max_n=th.max_n, thrust_gamma=th.gamma, thrust_offset=th.offset)
+        return d, "as_given"
+    return d, "from_plant"
+
+
+def _wind(w: WindSpec, enabled: bool) -> dict:
+    """``qa_wind_params`` fields; ``enabled=False`` gives still air (the no-wind twin)."""
+    d: dict[str, Any] = {"fan_enabled": 0}
+    if w.seed is not None:
+        d["seed"] = w.seed
+    if w.fan is not None:
+        f = w.fan
+        d.update(fan_enabled=int(f.enabled and enabled), fan_pos_m=f.position_m, fan_axis=f.axis,
+                 table_len=len(f.table.distance_m), table_dist_m=f.table.distance_m,
+                 table_speed_mps=f.table.speed_mps, beyond={"zero": 0, "taper": 1}[f.beyond],
+                 taper_m=f.taper_m, cone_radius_m=f.cone.radius_m, cone_ref_dist_m=f.cone.ref_distance_m,
+                 cone_spread=f.cone.spread, cone_edge=f.cone.edge)
+    d["uniform_mps"] = list(w.uniform_mps) if enabled else [0.0, 0.0, 0.0]
+    if w.turbulence is not None:
+        t = w.turbulence
+        d.update(turb_sigma_mps=list(t.sigma_mps) if enabled else [0.0] * 3,
+                 turb_intensity=t.intensity if enabled else 0.0, turb_tau_s=t.tau_s)
+    return d
+
+
+def _stick_thrust(sticks_fields: Mapping[str, Any], us_key: str, fraction: float) -> float:
+    """F (N) the stick map gives at ``min_check_us`` or ``us_max`` (an as-given thrust map)."""
+    from quadadrc._core import ffi
+
+    m = ffi.new("qa_stick_map *")
+    lib.qa_stick_map_default(m)
+    core.fill_struct(m, dict(sticks_fields), "inner_loop.sticks")
+    return fraction * lib.qa_stick_us_to_thrust(m, getattr(m, us_key), ffi.NULL)
+
+
+def flight_config(scn: FlightScenario, wind: bool = True) -> dict:
+    """The flight configuration (fields of ``qa_flight_config``) for :func:`quadadrc.flight.new_flight_config`.
+
+    Parameters
+    ----------
+    scn : FlightScenario
+        A validated flight scenario.
+    wind : bool
+        False: the no-wind twin (fan off, no uniform wind, no turbulence; all else equal).
+
+    Returns
+    -------
+    dict
+    """
+    if not isinstance(scn, FlightScenario):
+        raise ScenarioError([f"plant.model = {scn.plant.model!r}: not a flight scenario; use core_config()"])
+    p, il, ol, run = scn.plant, scn.inner_loop, scn.outer_loop, scn.run
+    sticks, mode = _sticks(il.sticks)
+    bf = _given(il, _BF_KEYS)
+    bf["sticks"] = sticks
+    obs = lambda m: {"r": m.r, "lambda": observer_gains(m)}  # noqa: E731
+    z = {"mass_kg": ol.mass_kg, "k0z": ol.gains.k0z, "k1z": ol.gains.k1z, "tilt_cos_min": ol.tilt_cos_min}
+    if ol.thrust_min_n is not None:
+        z["thrust_min_n"] = ol.thrust_min_n
+    elif mode == "as_given":
+        z["thrust_min_n"] = _stick_thrust(sticks, "min_check_us", 1.0)
+    if ol.thrust_max_n is not None:
+        z["thrust_max_n"] = ol.thrust_max_n
+    elif mode == "as_given":
+        z["thrust_max_n"] = _stick_thrust(sticks, "us_max", 0.8)
+    mocap = scn.sensing.mocap.model_dump(exclude_none=True)
+    link = scn.sensing.link.model_dump(exclude_none=True)
+    return {
+        "thrust_map": mode,
+        "body": {"mass_kg": p.mass_kg, "inertia_kgm2": p.inertia_kgm2.matrix(), "arm_m": p.arm_m,
+                 "frame": p.frame, "k_thrust": p.k_thrust, "c_yaw": p.c_yaw, "spin_dir": list(p.spin_dir),
+                 "motor_tau_s": p.motor_tau_s, "omega_min_rad_s": p.omega_min_rad_s,
+                 "omega_max_rad_s": p.omega_max_rad_s, "drag_lin": p.drag_lin, "drag_quad": p.drag_quad,
+                 "drag_rot": p.drag_rot},
+        "body_method": p.integrator,
+        "pos0_m": list(scn.initial_state.position_m), "yaw0_rad": scn.initial_state.yaw_rad,
+        "ground_enabled": int(p.ground_z_m is not None),
+        **({"ground_z_m": p.ground_z_m} if p.ground_z_m is not None else {}),
+        "wind": _wind(scn.wind, wind),
+        "bf": bf, "mocap": mocap, "link": link,
+        "reference": [seg.core() for seg in scn.reference.segments],
+        "outer_period_s": ol.period_s, "duration_s": run.duration_s, "transient_s": run.transient_s,
+        "log_every": run.log_every,
+        "z": z,
+        "xy": {"k0": [ol.gains.k0xy] * 2, "k1": [ol.gains.k1xy] * 2, "angle_max_rad": ol.angle_max_rad,
+               "u_z_min": ol.u_z_min_mps2},
+        "observer_method": ol.observer_method,
+        "obs": [obs(ol.observer.x), obs(ol.observer.y), obs(ol.observer.z)],
+        "observer_init_from_state": int(ol.observer_init_from_state),
+        "k_psi": ol.heading.k_psi_per_s, "yaw_rate_max_rad_s": ol.heading.yaw_rate_max_radps,
+    }
+
+
+#: Run names of a flight scenario's variants (also their output directories).
+WIND_RUN, NO_WIND_RUN = "wind", "no_wind"
+
+
+def flight_variants(scn: FlightScenario) -> dict[str, dict]:
+    """The runs a flight scenario asks for: name → :func:`flight_config`.
+
+    A scenario with wind runs ``"wind"`` and, with ``run.compare_without_wind = true``,
+    also its no-wind twin ``"no_wind"`` (same everything, still air); one without wind
+    runs ``"no_wind"``.
+    """
+    if not scn.wind.active():
+        return {NO_WIND_RUN: flight_config(scn, wind=False)}
+    runs = {WIND_RUN: flight_config(scn, wind=True)}
+    if scn.run.compare_without_wind:
+        runs[NO_WIND_RUN] = flight_config(scn, wind=False)
+    return runs
+
+
+def check_flight_with_core(scn: FlightScenario, source: str = "") -> None:
+    """Ask the core to accept every part of a flight scenario; refusals name the field.
+
+    Checks the rigid body, the reference, the inner loop and its stick map, motion
+    capture, the link (and that its packets in flight fit the queue), the wind, each
+    observer at the outer period, the z and x–y laws, the thrust limit against the stick
+    map, then the whole ``qa_flight_check``.
+
+    Raises
+    ------
+    ScenarioError
+        One line per refusal, naming the scenario field and the core's reason.
+    """
+    from quadadrc._core import ffi
+    from quadadrc.flight import new_flight_config
+
+    problems: list[str] = []
+
+    def refuse(where: str, exc: Exception) -> None:
+        problems.append(f"{where}: refused by the core: {exc}")
+
+    try:
+        c = new_flight_config(flight_config(scn))
+    except (core.CoreError, core.ConfigError) as exc:
+        # the thrust map from the plant needs a valid body and mixer
+        refuse("plant" if "body" in str(exc) else "inner_loop", exc)
+        raise ScenarioError(problems, source) from None
+
+    def status(where: str, code: int, what: str) -> None:
+        try:
+            core.check(code, what)
+        except core.CoreError as exc:
+            refuse(where, exc)
+
+    body = ffi.new("qa_rigid_params *", c.body)
+    status("plant", lib.qa_rigid_params_init(body), "rigid body")
+    try:
+        core.Reference([s.core() for s in scn.reference.segments])
+    except (core.CoreError, core.ConfigError) as exc:
+        refuse("reference", exc)
+    status("inner_loop.sticks", lib.qa_stick_map_validate(ffi.addressof(c.bf, "sticks")), "stick map")
+    status("inner_loop", lib.qa_bf_init(ffi.new("qa_bf *"), ffi.addressof(c, "bf")), "Betaflight-like loop")
+    status("sensing.mocap", lib.qa_mocap_check(ffi.addressof(c, "mocap")), "motion capture")
+    status("sensing.link", lib.qa_link_check(ffi.addressof(c, "link")), "link")
+    ln = scn.sensing.link
+    if (ln.latency_s + ln.jitter_s) / scn.outer_loop.period_s > lib.QA_LINK_QUEUE - 2:
+        problems.append(f"sensing.link.latency_s = {ln.latency_s!r}: latency + jitter holds more than "
+                        f"{lib.QA_LINK_QUEUE - 2} packets in flight at outer_loop.period_s; allowed: "
+                        f"latency_s + jitter_s <= {(lib.QA_LINK_QUEUE - 2) * scn.outer_loop.period_s:g} s")
+    status("wind", lib.qa_wind_check(ffi.addressof(c, "wind")), "wind")
+    ol = scn.outer_loop
+    for axis in ("x", "y", "z"):
+        obs = getattr(ol.observer, axis)
+        try:
+            core.GPIO(observer_gains(obs), ol.period_s, ol.observer_method)
+        except (core.CoreError, core.ConfigError) as exc:
+            refuse(f"outer_loop.observer.{axis}", exc)
+    status("outer_loop", lib.qa_adrc_z_check(ffi.addressof(c, "z")), "z law")
+    status("outer_loop", lib.qa_adrc_xy_check(ffi.addressof(c, "xy")), "x-y law")
+    f_full = lib.qa_stick_us_to_thrust(ffi.addressof(c.bf, "sticks"), c.bf.sticks.us_max, ffi.NULL)
+    if c.z.thrust_max_n > f_full * (1 + 1e-6):
+        problems.append(f"outer_loop.thrust_max_n = {c.z.thrust_max_n:.6g}: beyond what the stick map can send; "
+                        f"allowed: <= {f_full:.6g} N (thrust at full throttle)")
+    if not problems:
+        status("scenario", lib.qa_flight_check(c), "flight configuration")
     if problems:
         raise ScenarioError(problems, source)
