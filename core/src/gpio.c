@@ -145,6 +145,20 @@ static void mat_taylor(int m, const qa_real *mat, int order, int squarings, qa_r
     }
 }
 
+/* e^M by scaling and squaring: halve until the ∞-norm is below 1/4, Taylor of order 14. */
+static void mat_expm(int m, const qa_real *mat, qa_real *out)
+{
+    qa_real norm = 0;
+    int i, j, sq = 0;
+    for (i = 0; i < m; i++) {
+        qa_real rs = 0;
+        for (j = 0; j < m; j++) rs += QA_FABS(mat[i * m + j]);
+        if (rs > norm) norm = rs;
+    }
+    while (norm > QA_R(0.25) && sq < 60) { norm *= QA_R(0.5); sq++; }
+    mat_taylor(m, mat, 14, sq, out);
+}
+
 /* Solve a x = b in place (n <= QA_GPIO_MAX_N) by Gaussian elimination with partial pivoting. */
 static int solve(int n, qa_real *a, qa_real *b)
 {
@@ -192,17 +206,7 @@ static int sampled_design(int n, const qa_real lambda[], qa_real dt, qa_real *ph
     for (i = 0; i < n * n; i++) comp[i] = 0;
     for (i = 0; i < n - 1; i++) comp[i * n + i + 1] = dt;
     for (j = 0; j < n; j++) comp[(n - 1) * n + j] = -lambda[j] * dt;
-    {
-        qa_real norm = 0;
-        int sq = 0;
-        for (i = 0; i < n; i++) {
-            qa_real rs = 0;
-            for (j = 0; j < n; j++) rs += QA_FABS(comp[i * n + j]);
-            if (rs > norm) norm = rs;
-        }
-        while (norm > QA_R(0.25) && sq < 60) { norm *= QA_R(0.5); sq++; }
-        mat_taylor(n, comp, 14, sq, ecomp);
-    }
+    mat_expm(n, comp, ecomp);
     probe.n = n;
     for (i = 0; i < n; i++)
         for (j = 0; j < n; j++) probe.ad[i * QA_GPIO_MAX_N + j] = ecomp[i * n + j];
@@ -287,15 +291,7 @@ int qa_gpio_init(qa_gpio *o, int r, const qa_real lambda[], qa_real dt, int meth
         /* RK4 on a linear system with held inputs is exactly its 4th-order Taylor map */
         mat_taylor(m, aug, 4, 0, phi);
     } else {
-        qa_real norm = 0;
-        int sq = 0;
-        for (i = 0; i < m; i++) {
-            qa_real rs = 0;
-            for (j = 0; j < m; j++) rs += QA_FABS(aug[i * m + j]);
-            if (rs > norm) norm = rs;
-        }
-        while (norm > QA_R(0.25) && sq < 60) { norm *= QA_R(0.5); sq++; }
-        mat_taylor(m, aug, 14, sq, phi);
+        mat_expm(m, aug, phi);
     }
 
     o->r = r; o->n = n; o->method = method; o->dt = dt;

@@ -17,7 +17,7 @@ __all__ = [
     "gpio_gains_bandwidth", "is_hurwitz", "GPIO", "AdrcZ", "AdrcXY", "angle_references",
     "xy_accel_from_angles", "AttitudeAdrc", "ContinuousTwisting", "RobustExactDifferentiator",
     "Pid", "OuterLoop", "OuterOutput", "PaperPlant", "Reference", "smooth_step", "SIGNALS", "SimResult", "simulate",
-    "simulate_batch", "new_sim_config", "fill_struct", "struct_to_dict",
+    "simulate_batch", "run_stepper", "new_sim_config", "fill_struct", "struct_to_dict",
 ]
 
 
@@ -652,18 +652,44 @@ def simulate(config: Mapping[str, Any] | Any, log: bool = True) -> SimResult:
         On an invalid configuration (nothing is run).
     """
     cfg = config if isinstance(config, ffi.CData) else new_sim_config(config)
-    check(lib.qa_sim_check(cfg), "simulation configuration")
-    rows = lib.qa_sim_rows(cfg)
-    summary = ffi.new("qa_sim_summary *")
-    if log:
-        buf = np.empty((lib.QA_SIG_COUNT, rows), dtype=np.float64)
-        check(lib.qa_sim_run(cfg, ffi.cast("qa_real *", buf.ctypes.data), rows, summary), "simulate")
-        n = summary.samples
-        signals = {name: buf[i, :n] for i, name in enumerate(SIGNALS)}
-    else:
-        check(lib.qa_sim_run(cfg, ffi.NULL, 0, summary), "simulate")
-        signals = {}
+    signals, summary = run_stepper(cfg, lib.qa_sim_check, lib.qa_sim_rows, lib.qa_sim_run, "qa_sim_summary *",
+                                   SIGNALS, "simulate", log)
     return SimResult(signals, _summary_dict(summary))
+
+
+def run_stepper(cfg: Any, check_fn: Any, rows_fn: Any, run_fn: Any, summary_ctype: str,
+                names: Sequence[str], what: str, log: bool = True) -> tuple[dict, Any]:
+    """Check and run one of the core's whole-scenario steppers into a signal-major buffer.
+
+    Parameters
+    ----------
+    cfg : cffi pointer
+        The stepper's configuration.
+    check_fn, rows_fn, run_fn : cffi functions
+        The stepper's ``*_check``, ``*_rows`` and ``*_run``.
+    summary_ctype : str
+        C type of its summary, e.g. ``"qa_sim_summary *"``.
+    names : sequence of str
+        Signal names, one per buffer row.
+    what : str
+        Name used in error messages.
+    log : bool
+        Keep every signal; otherwise only the summary is filled.
+
+    Returns
+    -------
+    (dict, cffi pointer)
+        Signals by name (views into one buffer) and the summary.
+    """
+    check(check_fn(cfg), f"{what}: configuration")
+    summary = ffi.new(summary_ctype)
+    if not log:
+        check(run_fn(cfg, ffi.NULL, 0, summary), what)
+        return {}, summary
+    rows = rows_fn(cfg)
+    buf = np.empty((len(names), rows), dtype=np.float64)
+    check(run_fn(cfg, ffi.cast("qa_real *", buf.ctypes.data), rows, summary), what)
+    return {name: buf[i, :summary.samples] for i, name in enumerate(names)}, summary
 
 
 def simulate_batch(configs: Sequence[Mapping[str, Any] | Any], log: bool = False) -> list[SimResult]:

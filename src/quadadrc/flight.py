@@ -22,7 +22,7 @@ import numpy as np
 from quadadrc._core import ffi, lib
 from quadadrc.core import (
     DISCRETIZATIONS, ConfigError, SimResult, check, fill_struct, gpio_gains_hurwitz,
-    reference_fields, struct_to_dict,
+    reference_fields, run_stepper, struct_to_dict,
 )
 
 __all__ = [
@@ -169,17 +169,8 @@ def simulate_flight(config: Mapping[str, Any] | Any | None = None, log: bool = T
         On an invalid configuration (nothing is run).
     """
     cfg = config if isinstance(config, ffi.CData) else new_flight_config(config)
-    check(lib.qa_flight_check(cfg), "flight configuration")
-    rows = lib.qa_flight_rows(cfg)
-    summary = ffi.new("qa_flight_summary *")
-    if log:
-        buf = np.empty((lib.QA_FS_COUNT, rows), dtype=np.float64)
-        check(lib.qa_flight_run(cfg, ffi.cast("qa_real *", buf.ctypes.data), rows, summary), "simulate_flight")
-        n = summary.samples
-        signals = {name: buf[i, :n] for i, name in enumerate(FLIGHT_SIGNALS)}
-    else:
-        check(lib.qa_flight_run(cfg, ffi.NULL, 0, summary), "simulate_flight")
-        signals = {}
+    signals, summary = run_stepper(cfg, lib.qa_flight_check, lib.qa_flight_rows, lib.qa_flight_run,
+                                   "qa_flight_summary *", FLIGHT_SIGNALS, "simulate_flight", log)
     return SimResult(signals, _summary(summary))
 
 
