@@ -1,0 +1,659 @@
+"""The real-time fly loop: pose in, outer ADRC loop, safety, stick map, MSP out, log.
+
+One iteration (every ``period_s``, drift-free, :mod:`quadadrc.runtime.scheduler`)::
+
+    tick → pose_source.poll() → sink telemetry (MSP_STATUS / RC read back)
+         → SafetySupervisor.update(now, pose, fc_status, link_ok, operator_cmd)
+           (rejects NaN and jumps; the accepted sample is the outer loop's fresh flag)
+         → Reference(t − t_takeoff) → OuterLoop.step(pose, ref, fresh)
+         → setpoint = controller's (FLYING) or the supervisor's override
+         → StickMap → MspSetpointSink.send (MSP_SET_RAW_RC, never blocking)
+         → FlightLogWriter.append (pose, refs, estimates, setpoint, µs, timing, state)
+
+The outer loop (observers + laws) is re-initialised at the measured pose each time the
+supervisor enters FLYING, so observers never integrate inputs that were not applied on
+the ground. Operator commands: ``arm`` is issued automatically once the supervisor's
+preflight checks pass (``auto_arm``); ``land`` after ``duration_s`` of flight; SIGINT
+(Ctrl-C) or SIGTERM → ``kill``: the supervisor goes KILLED and disarm frames are sent at
+once (within one period), before the loop exits. Any exception also disarms, and the log
+is closed (flushed, fsynced) on every path; a ``kill -9`` loses at most the writer's
+flush interval (≤ 100 ms).
+"""
+from __future__ import annotations
+
+import logging
+import math
+import signal
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from quadadrc.core import OuterLoop, Reference
+from quadadrc.runtime.flightlog import FLIGHT_FIELDS, FlightLogWriter
+from quadadrc.runtime.safety import STATE_CODES, FcStatus, OperatorCommand, SafetySupervisor
+from quadadrc.runtime.scheduler import PeriodicScheduler, TimingStats
+from quadadrc.runtime.types import AttitudeSetpoint, FlightState, Pose
+
+__all__ = [
+    "FlyLoop", "LoopResult", "RUNTIME_FIELDS", "default_outer_params", "run_fly", "run_replay",
+    "build_fly_loop", "make_pose_source", "make_sink", "takeoff_reference",
+    "EXIT_OK", "EXIT_ERROR", "EXIT_CONFIG", "EXIT_KILLED",
+]
+
+log = logging.getLogger(__name__)
+
+EXIT_OK = 0        # flew (or stayed disarmed) and ended DISARMED
+EXIT_ERROR = 1     # an exception ended the run (disarm frames were sent)
+EXIT_CONFIG = 2    # the configuration could not be used (nothing was sent)
+EXIT_KILLED = 130  # Ctrl-C / kill: ended KILLED
+
+#: The flight log's standard fields plus the runtime's own timing and link columns.
+RUNTIME_FIELDS: tuple = (*FLIGHT_FIELDS,
+    {"name": "period_error_s", "unit": "s", "doc": "actual period minus nominal (scheduler)"},
+    {"name": "lateness_s", "unit": "s", "doc": "wake time minus deadline (scheduler)"},
+    {"name": "pose_frame", "unit": "1", "doc": "pose source frame counter of the pose used"},
+    {"name": "pose_source_t_s", "unit": "s", "doc": "the pose source's own timestamp of that pose (NaN: none)"},
+    {"name": "pose_accepted", "unit": "1", "doc": "1: this iteration's sample passed the supervisor"},
+    {"name": "link_age_s", "unit": "s", "doc": "age of the newest MSP reply"},
+    {"name": "fc_armed", "unit": "1", "doc": "FC armed flag from MSP_STATUS (NaN: unknown)"},
+)
+
+_TERMINAL = (FlightState.DISARMED, FlightState.KILLED)
+_AIRBORNE = (FlightState.FLYING, FlightState.HOLD, FlightState.DESCEND)
+_NAN = math.nan
+
+
+def default_outer_params() -> dict:
+    """``qa_outer_params`` from the flight experiment's documented defaults (C).
+
+    Read from ``qa_flight_config_default`` (observers r = 1, ζ 4, ωn 35, RK4; m 0.45 kg,
+    k1z 6, k0z 9, k1xy 3, k0xy 2.25; 5 ms; heading k_psi 1, |r*| ≤ 1 rad/s), so the
+    runtime and the in-silico experiment start from the same numbers.
+    """
+    from quadadrc.flight import default_flight_config
+
+    c = default_flight_config()
+    return {"period_s": c["outer_period_s"], "observer_method": c["observer_method"],
+            "obs": c["obs"], "z": c["z"], "xy": c["xy"], "k_psi": c["k_psi"],
+            "yaw_rate_max": c["yaw_rate_max_rad_s"], "g": 9.81}
+
+
+@dataclass
+class LoopResult:
+    """How a run ended.
+
+    Attributes
+    ----------
+    exit_code : int
+        ``EXIT_OK``, ``EXIT_ERROR`` or ``EXIT_KILLED``.
+    final_state : FlightState
+    iterations : int
+    timing : TimingStats
+    reason : str
+        Why the loop stopped.
+    events : list
+        The supervisor's transitions (SafetyEvent).
+    latency_p50_s, latency_p99_s : float
+        Pose receive → setpoint written, on iterations with a fresh pose.
+    """
+
+    exit_code: int
+    final_state: FlightState
+    iterations: int
+    timing: TimingStats
+    reason: str
+    events: list = field(default_factory=list)
+    latency_p50_s: float = _NAN
+    latency_p99_s: float = _NAN
+    log_path: Path | None = None
+
+
+class FlyLoop:
+    """The wired loop; see the module docstring.
+
+    Parameters
+    ----------
+    pose_source : PoseSource
+    sink : MspSetpointSink
+        (or any object with ``send(setpoint, arm, now_s)``, ``poll(now_s)``,
+        ``link_ok(now_s)``, ``reply_age_s(now_s)``, ``send_disarm()``, ``telemetry``.)
+    outer_params : mapping
+        ``qa_outer_params`` fields (see :func:`default_outer_params`); ``period_s`` is
+        the loop period.
+    reference : Reference or callable, optional
+        ``reference(t)`` → sample dict (pos, vel, acc, yaw, yaw_rate), t from take-off.
+    supervisor : SafetySupervisor
+    reference_factory : callable, optional
+        Instead of ``reference``: ``factory(takeoff_pose) -> reference``, called on the
+        first entry into FLYING (e.g. :func:`takeoff_reference`).
+    log : FlightLogWriter, optional
+        Written with :data:`RUNTIME_FIELDS` (create it with ``fields=RUNTIME_FIELDS``).
+    scheduler : PeriodicScheduler, optional
+        Default: a real-time one at ``outer_params["period_s"]``.
+    clock : callable, optional
+        Monotonic clock (must be the scheduler's).
+    auto_arm : bool, optional
+        Send ``arm`` when the preflight checks pass.
+    arm_delay_s : float, optional
+        Least time after start before arming (lets telemetry and pose settle).
+    operator : callable, optional
+        ``operator(now_s, state) -> command or None`` for extra commands (a kill key …).
+    """
+
+    def __init__(self, pose_source: Any, sink: Any, outer_params: Mapping[str, Any], reference: Any = None,
+                 supervisor: SafetySupervisor | None = None, *,
+                 reference_factory: Callable[[Pose], Any] | None = None, log: FlightLogWriter | None = None,
+                 scheduler: PeriodicScheduler | None = None, clock: Callable[[], float] = time.monotonic,
+                 auto_arm: bool = True, arm_delay_s: float = 0.2,
+                 operator: Callable[[float, FlightState], Any] | None = None):
+        self.pose_source = pose_source
+        self.sink = sink
+        self.outer_params = dict(outer_params)
+        self.period_s = float(self.outer_params["period_s"])
+        if (reference is None) == (reference_factory is None):
+            raise ValueError("give exactly one of reference and reference_factory")
+        if supervisor is None:
+            raise ValueError("a SafetySupervisor is required")
+        self.reference = reference
+        self.reference_factory = reference_factory
+        self.supervisor = supervisor
+        self.log = log
+        self.clock = clock
+        self.scheduler = scheduler or PeriodicScheduler(self.period_s, clock=clock)
+        if self.scheduler.pre_deadline is None:
+            # telemetry replies are parsed in the slack before the deadline, off the critical path
+            self.scheduler.pre_deadline = self._pre_deadline
+        self.auto_arm = auto_arm
+        self.arm_delay_s = arm_delay_s
+        self.operator = operator
+        self.outer: OuterLoop | None = None
+        self.t_takeoff_s: float | None = None
+        self._kill_reason: str | None = None
+        self._land_requested = False
+        self._status_seen_t: float | None = None
+        self._events_logged = 0
+        self.latencies: list[float] = []
+        self.last_output = None
+        self.last_setpoint: AttitudeSetpoint | None = None
+        self._row: list[float] | None = None
+        if log is not None:
+            missing = [f["name"] for f in RUNTIME_FIELDS if f["name"] not in log.index]
+            self._ix = {name: i - 1 for name, i in log.index.items() if i > 0}
+            if missing:
+                log_missing = ", ".join(missing[:5])
+                logging.getLogger(__name__).warning("flight log lacks fields %s…; they are not logged", log_missing)
+            self._row = [_NAN] * (log.n_fields - 1)
+        self._lix: dict | None = None
+        self._polled_early = False
+        self._fast_ref: tuple | None = None
+
+    # -------------------------------------------------------------- commands
+
+    def request_kill(self, reason: str = "operator kill") -> None:
+        """Kill from any thread or a signal handler: KILLED and disarm at the next tick."""
+        self._kill_reason = reason
+        self.supervisor.kill(reason)
+
+    def request_land(self) -> None:
+        """Ask for a controlled landing (the supervisor's DESCEND)."""
+        self._land_requested = True
+
+    # ------------------------------------------------------------------ run
+
+    def run(self, duration_s: float | None = None, *, max_s: float | None = None,
+            handle_signals: bool = True) -> LoopResult:
+        """Fly until the supervisor ends the session (DISARMED / KILLED).
+
+        Parameters
+        ----------
+        duration_s : float, optional
+            Flight time (from FLYING) after which ``land`` is commanded.
+        max_s : float, optional
+            Hard bound on the whole run (then: kill, disarm, exit), e.g. for tests.
+        handle_signals : bool
+            Install SIGINT / SIGTERM handlers (only from the main thread).
+        """
+        installed = []
+        if handle_signals and threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                name = signal.Signals(sig).name
+                prev = signal.signal(sig, lambda s, f, n=name: self.request_kill(f"{n} (Ctrl-C / kill)"))
+                installed.append((sig, prev))
+        sched = self.scheduler
+        sched.start()
+        t_start = sched.anchor_s
+        reason, code = "", EXIT_OK
+        try:
+            while True:
+                tick = sched.wait_next()
+                now = tick.wake_s
+                if max_s is not None and now - t_start > max_s and self._kill_reason is None:
+                    self.request_kill(f"run exceeded max_s = {max_s:g} s")
+                state = self._iterate(tick, now, duration_s)
+                sched.end_iteration()
+                if self._kill_reason is not None or state is FlightState.KILLED:
+                    self.sink.send_disarm()
+                    reason = self._kill_reason or "supervisor: KILLED"
+                    code = EXIT_KILLED
+                    break
+                if state is FlightState.DISARMED:
+                    self.sink.send_disarm()
+                    ev = self.supervisor.events
+                    reason = ev[-1].reason if ev else "disarmed"
+                    break
+        except BaseException as exc:  # noqa: BLE001 - disarm first, then report
+            try:
+                self.sink.send_disarm()
+            except Exception:  # noqa: BLE001
+                pass
+            reason = f"{type(exc).__name__}: {exc}"
+            code = EXIT_ERROR
+            log.error("fly loop stopped by an exception; disarm frames sent: %s", reason)
+            if self.log is not None:
+                self.log.event(self.clock(), "error", reason, traceback=traceback.format_exc())
+            if not isinstance(exc, Exception):
+                raise
+        finally:
+            for sig, prev in installed:
+                signal.signal(sig, prev)
+            self._log_new_events()
+            if self.log is not None:
+                self.log.event(self.clock(), "end", reason, exit_code=code,
+                               timing=sched.stats().__dict__)
+                self.log.close()
+        lat = sorted(self.latencies)
+        p50 = lat[len(lat) // 2] if lat else _NAN
+        p99 = lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else _NAN
+        return LoopResult(code, self.supervisor.state, sched.iterations, sched.stats(), reason,
+                          list(self.supervisor.events), p50, p99,
+                          None if self.log is None else self.log.path)
+
+    # ------------------------------------------------------------ iteration
+
+    def _pre_deadline(self) -> None:
+        self.sink.poll()
+        self._polled_early = True
+
+    def _reference(self, t: float) -> Mapping[str, Any]:
+        ref = self.reference
+        fast = self._fast_ref
+        if fast is None or fast[0] is not ref:
+            fast = self._fast_ref = (ref, _FastReference(ref) if isinstance(ref, Reference) else None)
+        return fast[1](t) if fast[1] is not None else ref(t)
+
+    def _iterate(self, tick: Any, now: float, duration_s: float | None) -> FlightState:
+        sup = self.supervisor
+        pose = self.pose_source.poll()
+        sink = self.sink
+        if not self._polled_early:
+            sink.poll(now)
+        self._polled_early = False
+        tel = sink.telemetry
+        fc = None
+        if tel.status is not None and tel.status_t_s != self._status_seen_t:
+            self._status_seen_t = tel.status_t_s
+            fc = FcStatus.from_msp(tel.status, tel.status_t_s, tel.rc_us)
+        state = sup.state
+        cmd = None
+        if self.operator is not None:
+            cmd = self.operator(now, state)
+        if cmd is None:
+            if self._kill_reason is not None:
+                cmd = OperatorCommand.KILL
+            elif state is FlightState.PREFLIGHT and self.auto_arm and \
+                    now - self.scheduler.anchor_s >= self.arm_delay_s and sup.preflight_ok(now):
+                cmd = OperatorCommand.ARM
+            elif state in (FlightState.FLYING, FlightState.HOLD) and (
+                    self._land_requested or (duration_s is not None and self.t_takeoff_s is not None
+                                             and now - self.t_takeoff_s >= duration_s)):
+                cmd = OperatorCommand.LAND
+        before = sup.last_pose
+        link_ok = sink.link_ok(now)
+        decision = sup.update(now, pose, fc, link_ok, cmd)
+        held = sup.last_pose
+        accepted = pose is not None and held is not before
+        st = decision.state
+        if st is FlightState.FLYING and state is not FlightState.FLYING and held is not None:
+            self.outer = OuterLoop(self.outer_params, pos=held.position_m)
+            if self.t_takeoff_s is None:
+                self.t_takeoff_s = now
+                if self.reference_factory is not None:
+                    self.reference = self.reference_factory(held)
+        out = None
+        ref = None
+        if self.outer is not None and held is not None and st in _AIRBORNE:
+            t_ref = now - self.t_takeoff_s
+            ref = self._reference(t_ref)
+            p, e = held.position_m, held.euler_rad
+            out = self.outer.step((p[0], p[1], p[2], e[0], e[1], e[2]), ref, fresh=accepted)
+            self.last_output = out
+        if decision.use_controller and out is not None:
+            setpoint = AttitudeSetpoint(out.phi_ref, out.theta_ref, out.yaw_rate_cmd, out.thrust_n)
+        else:
+            setpoint = decision.override
+        frame = sink.send(setpoint, decision.arm, now, poll=False)
+        t_sent = self.clock()
+        self.last_setpoint = setpoint
+        latency = t_sent - held.t_s if held is not None else _NAN
+        if accepted:
+            self.latencies.append(latency)
+        if self.log is not None:
+            self._log_row(tick, now, t_sent, held, accepted, pose is not None, ref, out, setpoint, frame,
+                          latency, decision)
+        return st
+
+    def _log_row(self, tick, now, t_sent, held, accepted, fresh, ref, out, sp, frame, latency, decision) -> None:
+        row = self._row
+        ix = self._lix
+        if ix is None:
+            names = ["t_s", "pose_t_s", "pose_x_m", "pose_y_m", "pose_z_m", "pose_psi_rad", "pose_theta_rad",
+                     "pose_phi_rad", "pose_frame", "pose_source_t_s", "pose_fresh", "pose_accepted",
+                     *[f"ref_{a}_m" for a in "xyz"], *[f"ref_v{a}_mps" for a in "xyz"],
+                     *[f"ref_a{a}_mps2" for a in "xyz"], "ref_psi_rad",
+                     *[f"est_{a}_m" for a in "xyz"], *[f"est_v{a}_mps" for a in "xyz"],
+                     *[f"est_xi_{a}_mps2" for a in "xyz"], *[f"u_{a}_mps2" for a in "xyz"],
+                     "setpoint_roll_rad", "setpoint_pitch_rad", "setpoint_yaw_rate_radps", "setpoint_thrust_n",
+                     *[f"rc_us_{k}" for k in range(8)], "period_s", "period_error_s", "lateness_s", "latency_s",
+                     "compute_s", "state_code", "arm", "use_controller", "link_age_s", "fc_armed"]
+            # a name the log's schema lacks goes to a scratch slot past the row's end
+            scratch = len(row)
+            ix = self._lix = {n: self._ix.get(n, scratch) for n in names}
+            row.append(_NAN)
+        for i in range(len(row)):
+            row[i] = _NAN
+        if held is not None:
+            p, e = held.position_m, held.euler_rad
+            row[ix["pose_t_s"]] = held.t_s
+            row[ix["pose_x_m"]], row[ix["pose_y_m"]], row[ix["pose_z_m"]] = p
+            row[ix["pose_psi_rad"]], row[ix["pose_theta_rad"]], row[ix["pose_phi_rad"]] = e
+            row[ix["pose_frame"]] = held.frame
+            if held.source_time_s is not None:
+                row[ix["pose_source_t_s"]] = held.source_time_s
+        row[ix["t_s"]] = now
+        row[ix["pose_fresh"]] = 1.0 if fresh else 0.0
+        row[ix["pose_accepted"]] = 1.0 if accepted else 0.0
+        if ref is not None:
+            pos, vel, acc = ref["pos"], ref["vel"], ref["acc"]
+            row[ix["ref_x_m"]], row[ix["ref_y_m"]], row[ix["ref_z_m"]] = pos[0], pos[1], pos[2]
+            row[ix["ref_vx_mps"]], row[ix["ref_vy_mps"]], row[ix["ref_vz_mps"]] = vel[0], vel[1], vel[2]
+            row[ix["ref_ax_mps2"]], row[ix["ref_ay_mps2"]], row[ix["ref_az_mps2"]] = acc[0], acc[1], acc[2]
+            row[ix["ref_psi_rad"]] = ref.get("yaw", 0.0)
+        if out is not None:
+            row[ix["est_x_m"]], row[ix["est_y_m"]], row[ix["est_z_m"]] = out.pos_hat
+            row[ix["est_vx_mps"]], row[ix["est_vy_mps"]], row[ix["est_vz_mps"]] = out.vel_hat
+            row[ix["est_xi_x_mps2"]], row[ix["est_xi_y_mps2"]], row[ix["est_xi_z_mps2"]] = out.xi_hat
+            row[ix["u_x_mps2"]], row[ix["u_y_mps2"]], row[ix["u_z_mps2"]] = out.u
+        if sp is not None:
+            row[ix["setpoint_roll_rad"]] = sp.roll_rad
+            row[ix["setpoint_pitch_rad"]] = sp.pitch_rad
+            row[ix["setpoint_yaw_rate_radps"]] = sp.yaw_rate_rad_s
+            row[ix["setpoint_thrust_n"]] = sp.thrust_n
+        for k, us in enumerate(frame.channels_us[:8]):
+            row[ix[f"rc_us_{k}"]] = us
+        row[ix["period_s"]] = tick.period_error_s + self.period_s
+        row[ix["period_error_s"]] = tick.period_error_s
+        row[ix["lateness_s"]] = tick.lateness_s
+        row[ix["latency_s"]] = latency
+        row[ix["compute_s"]] = t_sent - tick.wake_s
+        row[ix["state_code"]] = STATE_CODES[decision.state]
+        row[ix["arm"]] = 1.0 if decision.arm else 0.0
+        row[ix["use_controller"]] = 1.0 if decision.use_controller else 0.0
+        row[ix["link_age_s"]] = self.sink.reply_age_s(now)
+        armed = getattr(self.sink, "fc_armed", None)
+        row[ix["fc_armed"]] = _NAN if armed is None else float(armed)
+        self.log.append(row if len(row) == self.log.n_fields - 1 else row[:-1])
+        if decision.reason is not None or len(self.supervisor.events) != self._events_logged:
+            self._log_new_events()
+
+    def _log_new_events(self) -> None:
+        events = self.supervisor.events
+        if self.log is not None:
+            for ev in events[self._events_logged:]:
+                self.log.transition(ev)
+        for ev in events[self._events_logged:]:
+            log.info("%.3f %s → %s: %s", ev.t_s, ev.from_state.value, ev.to_state.value, ev.reason)
+        self._events_logged = len(events)
+
+
+class _FastReference:
+    """``Reference(t)`` without the NumPy conversion: the core's ``qa_reference_eval`` into
+    a preallocated sample, returned as tuples (what ``OuterLoop.step`` and the log read)."""
+
+    def __init__(self, ref: Reference):
+        from quadadrc._core import ffi, lib
+
+        self._lib, self._r = lib, ref._r
+        self._o = ffi.new("qa_ref_sample *")
+
+    def __call__(self, t: float) -> dict:
+        o = self._o
+        self._lib.qa_reference_eval(self._r, t, o)
+        return {"pos": tuple(o.pos), "vel": tuple(o.vel), "acc": tuple(o.acc), "yaw": o.yaw,
+                "yaw_rate": o.yaw_rate}
+
+
+# ------------------------------------------------------------------ entry points
+
+
+def takeoff_reference(pose: Pose, height_m: float = 1.0, duration_s: float = 3.0) -> Reference:
+    """Smooth climb from a pose to ``height_m`` above the world origin's floor, then hold.
+
+    The default reference of ``quadadrc fly``: a quintic-smooth ``poly`` segment from
+    the take-off position to (x0, y0, height_m) over ``duration_s``, holding the
+    take-off heading, then a hold.
+    """
+    x, y, z = pose.position_m
+    psi = pose.euler_rad[0]
+    return Reference([
+        {"kind": "poly", "p0": [x, y, z], "p1": [x, y, height_m], "duration": duration_s, "yaw0": psi},
+        {"kind": "hold", "t_begin": duration_s, "p0": [x, y, height_m], "yaw0": psi},
+    ])
+
+
+def make_pose_source(cfg: Any, *, clock: Callable[[], float] = time.monotonic) -> Any:
+    """A pose source from a LAB.toml ``[pose]`` section (:mod:`quadadrc.runtime.labconfig`)."""
+    from quadadrc.runtime import pose as poses
+
+    p = cfg.pose
+    if p.kind == "motioncapture":
+        return poses.MotionCaptureSource(p.system, p.body, p.hostname, clock=clock)
+    if p.kind == "udp":
+        return poses.UdpPoseSource(p.port, p.bind, clock=clock)
+    if p.kind == "replay":
+        return poses.ReplayPoseSource.from_file(p.log, clock=clock, speed=p.speed or 1.0, latency_s=p.latency_s,
+                                                jitter_s=p.jitter_s, dropout_prob=p.dropout_prob,
+                                                dropout_burst_s=p.dropout_burst_s, seed=p.seed)
+    raise ValueError("pose.kind = 'sim' flies the simulator, which needs the flight controller's motor outputs: "
+                     "use the SITL harness (quadadrc.sitl) or FlyLoop with SimPoseSource and a fake FC")
+
+
+def make_sink(cfg: Any, sticks: Any, *, clock: Callable[[], float] = time.monotonic, setup: bool = True) -> Any:
+    """An :class:`~quadadrc.runtime.sink.MspSetpointSink` from a LAB.toml (``[fc]``, ``mode``,
+    ``[aux]``, ``[rates]``), set up (bounded handshake) unless ``setup`` is False."""
+    from quadadrc.msp.transport import SerialTransport, TcpTransport, UdpTransport
+    from quadadrc.runtime.sink import MspSetpointSink
+
+    fc = cfg.fc
+    if fc.kind == "serial":
+        transport = SerialTransport(fc.port, fc.baud)
+    elif fc.kind == "tcp":
+        transport = TcpTransport(fc.host, fc.port_number)
+    else:
+        transport = UdpTransport(fc.host, fc.port_number, fc.local_port)
+    aux = cfg.aux
+    arm_ch, angle_ch = aux.arm + 3, aux.angle + 3
+    sink = MspSetpointSink(transport, sticks, mode=cfg.mode, channel_count=max(8, arm_ch + 1, angle_ch + 1),
+                           arm_us=aux.on_us, disarm_us=aux.off_us, angle_us=aux.on_us, aux_low_us=aux.off_us,
+                           arm_channel=arm_ch, angle_channel=angle_ch, override_angle=aux.override_angle,
+                           telemetry_rate_hz=cfg.rates.telemetry_hz,
+                           link_timeout_s=min(cfg.limits.link_timeout_s, 0.5), clock=clock)
+    if setup:
+        try:
+            sink.setup(1.0)
+        except BaseException:
+            sink.close()
+            raise
+    return sink
+
+
+def build_fly_loop(cfg: Any, *, log_path: str | Path | None = None, clock: Callable[[], float] = time.monotonic,
+                   pose_source: Any = None, sink: Any = None, reference: Any = None,
+                   height_m: float = 1.0) -> FlyLoop:
+    """A :class:`FlyLoop` from a validated :class:`~quadadrc.runtime.labconfig.LabConfig`.
+
+    ``pose_source`` / ``sink`` / ``reference`` replace the configured ones (tests, SITL).
+    Default reference: :func:`takeoff_reference` to ``height_m`` from the take-off pose.
+    The flight log goes to ``log_path`` or ``<log_dir>/<name>-<UTC time>.qalog``.
+    """
+    from quadadrc.runtime import labconfig
+    from quadadrc.sticks import StickMap
+
+    sticks = StickMap(labconfig.stick_map(cfg))
+    outer = labconfig.outer_params(cfg)
+    supervisor = SafetySupervisor(labconfig.safety_limits(cfg), clock)
+    own = []
+    try:
+        if pose_source is None:
+            pose_source = make_pose_source(cfg, clock=clock)
+            own.append(pose_source)
+        if sink is None:
+            sink = make_sink(cfg, sticks, clock=clock)
+            own.append(sink)
+        sched = PeriodicScheduler(outer["period_s"], clock=clock)
+        if log_path is None:
+            stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+            log_path = Path(cfg.log_dir) / f"{cfg.name}-{stamp}.qalog"
+        writer = FlightLogWriter(log_path, RUNTIME_FIELDS, clock=clock,
+                                 config={"lab": cfg.model_dump(mode="json"), "outer_params": outer})
+    except BaseException:
+        for thing in own:
+            thing.close()
+        raise
+    ref_kw = {"reference": reference} if reference is not None else {
+        "reference_factory": lambda pose: takeoff_reference(pose, height_m)}
+    return FlyLoop(pose_source, sink, outer, supervisor=supervisor, log=writer, scheduler=sched, clock=clock,
+                   **ref_kw)
+
+
+def run_fly(lab_config: Any, *, duration_s: float | None = None, quiet: bool = False,
+            log_path: str | Path | None = None) -> int:
+    """``quadadrc fly LAB.toml``: fly the outer loop in real time until disarmed.
+
+    Parameters
+    ----------
+    lab_config : LabConfig or path
+        A validated :class:`~quadadrc.runtime.labconfig.LabConfig`, or a LAB.toml path
+        (loaded with :func:`~quadadrc.runtime.labconfig.load_lab_config`).
+    duration_s : float, optional
+        Flight time before an automatic landing (None: until Ctrl-C or a failsafe).
+    quiet : bool
+        Only warnings and errors on the console.
+    log_path : path, optional
+        Flight log file (default: the config's ``log.path``).
+
+    Returns
+    -------
+    int
+        Exit code: 0 ended disarmed, 1 error (disarm sent), 2 bad configuration,
+        130 killed (Ctrl-C).
+    """
+    if not quiet:
+        logging.basicConfig(level=logging.INFO, format="%(message)s")
+    from quadadrc.runtime.labconfig import LabConfigError, load_lab_config
+
+    try:
+        if isinstance(lab_config, (str, Path)):
+            lab_config = load_lab_config(lab_config)
+        loop = build_fly_loop(lab_config, log_path=log_path)
+    except LabConfigError as exc:
+        log.error("%s", exc)
+        return EXIT_CONFIG
+    except (ValueError, ImportError, OSError, TimeoutError) as exc:
+        log.error("cannot fly: %s", exc)
+        return EXIT_CONFIG
+    try:
+        result = loop.run(duration_s)
+    finally:
+        loop.pose_source.close()
+        loop.sink.close()
+    if not quiet:
+        log.info("ended %s: %s", result.final_state.value, result.reason)
+        log.info("timing: %s", result.timing.describe())
+        if result.log_path:
+            log.info("flight log: %s", result.log_path)
+    return result.exit_code
+
+
+def run_replay(log_path: str | Path, *, out_path: str | Path | None = None,
+               outer_params: Mapping[str, Any] | None = None, quiet: bool = False) -> int:
+    """``quadadrc replay LOG``: re-run the outer loop on a flight log's recorded poses.
+
+    Feeds the logged poses (with their fresh flags) and references to a fresh
+    :class:`~quadadrc.core.OuterLoop` with the logged controller parameters (or
+    ``outer_params``), re-initialised wherever the log enters FLYING, as fast as
+    possible; reports the largest difference from the logged setpoints and, with
+    ``out_path``, writes a new log of the replayed commands.
+
+    Returns
+    -------
+    int
+        0 when the replay reproduces the logged setpoints to 1e-9 (same controller),
+        3 when it differs (e.g. other gains), 2 when the log cannot be used.
+    """
+    import numpy as np
+
+    from quadadrc.runtime.flightlog import read_flight_log
+
+    try:
+        header, rec, _ = read_flight_log(log_path)
+        params = dict(outer_params or header.get("config", {}).get("outer_params") or default_outer_params())
+        names = rec.dtype.names
+        need = ("pose_x_m", "ref_x_m", "state_code", "setpoint_thrust_n")
+        missing = [n for n in need if n not in names]
+        if missing:
+            raise ValueError(f"log lacks fields {missing}")
+    except (OSError, ValueError, KeyError) as exc:
+        log.error("cannot replay %s: %s", log_path, exc)
+        return EXIT_CONFIG
+    flying = STATE_CODES[FlightState.FLYING]
+    airborne = {STATE_CODES[s] for s in _AIRBORNE}
+    writer = None
+    if out_path is not None:
+        writer = FlightLogWriter(out_path, RUNTIME_FIELDS, config={"replay_of": str(log_path), "outer_params": params},
+                                 overwrite=True, clock=lambda: 0.0)
+    outer = None
+    worst = 0.0
+    n = 0
+    prev_state = None
+    fresh_col = "pose_accepted" if "pose_accepted" in names else "pose_fresh"
+    for r in rec:
+        st = r["state_code"]
+        if st == flying and prev_state != flying:
+            outer = OuterLoop(params, pos=(r["pose_x_m"], r["pose_y_m"], r["pose_z_m"]))
+        prev_state = st
+        if outer is None or st not in airborne or not math.isfinite(r["ref_x_m"]):
+            continue
+        ref = {"pos": (r["ref_x_m"], r["ref_y_m"], r["ref_z_m"]),
+               "vel": (r["ref_vx_mps"], r["ref_vy_mps"], r["ref_vz_mps"]),
+               "acc": (r["ref_ax_mps2"], r["ref_ay_mps2"], r["ref_az_mps2"]), "yaw": r["ref_psi_rad"]}
+        pose = (r["pose_x_m"], r["pose_y_m"], r["pose_z_m"], r["pose_psi_rad"], r["pose_theta_rad"],
+                r["pose_phi_rad"])
+        out = outer.step(pose, ref, fresh=bool(r[fresh_col]))
+        n += 1
+        if r["use_controller"] == 1.0:
+            worst = max(worst, abs(out.thrust_n - r["setpoint_thrust_n"]),
+                        abs(out.theta_ref - r["setpoint_pitch_rad"]), abs(out.phi_ref - r["setpoint_roll_rad"]))
+        if writer is not None:
+            writer.append_named({"t_s": r["t_s"], "pose_x_m": pose[0], "pose_y_m": pose[1], "pose_z_m": pose[2],
+                                 "pose_psi_rad": pose[3], "pose_theta_rad": pose[4], "pose_phi_rad": pose[5],
+                                 "setpoint_roll_rad": out.phi_ref, "setpoint_pitch_rad": out.theta_ref,
+                                 "setpoint_yaw_rate_radps": out.yaw_rate_cmd, "setpoint_thrust_n": out.thrust_n,
+                                 "state_code": st, **{f"est_{a}_m": out.pos_hat[k] for k, a in enumerate("xyz")}})
+    if writer is not None:
+        writer.close()
+    if not quiet:
+        print(f"replayed {n} airborne iterations of {log_path}; largest setpoint difference {worst:.3g}")
+    return EXIT_OK if worst <= 1e-9 else 3

@@ -1,0 +1,379 @@
+"""Setpoints to a Betaflight flight controller over MSP, never blocking the loop.
+
+:class:`MspSetpointSink` turns an :class:`~quadadrc.runtime.types.AttitudeSetpoint` into
+RC microseconds with the shared C stick map (:class:`quadadrc.sticks.StickMap`) and
+streams them as ``MSP_SET_RAW_RC`` once per loop iteration; it requests ``MSP_STATUS``,
+``MSP_ATTITUDE`` and ``MSP_RC`` round-robin at a lower rate and parses whatever replies
+have arrived on each call. Writes go through the transport's bounded drop-oldest queue,
+so a stalled port sheds stale setpoints instead of stalling control; reads are
+non-blocking. Link health is the age of the newest reply of any kind (Betaflight
+acknowledges every ``MSP_SET_RAW_RC`` with an empty reply, so at loop rate).
+
+Modes
+-----
+``"rx_msp"`` (bench; ``feature RX_MSP``)
+    MSP is the receiver: every frame carries AETR + AUX1 (ARM) + AUX2 (ANGLE) (+ further
+    AUX at their low value). The sink arms and disarms with AUX1.
+``"msp_override"`` (flight; ``msp_override_channels_mask``, MSP OVERRIDE mode)
+    The pilot's radio is the receiver, arms and holds the override switch; the sink
+    sends only the overridden channels (AETR, mask ``0b1111`` = 15, plus ANGLE with
+    ``override_angle``; Betaflight maps MSP channel i to RC channel i) and reads
+    from ``MSP_STATUS`` whether the MSP OVERRIDE box is active (``override_active``).
+    When frames stop, Betaflight falls back to the pilot's sticks. The sink cannot arm;
+    :meth:`MspSetpointSink.send_disarm` sends minimum throttle and
+    ``MSP_SET_ARMING_DISABLED`` (which disarms an armed Betaflight).
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Literal, Sequence
+
+from quadadrc.msp import commands as msp
+from quadadrc.msp.codec import Frame
+from quadadrc.msp.transport import MspClient, Transport
+from quadadrc.runtime.types import AttitudeSetpoint, RcFrame
+
+__all__ = ["MspSetpointSink", "SinkTelemetry", "SinkStats", "BOX_PERMANENT_ID_MSP_OVERRIDE"]
+
+log = logging.getLogger(__name__)
+
+#: Betaflight's permanent box id of MSP OVERRIDE (``msp_box.c``).
+BOX_PERMANENT_ID_MSP_OVERRIDE = 50
+
+_TELEMETRY_CMDS = (msp.MSP_STATUS, msp.MSP_ATTITUDE, msp.MSP_RC)
+
+
+@dataclass
+class SinkStats:
+    """Counters of a sink.
+
+    Attributes
+    ----------
+    setpoints_sent : int
+        ``MSP_SET_RAW_RC`` frames written.
+    requests_sent : int
+        Telemetry requests written.
+    replies : int
+        Frames received (any command).
+    error_replies : int
+        MSP error frames received.
+    bad_payloads : int
+        Replies whose payload did not decode.
+    """
+
+    setpoints_sent: int = 0
+    requests_sent: int = 0
+    replies: int = 0
+    error_replies: int = 0
+    bad_payloads: int = 0
+
+
+@dataclass
+class SinkTelemetry:
+    """The newest read-back from the flight controller (None until received).
+
+    Attributes
+    ----------
+    status : quadadrc.msp.commands.Status or None
+    status_t_s : float or None
+        When it arrived.
+    attitude : quadadrc.msp.commands.Attitude or None
+    attitude_t_s : float or None
+    rc_us : tuple of int or None
+        Channels the FC sees (``MSP_RC``).
+    rc_t_s : float or None
+    last_reply_t_s : float or None
+        Newest reply of any kind.
+    """
+
+    status: msp.Status | None = None
+    status_t_s: float | None = None
+    attitude: msp.Attitude | None = None
+    attitude_t_s: float | None = None
+    rc_us: tuple | None = None
+    rc_t_s: float | None = None
+    last_reply_t_s: float | None = None
+
+
+class MspSetpointSink:
+    """Streams setpoints as ``MSP_SET_RAW_RC`` and reads telemetry back, non-blocking.
+
+    Parameters
+    ----------
+    client : MspClient or Transport
+        The MSP link (a Transport is wrapped in a new :class:`MspClient`).
+    stick_map : quadadrc.sticks.StickMap
+        The shared stick map (same calibration as the simulator and the FC's rates).
+    mode : {"rx_msp", "msp_override"}
+        See the module docstring.
+    channel_count : int, optional
+        Channels per frame in ``rx_msp`` mode (≥ 6: AETR, AUX1 ARM, AUX2 ANGLE, …).
+    arm_us, disarm_us : int, optional
+        AUX1 values for ARM on / off (Betaflight ``aux`` range must contain ``arm_us``
+        and exclude ``disarm_us``).
+    angle_us : int, optional
+        AUX2 value that holds ANGLE mode on.
+    aux_low_us : int, optional
+        Value of further AUX channels.
+    arm_channel, angle_channel : int, optional
+        Channel indices of ARM and ANGLE (default 4 = AUX1, 5 = AUX2).
+    override_angle : bool, optional
+        In ``msp_override`` mode also send ANGLE on (frame up to ``angle_channel``; the
+        override mask must include it); default: AETR only.
+    telemetry_rate_hz : float, optional
+        Rate of telemetry requests (one command per request, round-robin STATUS,
+        ATTITUDE, RC; 0 disables).
+    link_timeout_s : float, optional
+        Reply age beyond which :meth:`link_ok` is False.
+    clock : callable, optional
+        Monotonic clock (injectable).
+    """
+
+    def __init__(self, client: MspClient | Transport, stick_map: Any, *,
+                 mode: Literal["rx_msp", "msp_override"] = "rx_msp", channel_count: int = 8,
+                 arm_us: int = 2000, disarm_us: int = 1000, angle_us: int = 2000, aux_low_us: int = 1000,
+                 arm_channel: int = 4, angle_channel: int = 5, override_angle: bool = False,
+                 telemetry_rate_hz: float = 30.0,
+                 link_timeout_s: float = 0.2, clock: Callable[[], float] = time.monotonic):
+        if mode not in ("rx_msp", "msp_override"):
+            raise ValueError(f"mode must be 'rx_msp' or 'msp_override', got {mode!r}")
+        if mode == "rx_msp" and not 6 <= channel_count <= msp.MAX_RC_CHANNELS:
+            raise ValueError(f"channel_count must be 6..{msp.MAX_RC_CHANNELS} in rx_msp mode, got {channel_count}")
+        if arm_channel == angle_channel or min(arm_channel, angle_channel) < 4 or \
+                max(arm_channel, angle_channel) >= msp.MAX_RC_CHANNELS:
+            raise ValueError(f"arm_channel {arm_channel} and angle_channel {angle_channel} must differ and be "
+                             f"AUX channels (index 4..{msp.MAX_RC_CHANNELS - 1})")
+        if mode == "rx_msp" and max(arm_channel, angle_channel) >= channel_count:
+            raise ValueError(f"channel_count {channel_count} does not reach the ARM/ANGLE channels")
+        self.client = client if isinstance(client, MspClient) else MspClient(client, clock=clock)
+        self.sticks = stick_map
+        self.mode = mode
+        self.channel_count = int(channel_count)
+        self.arm_us, self.disarm_us, self.angle_us, self.aux_low_us = arm_us, disarm_us, angle_us, aux_low_us
+        self.arm_channel, self.angle_channel = int(arm_channel), int(angle_channel)
+        self.override_angle = bool(override_angle)
+        self.telemetry_period_s = 1.0 / telemetry_rate_hz if telemetry_rate_hz > 0 else float("inf")
+        self.link_timeout_s = float(link_timeout_s)
+        self.clock = clock
+        self.stats = SinkStats()
+        self.telemetry = SinkTelemetry()
+        #: Flight-mode bit index of each permanent box id (from MSP_BOXIDS, see :meth:`setup`).
+        self.box_index: dict[int, int] = {msp.BOX_PERMANENT_ID_ARM: 0}
+        self._next_request_s = -float("inf")
+        self._rr = 0
+        self.last_frame: RcFrame | None = None
+        self.last_sent_t_s: float | None = None
+        self._opened_t_s = clock()
+
+    # ------------------------------------------------------------------ setup
+
+    def setup(self, timeout_s: float = 1.0) -> dict:
+        """Setup-time handshake (blocking, bounded): API version, box ids, arming enabled.
+
+        Reads ``MSP_API_VERSION`` and ``MSP_BOXIDS`` (to find the ANGLE and MSP OVERRIDE
+        flight-mode bits) and, in ``rx_msp`` mode, clears an MSP arming block left by a
+        previous :meth:`send_disarm` (``MSP_SET_ARMING_DISABLED`` 0).
+
+        Returns
+        -------
+        dict
+            ``api_version`` and ``box_ids``.
+
+        Raises
+        ------
+        TimeoutError
+            If the flight controller does not answer (the message names the command).
+        """
+        api = msp.unpack_api_version(self.client.request(msp.MSP_API_VERSION, timeout_s=timeout_s).payload)
+        ids = msp.unpack_boxids(self.client.request(msp.MSP_BOXIDS, timeout_s=timeout_s).payload)
+        self.box_index = {pid: i for i, pid in enumerate(ids)}
+        if self.mode == "rx_msp":
+            self.client.request(msp.MSP_SET_ARMING_DISABLED, msp.pack_set_arming_disabled(False),
+                                timeout_s=timeout_s)
+        self.telemetry.last_reply_t_s = self.clock()
+        return {"api_version": api, "box_ids": ids}
+
+    # ---------------------------------------------------------------- sending
+
+    def channels_for(self, setpoint: AttitudeSetpoint | None, arm: bool) -> tuple[int, ...]:
+        """The channel values (µs) a frame would carry; no I/O.
+
+        ``setpoint`` None (or ``arm`` False) gives centre sticks and minimum throttle.
+        """
+        sm = self.sticks
+        if setpoint is None or not arm:
+            mid = sm.us_mid
+            aetr = (mid, mid, sm.us_min, mid)
+        else:
+            aetr = sm.to_rc(setpoint)
+        if self.mode == "msp_override":
+            if not self.override_angle:
+                return aetr
+            # AETR + AUX up to ANGLE; the ARM slot says "off" (ignored unless the
+            # override mask wrongly includes it, which then fails safe: no arming)
+            ch = [*aetr] + [self.aux_low_us] * (self.angle_channel + 1 - 4)
+            ch[self.angle_channel] = self.angle_us
+            if self.arm_channel < len(ch):
+                ch[self.arm_channel] = self.disarm_us
+            return tuple(ch)
+        ch = [*aetr] + [self.aux_low_us] * (self.channel_count - 4)
+        ch[self.arm_channel] = self.arm_us if arm else self.disarm_us
+        ch[self.angle_channel] = self.angle_us
+        return tuple(ch)
+
+    def send(self, setpoint: AttitudeSetpoint | None, arm: bool, now_s: float | None = None, *,
+             poll: bool = True) -> RcFrame:
+        """Map and send one setpoint frame (never blocks); also poll and request telemetry.
+
+        Parameters
+        ----------
+        setpoint : AttitudeSetpoint or None
+            What to fly (None: idle sticks).
+        arm : bool
+            AUX1 ARM asserted (``rx_msp``; ignored in ``msp_override``).
+        now_s : float, optional
+            Current time (default: the clock).
+        poll : bool, optional
+            Also parse the replies that arrived (False when the caller just did).
+
+        Returns
+        -------
+        RcFrame
+            The channels sent.
+        """
+        channels = self.channels_for(setpoint, arm)
+        self.client.send(msp.MSP_SET_RAW_RC, msp.pack_set_raw_rc(channels))
+        now = self.clock() if now_s is None else now_s
+        self.stats.setpoints_sent += 1
+        frame = RcFrame(channels)
+        self.last_frame, self.last_sent_t_s = frame, now
+        self.service(now, poll=poll)
+        return frame
+
+    def service(self, now_s: float | None = None, *, poll: bool = True) -> int:
+        """Parse replies that arrived (unless ``poll`` is False) and send a telemetry
+        request when one is due.
+
+        Returns the number of frames parsed.
+        """
+        now = self.clock() if now_s is None else now_s
+        n = self.poll(now) if poll else 0
+        if now >= self._next_request_s and self.telemetry_period_s != float("inf"):
+            cmd = _TELEMETRY_CMDS[self._rr % len(_TELEMETRY_CMDS)]
+            self._rr += 1
+            self.client.send(cmd)
+            self.stats.requests_sent += 1
+            if self._next_request_s == -float("inf"):
+                self._next_request_s = now
+            self._next_request_s += self.telemetry_period_s
+            if self._next_request_s < now:  # fell behind (stall): re-anchor, do not burst
+                self._next_request_s = now + self.telemetry_period_s
+        return n
+
+    def poll(self, now_s: float | None = None) -> int:
+        """Parse every frame that arrived (non-blocking); returns how many."""
+        now = self.clock() if now_s is None else now_s
+        try:
+            frames = self.client.poll()
+        except OSError as error:
+            log.warning("MSP read failed: %r", error)
+            return 0
+        for f in frames:
+            self._handle(f, now)
+        return len(frames)
+
+    def _handle(self, f: Frame, now: float) -> None:
+        if f.direction not in (">", "!"):
+            return
+        tel = self.telemetry
+        self.stats.replies += 1
+        tel.last_reply_t_s = now
+        if f.is_error:
+            self.stats.error_replies += 1
+            return
+        try:
+            if f.cmd == msp.MSP_STATUS:
+                tel.status, tel.status_t_s = msp.unpack_status(f.payload), now
+            elif f.cmd == msp.MSP_STATUS_EX:
+                tel.status, tel.status_t_s = msp.unpack_status(f.payload, extended=True), now
+            elif f.cmd == msp.MSP_ATTITUDE:
+                tel.attitude, tel.attitude_t_s = msp.unpack_attitude(f.payload), now
+            elif f.cmd == msp.MSP_RC:
+                tel.rc_us, tel.rc_t_s = msp.unpack_rc(f.payload), now
+        except ValueError as error:
+            self.stats.bad_payloads += 1
+            log.debug("bad %s payload: %s", msp.command_name(f.cmd), error)
+
+    def send_disarm(self, repeats: int = 3, flush_timeout_s: float = 0.05) -> None:
+        """Disarm now: ARM off + minimum throttle frames, then ``MSP_SET_ARMING_DISABLED``.
+
+        The frames are the newest in the transport's queue (so never dropped by it); the
+        queue is flushed for at most ``flush_timeout_s`` (the one bounded wait, used on
+        exit and Ctrl-C). In ``msp_override`` mode the frames carry minimum throttle on
+        the overridden channels and ``MSP_SET_ARMING_DISABLED`` does the disarming.
+        """
+        channels = self.channels_for(None, False)
+        payload = msp.pack_set_raw_rc(channels)
+        transport = self.client.transport
+        try:
+            for _ in range(max(1, repeats)):
+                self.client.send(msp.MSP_SET_RAW_RC, payload)
+                self.stats.setpoints_sent += 1
+            self.client.send(msp.MSP_SET_ARMING_DISABLED, msp.pack_set_arming_disabled(True))
+            self.last_frame, self.last_sent_t_s = RcFrame(channels), self.clock()
+            deadline = time.monotonic() + flush_timeout_s
+            while transport.queued_bytes and time.monotonic() < deadline:
+                transport.flush()
+                time.sleep(0.0005)
+        except OSError as error:  # the link is gone: nothing more we can do from here
+            log.error("could not send disarm frames: %r", error)
+
+    # -------------------------------------------------------------- telemetry
+
+    def reply_age_s(self, now_s: float | None = None) -> float:
+        """Seconds since the newest reply (since construction if none yet)."""
+        now = self.clock() if now_s is None else now_s
+        last = self.telemetry.last_reply_t_s
+        return now - (self._opened_t_s if last is None else last)
+
+    def link_ok(self, now_s: float | None = None) -> bool:
+        """Reply age below ``link_timeout_s`` and the transport open."""
+        t = self.client.transport
+        return not t.closed and not t.peer_closed and self.reply_age_s(now_s) <= self.link_timeout_s
+
+    @property
+    def fc_armed(self) -> bool | None:
+        """The FC's armed flag from the newest ``MSP_STATUS`` (None: not yet known)."""
+        s = self.telemetry.status
+        return None if s is None else s.armed
+
+    def box_active(self, permanent_id: int) -> bool | None:
+        """Whether a box (by permanent id) is active per the newest status (None: unknown)."""
+        s = self.telemetry.status
+        idx = self.box_index.get(permanent_id)
+        if s is None or idx is None:
+            return None
+        return s.box_active(idx)
+
+    @property
+    def override_active(self) -> bool | None:
+        """MSP OVERRIDE active (pilot's switch on), per the newest status; None if unknown."""
+        return self.box_active(BOX_PERMANENT_ID_MSP_OVERRIDE)
+
+    @property
+    def angle_active(self) -> bool | None:
+        """ANGLE mode active, per the newest status; None if unknown."""
+        return self.box_active(msp.BOX_PERMANENT_ID_ANGLE)
+
+    def take_status(self, since_s: float | None) -> tuple[msp.Status | None, float | None]:
+        """The newest status if it arrived after ``since_s`` (for passing each reply once)."""
+        tel = self.telemetry
+        if tel.status is None or (since_s is not None and tel.status_t_s is not None and tel.status_t_s <= since_s):
+            return None, None
+        return tel.status, tel.status_t_s
+
+    def close(self) -> None:
+        """Close the link."""
+        self.client.close()
