@@ -25,6 +25,8 @@ _MAIN_EPILOG = """\
 examples:
   quadadrc simulate scenarios/paper-sim.toml --controller all
   quadadrc simulate scenarios/paper-sim.toml --controller adrc --set run.duration_s=10
+  quadadrc simulate scenarios/paper-flight-wind.toml
+  quadadrc compare out/paper-flight-wind/wind out/paper-flight-wind/no_wind
   quadadrc simulate --help
 
 Exit codes: 0 success, 1 a run failed in the core, 2 bad usage or invalid scenario.
@@ -32,10 +34,19 @@ Exit codes: 0 success, 1 a run failed in the core, 2 bad usage or invalid scenar
 
 _SIMULATE_EPILOG = """\
 outputs (in DIR, default out/<scenario name>/):
-  <controller>/timeseries.parquet, timeseries.csv   every signal, units in column names
-  <controller>/summary.json                         indices, wall time, scenario echoed
-  figures/fig2…fig7 .png and .pdf                   the paper's figures 2-7
-  comparison.md                                     the table printed at the end
+  <run>/timeseries.parquet, timeseries.csv   every signal, units in column names
+  <run>/summary.json                         indices, wall time, scenario echoed
+  figures/…  .png and .pdf                   the paper's figures (see below)
+  comparison.md                              the table printed at the end
+
+paper-model scenarios (plant.model = "paper"): one <run> per controller (adrc, ct,
+pid); figures fig2…fig7.
+flight scenarios (plant.model = "rigid", e.g. scenarios/paper-flight.toml): the
+flight experiment in silico; <run> is "wind" when the scenario has wind and
+"no_wind" otherwise; with run.compare_without_wind = true a wind scenario also runs
+its no-wind twin (same seeds, still air). Figures fig10-fig12 (no_wind: tracking,
+errors, disturbance estimates), fig13-fig15 (wind: the same) and fig16-fig17 (RMS
+indices of thrust, θ*/φ* and the disturbance estimates), runs overlaid.
 
 --set takes a dotted key and a TOML value (a bare word is taken as a string); list
 entries are addressed by index. Keys are checked like the file's.
@@ -45,6 +56,23 @@ examples:
   quadadrc simulate scenarios/paper-sim.toml --controller adrc \\
       --set controller.adrc.observer.z.wn=40 --set run.duration_s=10 --out out/wn40
   quadadrc simulate scenarios/paper-sim-yaw.toml --quiet
+  quadadrc simulate scenarios/paper-flight-wind.toml --set run.duration_s=30
+  quadadrc simulate scenarios/paper-flight-wind.toml --set run.compare_without_wind=false
+"""
+
+_COMPARE_EPILOG = """\
+DIR_A and DIR_B are run directories (holding summary.json and timeseries.parquet,
+e.g. out/paper-flight-wind/wind) or output directories of `quadadrc simulate` (every
+run inside is taken, e.g. out/paper-sim). Paper-model and flight runs may be mixed.
+
+outputs (in --out, default out/compare/<A>_vs_<B>/):
+  figures/tracking, errors, disturbances, rms_controls, rms_disturbances (.png, .pdf)
+  comparison.md   the indices side by side (also printed)
+
+examples:
+  quadadrc compare out/paper-flight-wind/wind out/paper-flight-wind/no_wind
+  quadadrc compare out/paper-flight out/wn40 --out out/compare/wn40
+  quadadrc compare out/paper-sim/adrc out/paper-flight/no_wind --markdown
 """
 
 
@@ -77,11 +105,19 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
 
 def run_simulate(args: argparse.Namespace) -> int:
     """Handler of ``quadadrc simulate``: validate everything, then run and write."""
-    from quadadrc.scenario import ScenarioError, check_with_core, core_config, load_scenario
+    from quadadrc.scenario import (ScenarioError, check_with_core, core_config, flight_variants, is_flight,
+                                   load_scenario)
 
     # 1. validate everything before anything is written
     try:
         scn = load_scenario(args.scenario, args.overrides, check=False)
+        if is_flight(scn):
+            if args.controller not in ("all", "adrc"):
+                raise ScenarioError([f"--controller {args.controller}: a flight scenario (plant.model = 'rigid') "
+                                     "runs the outer ADRC loop only; defined: adrc"], args.scenario)
+            check_with_core(scn, source=args.scenario)
+            variants = flight_variants(scn)
+            return _run_flight(args, scn, variants)
         if args.controller == "all":
             names = list(dict.fromkeys(scn.run.controllers))
         else:
@@ -158,6 +194,154 @@ def run_simulate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _run_flight(args: argparse.Namespace, scn, variants: dict) -> int:
+    """Run a validated flight scenario's variants; write series, summaries, figures 10–17, table."""
+    from rich.console import Console
+
+    from quadadrc import metrics, outputs, plots, report
+    from quadadrc.core import ConfigError, CoreError
+    from quadadrc.flight import new_flight_config, simulate_flight
+
+    out = args.out if args.out is not None else Path("out") / scn.name
+    console = Console(quiet=args.quiet, highlight=False)
+    m, run = scn.metrics, scn.run
+    fan = scn.wind.fan
+    runs, series, summaries = {}, {}, {}
+    t_start = time.perf_counter()
+    with _progress(console, args.quiet) as progress:
+        task = progress.add_task("starting", total=2 * len(variants) + 2)
+        for name, cfg in variants.items():
+            progress.update(task, description=f"{name}: flying {run.duration_s:g} s")
+            try:
+                c = new_flight_config(cfg)
+                t0 = time.perf_counter()
+                res = simulate_flight(c)
+                wall = time.perf_counter() - t0
+            except (CoreError, ConfigError) as exc:
+                progress.stop()
+                _err(f"error: run {name}: {exc}")
+                return EXIT_RUN_FAILED
+            progress.advance(task)
+            progress.update(task, description=f"{name}: indices, writing")
+            sig = res.signals
+            ser, scal = metrics.controller_indices(sig, m.rms_window_s, run.transient_s, m.hf_cutoff_hz,
+                                                   m.settle_fraction)
+            t = sig["t_s"]
+            extra = {"orientation_error_rms_rad": metrics.rms(metrics.orientation_error(sig), t, run.transient_s)}
+            if fan is not None:  # the twin is measured at the same place, so the two compare
+                near, closest = metrics.near_point_mask(sig, fan.position_m, 0.1, run.transient_s)
+                extra["fan_closest_m"] = closest
+                extra["xi_x_hat_near_fan_mps2"] = float(sig["xi_x_hat_mps2"][near].mean()) if near.any() else None
+            runs[name], series[name] = sig, ser
+            summaries[name] = {"run": name, "controller": "adrc", "kind": "flight", "scenario_name": scn.name,
+                               "wind": name == "wind", **res.summary, "wall_time_s": wall,
+                               "real_time_factor": run.duration_s / wall if wall > 0 else None, **scal, **extra,
+                               "rms_window_s": m.rms_window_s, "hf_cutoff_hz": m.hf_cutoff_hz,
+                               "transient_s": run.transient_s, "scenario": scn.model_dump(mode="json")}
+            outputs.write_timeseries(outputs.signals_table(sig, ser), out / name)
+            outputs.write_summary(summaries[name], out / name)
+            progress.advance(task)
+        progress.update(task, description="figures 10-17")
+        figures = plots.write_flight_figures(runs, series, out / "figures")
+        progress.advance(task)
+        progress.update(task, description="comparison")
+        title = f"{scn.name}: " + (" vs ".join(plots.RUN_LABELS.get(n, n) for n in runs))
+        notes = [f"scenario {args.scenario}" + (f" with --set {' '.join(args.overrides)}" if args.overrides else ""),
+                 f"flight experiment in silico (flight_sim.h): inner loop {scn.inner_loop.loop_hz:g} Hz, outer loop "
+                 f"{scn.outer_loop.period_s * 1e3:g} ms, mocap {scn.sensing.mocap.rate_hz:g} Hz",
+                 f"steady-state rows use t ≥ transient_s = {run.transient_s:g} s; RMS window T = {m.rms_window_s:g} s",
+                 "ξ̂ are the observers' lumped disturbance estimates; ξ̂z holds −g"]
+        if fan is not None:
+            notes.append(f"'nearest the fan': samples within 0.1 m of the closest approach to the fan at "
+                         f"{fan.position_m} m (the same place for every run)")
+        (out / "comparison.md").write_text(
+            report.comparison_markdown(summaries, title, notes, rows=report.FLIGHT_ROWS), encoding="utf-8")
+        progress.advance(task)
+    console.print(report.comparison_table(summaries, title, rows=report.FLIGHT_ROWS))
+    diverged = [n for n, s in summaries.items() if s.get("diverged")]
+    if diverged:
+        console.print(f"[bold red]diverged:[/] {', '.join(diverged)}")
+    console.print(f"outputs in {out}/ ({', '.join(n + '/' for n in runs)}, comparison.md); "
+                  f"figures in {out / 'figures'}/ ({len(figures)} files); "
+                  f"total {time.perf_counter() - t_start:.1f} s")
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------- compare
+
+def add_compare(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``quadadrc compare``."""
+    p = subparsers.add_parser(
+        "compare", help="overlay two runs' outputs and print their indices side by side",
+        description="Overlay the outputs of two runs (paper model or flight; run directories or whole "
+                    "output directories of `quadadrc simulate`) and print their indices side by side.",
+        epilog=_COMPARE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("dir_a", metavar="DIR_A", type=Path, help="first run (or output directory)")
+    p.add_argument("dir_b", metavar="DIR_B", type=Path, help="second run (or output directory)")
+    p.add_argument("--out", "-o", metavar="DIR", type=Path, default=None,
+                   help="where figures and comparison.md go (default: out/compare/<A>_vs_<B>/)")
+    p.add_argument("--markdown", action="store_true", help="print the table as Markdown instead of a rich table")
+    p.add_argument("--quiet", "-q", action="store_true", help="print nothing (files only)")
+    p.set_defaults(func=run_compare)
+
+
+#: Colours of the compared runs, in order (A's runs first).
+_COMPARE_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f")
+
+
+def _run_label(root: Path, run: Path) -> str:
+    return run.name if run == root else f"{root.name}/{run.name}"
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    """Handler of ``quadadrc compare``."""
+    import json
+
+    from rich.console import Console
+
+    from quadadrc import metrics, outputs, plots, report
+
+    found = []
+    for which, root in (("DIR_A", args.dir_a), ("DIR_B", args.dir_b)):
+        try:
+            found.append([(r, _run_label(root, r)) for r in outputs.find_runs(root)])
+        except FileNotFoundError as exc:
+            _err(f"error: {which}: {exc}")
+            return EXIT_USAGE
+    labels_a, labels_b = [lab for _, lab in found[0]], [lab for _, lab in found[1]]
+    if set(labels_a) & set(labels_b):  # same names on both sides: say which side
+        found = [[(r, f"{side}: {lab}") for r, lab in runs] for side, runs in zip("AB", found)]
+    runs, series, summaries = {}, {}, {}
+    for r, label in found[0] + found[1]:
+        try:
+            summary = outputs.read_summary(r)
+            sig = outputs.read_timeseries(r)
+            win = summary.get("rms_window_s") or 1.0
+            ser, _ = metrics.controller_indices(sig, win, summary.get("transient_s") or 0.0,
+                                                summary.get("hf_cutoff_hz") or 5.0, 0.05)
+        except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
+            _err(f"error: {r}: cannot read the run: {exc}")
+            return EXIT_USAGE
+        runs[label], series[label], summaries[label] = sig, ser, summary
+    colours = {lab: _COMPARE_COLOURS[i % len(_COMPARE_COLOURS)] for i, lab in enumerate(runs)}
+    stem = f"{args.dir_a.name}_vs_{args.dir_b.name}"
+    out = args.out if args.out is not None else Path("out") / "compare" / stem
+    figures = plots.write_overlay_figures(runs, series, out / "figures", colours=colours)
+    title = f"comparison: {args.dir_a} vs {args.dir_b}"
+    rows = report.rows_for(summaries)
+    notes = [f"{lab}: {r}" for r, lab in found[0] + found[1]]
+    text = report.comparison_markdown(summaries, title, notes, rows=rows)
+    (out / "comparison.md").write_text(text, encoding="utf-8")
+    if not args.quiet:
+        console = Console(highlight=False)
+        if args.markdown:
+            sys.stdout.write(text)
+        else:
+            console.print(report.comparison_table(summaries, title, rows=rows))
+        console.print(f"figures in {out / 'figures'}/ ({len(figures)} files); table in {out / 'comparison.md'}")
+    return EXIT_OK
+
+
 class _NoProgress:
     """Stand-in for rich's Progress when quiet."""
 
@@ -192,7 +376,7 @@ def _progress(console, quiet: bool):
 # --------------------------------------------------------------------------- entry point
 
 #: Every subcommand's registration function, in the order ``--help`` lists them.
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate]
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate, add_compare]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -5,13 +5,14 @@ maths stays in the C core.
 """
 from __future__ import annotations
 
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import numpy as np
 
 __all__ = [
     "squared_norm", "rms_window", "rms", "sample_time", "hf_power_fraction",
-    "total_variation_rate", "settle_time", "controller_indices",
+    "total_variation_rate", "settle_time", "controller_indices", "DISTURBANCE_ESTIMATES",
+    "near_point_mask",
 ]
 
 
@@ -206,6 +207,10 @@ POSITION_REF = ("x_ref_m", "y_ref_m", "z_ref_m")
 ANGLES = ("psi_rad", "theta_rad", "phi_rad")
 ANGLES_REF = ("psi_ref_rad", "theta_ref_rad", "phi_ref_rad")
 TORQUES = ("tau_psi_radps2", "tau_theta_radps2", "tau_phi_radps2")
+#: The position observers' disturbance estimates ξ̂x, ξ̂y, ξ̂z (m/s²), in both the paper
+#: model's and the flight experiment's logs.
+DISTURBANCE_ESTIMATES = ("xi_x_hat_mps2", "xi_y_hat_mps2", "xi_z_hat_mps2")
+AUX_CONTROLS = ("theta_ref_rad", "phi_ref_rad")
 
 
 def position_error(sig: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -241,30 +246,38 @@ def controller_indices(sig: Mapping[str, np.ndarray], window_s: float, transient
     -------
     series : dict of str to numpy.ndarray
         ``rms_position_error_m``, ``rms_orientation_error_rad``, ``rms_thrust_n``,
-        ``rms_torque_radps2``, ``rms_theta_ref_rad``, ``rms_phi_ref_rad`` over time.
+        ``rms_torque_radps2`` (when τ is logged: the paper model), ``rms_theta_ref_rad``,
+        ``rms_phi_ref_rad``, ``rms_aux_controls_rad`` (‖(θ*, φ*)‖) and, when logged,
+        ``rms_xi_x_hat_mps2``, ``rms_xi_y_hat_mps2``, ``rms_xi_z_hat_mps2`` over time.
     scalars : dict of str to float
-        High-frequency fractions and total-variation rates of thrust and torques,
-        settle times of the position and orientation indices, transient peaks.
+        High-frequency fractions and total-variation rates of thrust (and torques),
+        settle times of the position and orientation indices, transient peaks, RMS of
+        the auxiliary controls and of the disturbance estimates (t ≥ transient_s).
     """
     t = np.asarray(sig["t_s"])
     h = sample_time(t)
     eq, eo = position_error(sig), orientation_error(sig)
-    tau = _stack(sig, TORQUES)
+    has_tau = all(k in sig for k in TORQUES)
+    tau = _stack(sig, TORQUES) if has_tau else None
+    aux = _stack(sig, AUX_CONTROLS)
     series = {
         "rms_position_error_m": rms_window(t, eq, window_s),
         "rms_orientation_error_rad": rms_window(t, eo, window_s),
         "rms_thrust_n": rms_window(t, sig["thrust_n"], window_s),
-        "rms_torque_radps2": rms_window(t, tau, window_s),
+        **({"rms_torque_radps2": rms_window(t, tau, window_s)} if has_tau else {}),
         "rms_theta_ref_rad": rms_window(t, sig["theta_ref_rad"], window_s),
         "rms_phi_ref_rad": rms_window(t, sig["phi_ref_rad"], window_s),
+        "rms_aux_controls_rad": rms_window(t, aux, window_s),
     }
+    for k in DISTURBANCE_ESTIMATES:
+        if k in sig:
+            series[f"rms_{k}"] = rms_window(t, sig[k], window_s)
     steady = t >= transient_s - 1e-9
     early = ~steady
     scalars = {
         "thrust_hf_fraction": hf_power_fraction(sig["thrust_n"][steady], h, cutoff_hz),
-        "torque_hf_fraction": hf_power_fraction(tau[steady], h, cutoff_hz),
         "thrust_tv_n_per_s": total_variation_rate(sig["thrust_n"][steady], t[steady]),
-        "torque_tv_radps2_per_s": total_variation_rate(tau[steady], t[steady]),
+        "aux_controls_rms_rad": rms(aux[steady]),
         "position_index_settle_s": settle_time(t, series["rms_position_error_m"], settle_fraction),
         "orientation_index_settle_s": settle_time(t, series["rms_orientation_error_rad"], settle_fraction),
         "transient_max_position_error_m": float(np.sqrt(squared_norm(eq[early])).max()) if early.any() else 0.0,
@@ -272,6 +285,45 @@ def controller_indices(sig: Mapping[str, np.ndarray], window_s: float, transient
             float(np.sqrt(squared_norm(eo[early])).max()) if early.any() else 0.0,
         "transient_orientation_error_rms_rad": rms(eo[early]) if early.any() else 0.0,
         "thrust_energy_n2s": float(np.sum(sig["thrust_n"] ** 2) * h),
-        "torque_energy": float(np.sum(squared_norm(tau)) * h),
     }
+    if has_tau:
+        scalars.update({
+            "torque_hf_fraction": hf_power_fraction(tau[steady], h, cutoff_hz),
+            "torque_tv_radps2_per_s": total_variation_rate(tau[steady], t[steady]),
+            "torque_energy": float(np.sum(squared_norm(tau)) * h),
+        })
+    for k in DISTURBANCE_ESTIMATES:
+        if k in sig:
+            base = k[: -len("_mps2")]
+            scalars[f"{base}_rms_mps2"] = rms(sig[k][steady])
+            scalars[f"{base}_mean_mps2"] = float(np.mean(sig[k][steady])) if steady.any() else float("nan")
     return series, scalars
+
+
+def near_point_mask(sig: Mapping[str, np.ndarray], point: Sequence[float], margin_m: float,
+                    t_from: float = -np.inf) -> tuple[np.ndarray, float]:
+    """Samples where the vehicle is nearest a point (e.g. the fan), within ``margin_m`` of its closest.
+
+    Parameters
+    ----------
+    sig : mapping
+        Logged signals with ``x_m``, ``y_m``, ``z_m`` and ``t_s``.
+    point : sequence of 3 floats
+        The point (m).
+    margin_m : float
+        Samples whose distance is at most (closest distance + margin_m) are kept.
+    t_from : float
+        Only samples with t ≥ t_from count.
+
+    Returns
+    -------
+    mask : numpy.ndarray of bool
+    closest_m : float
+        The closest distance (m) over the counted samples.
+    """
+    d = np.sqrt(sum((np.asarray(sig[f"{a}_m"]) - point[i]) ** 2 for i, a in enumerate("xyz")))
+    ok = np.asarray(sig["t_s"]) >= t_from - 1e-9
+    if not ok.any():
+        return np.zeros_like(ok), float("nan")
+    closest = float(d[ok].min())
+    return ok & (d <= closest + margin_m), closest

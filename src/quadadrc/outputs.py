@@ -15,7 +15,8 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-__all__ = ["signals_table", "write_timeseries", "json_safe", "write_summary", "read_summary"]
+__all__ = ["signals_table", "write_timeseries", "json_safe", "write_summary", "read_summary", "read_timeseries",
+           "find_runs"]
 
 
 def signals_table(signals: Mapping[str, np.ndarray], extra: Mapping[str, np.ndarray] | None = None) -> pa.Table:
@@ -89,3 +90,30 @@ def write_summary(summary: Mapping[str, Any], directory: str | Path) -> Path:
 def read_summary(directory: str | Path) -> dict:
     """Read a ``summary.json`` written by :func:`write_summary`."""
     return json.loads((Path(directory) / "summary.json").read_text(encoding="utf-8"))
+
+
+def read_timeseries(directory: str | Path) -> dict[str, np.ndarray]:
+    """Every column of ``timeseries.parquet`` in ``directory`` as float64 arrays."""
+    table = pq.read_table(Path(directory) / "timeseries.parquet")
+    return {name: table.column(name).to_numpy().astype(np.float64) for name in table.column_names}
+
+
+def find_runs(path: str | Path) -> list[Path]:
+    """The run directories at ``path``: itself if it holds ``summary.json`` and
+    ``timeseries.parquet``, else its immediate subdirectories that do (sorted by name).
+
+    Raises
+    ------
+    FileNotFoundError
+        ``path`` is missing or holds no run.
+    """
+    p = Path(path)
+    is_run = lambda d: (d / "summary.json").is_file() and (d / "timeseries.parquet").is_file()  # noqa: E731
+    if not p.is_dir():
+        raise FileNotFoundError(f"{p}: no such directory")
+    if is_run(p):
+        return [p]
+    runs = sorted(d for d in p.iterdir() if d.is_dir() and is_run(d))
+    if not runs:
+        raise FileNotFoundError(f"{p}: no run here (a run directory holds summary.json and timeseries.parquet)")
+    return runs

@@ -1,4 +1,6 @@
-"""The comparison of controllers: one table, as Markdown (``comparison.md``) and with rich."""
+"""The comparison of runs (controllers, flight variants, any two output directories): one
+table, as Markdown (``comparison.md``) and with rich. :data:`ROWS` are the paper model's
+indices, :data:`FLIGHT_ROWS` the flight experiment's; :func:`rows_for` picks those present."""
 from __future__ import annotations
 
 import math
@@ -6,7 +8,9 @@ from typing import Any, Mapping, Sequence
 
 from rich.table import Table
 
-__all__ = ["ROWS", "comparison_rows", "comparison_markdown", "comparison_table"]
+__all__ = ["ROWS", "FLIGHT_ROWS", "rows_for", "comparison_rows", "comparison_markdown", "comparison_table"]
+
+Row = tuple[str, str, str]
 
 #: (summary key, label, format) in the order shown. Steady-state rows use t ≥ transient_s.
 ROWS: tuple[tuple[str, str, str], ...] = (
@@ -33,6 +37,47 @@ ROWS: tuple[tuple[str, str, str], ...] = (
 )
 
 
+#: The flight experiment's indices (figures 10–17 in numbers), t ≥ transient unless noted.
+FLIGHT_ROWS: tuple[tuple[str, str, str], ...] = (
+    ("position_error_rms_m", "position error RMS, t ≥ transient (m)", ".4g"),
+    ("max_position_error_m", "max position error, t ≥ transient (m)", ".4g"),
+    ("max_position_error_at_s", "max position error at t (s)", ".4g"),
+    ("orientation_error_rms_rad", "orientation error RMS, t ≥ transient (rad)", ".3g"),
+    ("yaw_error_rms_rad", "yaw error RMS, t ≥ transient (rad)", ".3g"),
+    ("thrust_rms_n", "thrust RMS, t ≥ transient (N)", ".4g"),
+    ("thrust_energy_n2s", "∫F² dt, whole run (N²·s)", ".4g"),
+    ("aux_controls_rms_rad", "‖(θ*, φ*)‖ RMS, t ≥ transient (rad)", ".3g"),
+    ("xi_x_hat_rms_mps2", "ξ̂x RMS, t ≥ transient (m/s²)", ".3g"),
+    ("xi_y_hat_rms_mps2", "ξ̂y RMS, t ≥ transient (m/s²)", ".3g"),
+    ("xi_z_hat_mean_mps2", "ξ̂z mean, t ≥ transient (m/s²; ≈ −g)", ".4g"),
+    ("fan_closest_m", "closest approach to the fan (m)", ".3g"),
+    ("xi_x_hat_near_fan_mps2", "ξ̂x mean while nearest the fan (m/s²)", ".3g"),
+    ("thrust_hf_fraction", "thrust power above cut-off (fraction)", ".3g"),
+    ("thrust_tv_n_per_s", "thrust total variation (N/s)", ".3g"),
+    ("thrust_saturated_steps", "thrust saturated (outer ticks)", "d"),
+    ("angle_saturated_steps", "angle reference saturated (outer ticks)", "d"),
+    ("longest_thrust_saturation_s", "longest thrust saturation (s)", ".3g"),
+    ("mocap_dropped", "motion-capture frames dropped", "d"),
+    ("link_lost", "link packets lost", "d"),
+    ("diverged", "diverged", ""),
+    ("steps", "outer-loop steps", "d"),
+    ("inner_steps", "inner-loop steps", "d"),
+    ("wall_time_s", "wall time of the core run (s)", ".3g"),
+    ("real_time_factor", "× real time", ",.0f"),
+)
+
+
+def rows_for(summaries: Mapping[str, Mapping[str, Any]]) -> tuple[Row, ...]:
+    """The rows of :data:`ROWS` and :data:`FLIGHT_ROWS` (in that order, once each) that at
+    least one summary has: a table for any mix of paper-model and flight runs."""
+    seen, out = set(), []
+    for key, label, fmt in ROWS + FLIGHT_ROWS:
+        if key not in seen and any(key in s for s in summaries.values()):
+            seen.add(key)
+            out.append((key, label, fmt))
+    return tuple(out)
+
+
 def _cell(value: Any, fmt: str) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "–"
@@ -41,13 +86,13 @@ def _cell(value: Any, fmt: str) -> str:
     return format(value, fmt)
 
 
-def comparison_rows(summaries: Mapping[str, Mapping[str, Any]]) -> list[list[str]]:
-    """Rows of the comparison: label, then one formatted cell per controller."""
-    return [[label] + [_cell(s.get(key), fmt) for s in summaries.values()] for key, label, fmt in ROWS]
+def comparison_rows(summaries: Mapping[str, Mapping[str, Any]], rows: Sequence[Row] = ROWS) -> list[list[str]]:
+    """Rows of the comparison: label, then one formatted cell per run."""
+    return [[label] + [_cell(s.get(key), fmt) for s in summaries.values()] for key, label, fmt in rows]
 
 
 def comparison_markdown(summaries: Mapping[str, Mapping[str, Any]], title: str,
-                        notes: Sequence[str] = ()) -> str:
+                        notes: Sequence[str] = (), rows: Sequence[Row] = ROWS) -> str:
     """The comparison as a Markdown document.
 
     Parameters
@@ -58,6 +103,8 @@ def comparison_markdown(summaries: Mapping[str, Mapping[str, Any]], title: str,
         Heading.
     notes : sequence of str
         Lines added under the table.
+    rows : sequence of (key, label, format)
+        The indices shown (default :data:`ROWS`).
 
     Returns
     -------
@@ -66,18 +113,18 @@ def comparison_markdown(summaries: Mapping[str, Mapping[str, Any]], title: str,
     head = ["index"] + list(summaries)
     lines = [f"# {title}", "", "| " + " | ".join(head) + " |",
              "|" + "|".join(["---"] + ["---:"] * len(summaries)) + "|"]
-    lines += ["| " + " | ".join(r) + " |" for r in comparison_rows(summaries)]
+    lines += ["| " + " | ".join(r) + " |" for r in comparison_rows(summaries, rows)]
     if notes:
         lines += [""] + [f"- {n}" for n in notes]
     return "\n".join(lines) + "\n"
 
 
-def comparison_table(summaries: Mapping[str, Mapping[str, Any]], title: str) -> Table:
+def comparison_table(summaries: Mapping[str, Mapping[str, Any]], title: str, rows: Sequence[Row] = ROWS) -> Table:
     """The comparison as a :class:`rich.table.Table`."""
     table = Table(title=title, title_justify="left")
     table.add_column("index")
     for name in summaries:
         table.add_column(name, justify="right")
-    for row in comparison_rows(summaries):
+    for row in comparison_rows(summaries, rows):
         table.add_row(*row)
     return table
