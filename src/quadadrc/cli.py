@@ -376,7 +376,9 @@ def _progress(console, quiet: bool):
 # --------------------------------------------------------------------------- entry point
 
 #: Every subcommand's registration function, in the order ``--help`` lists them.
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate, add_compare]
+from quadadrc.cli_runtime import RUNTIME_SUBCOMMANDS  # noqa: E402
+
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate, add_compare, *RUNTIME_SUBCOMMANDS]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,173 @@
+"""Subcommands of the real-time side: ``fly``, ``replay``, ``plot``, ``betaflight-config``.
+
+Registered in :data:`quadadrc.cli.SUBCOMMANDS`; each handler imports its runtime module
+only when run, so ``quadadrc --help`` stays fast.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXIT_OK, EXIT_USAGE = 0, 2
+
+_FLY_EPILOG = """\
+examples:
+  quadadrc fly examples/lab-paper.toml                 # fly until Ctrl-C or a failsafe
+  quadadrc fly examples/lab-paper.toml --duration 30   # land after 30 s of flight
+  quadadrc fly LAB.toml --set rates.loop_hz=250 --log flights/today.qlog
+
+Ctrl-C disarms at once. Exit codes: 0 ended disarmed, 1 error (disarm was sent),
+2 invalid configuration (nothing flown, nothing written), 130 killed by Ctrl-C.
+"""
+
+_REPLAY_EPILOG = """\
+examples:
+  quadadrc replay flights/today.qlog                   # same controller: must reproduce the setpoints
+  quadadrc replay flights/today.qlog --out replayed.qlog
+
+Exit codes: 0 the replay reproduces the logged setpoints, 3 it differs, 2 unusable log.
+"""
+
+_PLOT_EPILOG = """\
+examples:
+  quadadrc plot flights/today.qlog                     # figures into flights/today-figures/
+  quadadrc plot flights/today.qlog --out figs --pdf
+"""
+
+_BF_EPILOG = """\
+examples:
+  quadadrc betaflight-config examples/lab-paper.toml > bf-cli.txt
+  # paste the lines into the CLI tab of Betaflight Configurator, then `save`
+"""
+
+
+def _load_lab(path: str, overrides: list[str]):
+    from quadadrc.runtime.labconfig import LabConfigError, load_lab_config
+
+    try:
+        return load_lab_config(path, overrides)
+    except LabConfigError as exc:
+        sys.stderr.write(f"{exc}\n")
+        return None
+    except OSError as exc:
+        sys.stderr.write(f"cannot read {path}: {exc.strerror or exc}\n")
+        return None
+
+
+def _add_set(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", "-s", metavar="KEY=VALUE", dest="overrides", action="append", default=[],
+                   help="override a LAB.toml value, e.g. --set rates.loop_hz=250 (repeatable)")
+
+
+def add_fly(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``quadadrc fly``."""
+    p = subparsers.add_parser(
+        "fly", help="fly the outer ADRC loop in real time: motion capture in, Betaflight MSP out",
+        description="Run the outer ADRC loop at the configured rate (200 Hz by default): pose from the "
+                    "configured source, setpoints over MSP to a Betaflight flight controller, with "
+                    "preflight checks, arming, failsafes and a crash-safe flight log.",
+        epilog=_FLY_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("lab", metavar="LAB.toml", help="lab configuration, e.g. examples/lab-paper.toml")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="flight time before an automatic landing (default: until Ctrl-C or a failsafe)")
+    p.add_argument("--log", type=Path, default=None, metavar="FILE", help="flight log (default: the config's log.path)")
+    _add_set(p)
+    p.add_argument("--quiet", "-q", action="store_true", help="only warnings and errors")
+    p.set_defaults(func=run_fly_cmd)
+
+
+def run_fly_cmd(args: argparse.Namespace) -> int:
+    """Handler of ``quadadrc fly``."""
+    if args.duration is not None and not args.duration > 0:
+        sys.stderr.write(f"--duration must be a positive number of seconds, got {args.duration}\n")
+        return EXIT_USAGE
+    cfg = _load_lab(args.lab, args.overrides)
+    if cfg is None:
+        return EXIT_USAGE
+    from quadadrc.runtime.loop import run_fly
+
+    return run_fly(cfg, duration_s=args.duration, quiet=args.quiet, log_path=args.log)
+
+
+def add_replay(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``quadadrc replay``."""
+    p = subparsers.add_parser(
+        "replay", help="re-run the controller on a flight log's recorded poses",
+        description="Feed a flight log's recorded poses and references to a fresh outer loop with the "
+                    "logged controller parameters, as fast as possible, and compare its setpoints with "
+                    "the logged ones.",
+        epilog=_REPLAY_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("log", metavar="LOG", help="a flight log written by `quadadrc fly`")
+    p.add_argument("--out", type=Path, default=None, metavar="FILE", help="write the replayed commands as a new log")
+    p.add_argument("--quiet", "-q", action="store_true", help="no report")
+    p.set_defaults(func=run_replay_cmd)
+
+
+def run_replay_cmd(args: argparse.Namespace) -> int:
+    """Handler of ``quadadrc replay``."""
+    if not Path(args.log).is_file():
+        sys.stderr.write(f"no such flight log: {args.log}\n")
+        return EXIT_USAGE
+    from quadadrc.runtime.loop import run_replay
+
+    return run_replay(args.log, out_path=args.out, quiet=args.quiet)
+
+
+def add_plot(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``quadadrc plot``."""
+    p = subparsers.add_parser(
+        "plot", help="draw the simulator's figures from a flight log",
+        description="Draw a flight log's figures: 3-D path against the reference, position errors, "
+                    "orientation, estimated disturbances, setpoints and RC microseconds, timing and state.",
+        epilog=_PLOT_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("log", metavar="LOG", help="a flight log written by `quadadrc fly`")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output directory (default: LOG-figures/)")
+    p.add_argument("--pdf", action="store_true", help="also write PDF")
+    p.set_defaults(func=run_plot_cmd)
+
+
+def run_plot_cmd(args: argparse.Namespace) -> int:
+    """Handler of ``quadadrc plot``."""
+    log_path = Path(args.log)
+    if not log_path.is_file():
+        sys.stderr.write(f"no such flight log: {args.log}\n")
+        return EXIT_USAGE
+    from quadadrc.runtime.logtools import plot_flight_log
+
+    out = args.out or log_path.with_name(log_path.stem + "-figures")
+    try:
+        paths = plot_flight_log(log_path, out, formats=("png", "pdf") if args.pdf else ("png",))
+    except (OSError, ValueError) as exc:
+        sys.stderr.write(f"cannot plot {args.log}: {exc}\n")
+        return EXIT_USAGE
+    for p in paths:
+        print(p)
+    return EXIT_OK
+
+
+def add_betaflight_config(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``quadadrc betaflight-config``."""
+    p = subparsers.add_parser(
+        "betaflight-config", help="print the Betaflight CLI lines matching a LAB.toml",
+        description="Print the Betaflight CLI lines to paste into the flight controller: receiver over "
+                    "MSP or MSP override, ARM and ANGLE aux modes, serial update rate, linear rates and "
+                    "the angle limit matching the stick mapping, then save.",
+        epilog=_BF_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("lab", metavar="LAB.toml", help="lab configuration")
+    _add_set(p)
+    p.set_defaults(func=run_betaflight_config_cmd)
+
+
+def run_betaflight_config_cmd(args: argparse.Namespace) -> int:
+    """Handler of ``quadadrc betaflight-config``."""
+    cfg = _load_lab(args.lab, args.overrides)
+    if cfg is None:
+        return EXIT_USAGE
+    from quadadrc.runtime.betaflight_cli import betaflight_cli_lines
+
+    print("\n".join(betaflight_cli_lines(cfg)))
+    return EXIT_OK
+
+
+RUNTIME_SUBCOMMANDS = [add_fly, add_replay, add_plot, add_betaflight_config]

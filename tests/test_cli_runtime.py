@@ -1,0 +1,58 @@
+"""The real-time subcommands: fly, replay, plot, betaflight-config."""
+import pytest
+
+from quadadrc.cli import main
+from test_runtime_loop import VClock, build
+
+
+@pytest.fixture(scope="module")
+def flight_log(tmp_path_factory):
+    """A short virtual-time flight (take off, hover, land, disarm) against the fake FC."""
+    tmp = tmp_path_factory.mktemp("flight")
+    clk = VClock()
+    holder = {}
+
+    def sleep(dt):
+        clk.t += dt
+        holder["fc"].service()
+
+    loop, fc, _, _ = build(tmp, clk, fc_thread=False, sleep=sleep)
+    holder["fc"] = fc
+    result = loop.run(duration_s=3.0, max_s=20.0, handle_signals=False)
+    assert result.exit_code == 0, result.reason
+    return tmp / "flight.qalog"
+
+
+@pytest.mark.parametrize("cmd", ["fly", "replay", "plot", "betaflight-config"])
+def test_help_is_complete_with_an_example(cmd, capsys):
+    with pytest.raises(SystemExit) as e:
+        main([cmd, "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "examples:" in out and f"quadadrc {cmd}" in out
+
+
+def test_betaflight_config_prints_the_cli_lines(capsys):
+    assert main(["betaflight-config", "examples/lab-paper.toml"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "set serial_update_rate_hz = 500" in lines
+    assert "aux 0 0 0 1700 2100 0 0" in lines           # ARM on AUX1
+    assert lines[-1] == "save"
+
+
+def test_fly_with_a_bad_config_exits_2_naming_the_field(tmp_path, capsys):
+    assert main(["fly", "examples/lab-paper.toml", "--set", "rates.loop_hz=-3", "--log", str(tmp_path / "x.qalog")]) == 2
+    err = capsys.readouterr().err
+    assert "rates.loop_hz" in err and "greater than 0" in err
+    assert not (tmp_path / "x.qalog").exists()
+    assert main(["fly", "examples/lab-paper.toml", "--duration", "0"]) == 2
+    assert main(["fly", "no/such/lab.toml"]) == 2
+
+
+def test_replay_reproduces_and_plot_draws(flight_log, tmp_path, capsys):
+    assert main(["replay", str(flight_log), "--quiet"]) == 0
+    assert main(["plot", str(flight_log), "--out", str(tmp_path / "figs")]) == 0
+    pngs = sorted((tmp_path / "figs").glob("*.png"))
+    assert len(pngs) >= 4 and all(p.stat().st_size > 10_000 for p in pngs)
+    assert main(["replay", str(tmp_path / "missing.qalog")]) == 2
+    assert main(["plot", str(tmp_path / "missing.qalog")]) == 2
