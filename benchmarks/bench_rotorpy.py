@@ -12,7 +12,7 @@ with four rotors and aerodynamic drag, at a fixed step of 10 ms and of 1 ms.
   max(step, 5 ms), i.e. 10 ms at the 10 ms step and 5 ms (the experiment's period) at
   the 1 ms step. Motion capture and link are ideal (no latency, noise, drops or loss),
   as rotorpy is run without its mocap model; the floor is off; the drone starts on the
-  circle at rest, as rotorpy's does.
+  circle at rest, as rotorpy's does. Observers and filter cut-offs: see circle_config.
 
 Plus the full paper-flight scenario (``scenarios/paper-flight.toml``: 50 s, inner loop
 4 kHz, mocap 200 Hz with latency/noise/drops, Bluetooth-like link) on one core, printed
@@ -69,13 +69,29 @@ def run_rotorpy(step: float, seconds: float, repeat: int) -> dict:
     return best
 
 
+#: Betaflight's default filter cut-offs (Hz) that a slow loop must keep below Nyquist.
+_BF_CUTOFFS = dict(attitude_lpf_hz=50.0, gyro_lpf1_hz=250.0, gyro_lpf2_hz=500.0, dterm_lpf1_hz=75.0,
+                   dterm_lpf2_hz=150.0, iterm_relax_cutoff_hz=15.0)
+
+
 def circle_config(step: float, seconds: float) -> dict:
-    """The benchmark's work on our side (see the module docstring for the rates chosen)."""
+    """The benchmark's work on our side (see the module docstring for the rates chosen).
+
+    Two departures from the paper-flight scenario, the same at both steps: the observers
+    are ζ = 1, ωn = 20 rad/s (EQUATIONS.md §7's x–y observers) because §8's ζ = 4,
+    ωn = 35 (fast pole ≈ −275 rad/s) loses the z channel at a 10 ms outer period; and
+    Betaflight's filter cut-offs are capped at 0.4 × the loop rate (at 100 Hz the 75–500 Hz
+    defaults are beyond Nyquist, which the core refuses). The rate-PID gains stay
+    Betaflight's defaults.
+    """
     omega = 2 * math.pi * 0.2
     outer = max(step, 0.005)
+    loop_hz = 1.0 / step
+    bf = {k: min(v, 0.4 * loop_hz) for k, v in _BF_CUTOFFS.items()}
     return dict(
         pos0_m=[1.0, 0.0, 1.0], ground_enabled=0, body_method="rk4",
-        bf=dict(loop_hz=1.0 / step), outer_period_s=outer, duration_s=seconds,
+        bf=dict(loop_hz=loop_hz, **bf), outer_period_s=outer, duration_s=seconds,
+        obs=[dict(r=1, zeta=1.0, wn=20.0)] * 3,
         reference=[dict(kind="circle", t_begin=0.0, p0=[0, 0, 1.0], radius=1.0, omega=omega)],
         mocap=dict(rate_hz=min(200.0, 1.0 / step), latency_s=0.0, pos_noise_m=0.0, ang_noise_rad=0.0,
                    drop_prob=0.0),
