@@ -115,6 +115,7 @@ int qa_flight_config_default(qa_flight_config *c)
     c->observer_init_from_state = 1;
     c->k_psi = QA_R(1.0);  /* 3 limit-cycles with the default Betaflight yaw PID on this plant */
     c->yaw_rate_max_rad_s = QA_R(1.0);
+    c->divergence_error_m = QA_R(20.0); /* a drone 20 m off its reference is lost */
     return QA_OK;
 }
 
@@ -132,7 +133,7 @@ int qa_flight_check(const qa_flight_config *c)
     for (i = 0; i < 3; i++) if (!qa_isfinite(c->pos0_m[i])) return QA_ERR_NONFINITE;
     if (!qa_isfinite(c->yaw0_rad) || !qa_isfinite(c->ground_z_m) || !qa_isfinite(c->outer_period_s) ||
         !qa_isfinite(c->duration_s) || !qa_isfinite(c->transient_s) || !qa_isfinite(c->k_psi) ||
-        !qa_isfinite(c->yaw_rate_max_rad_s))
+        !qa_isfinite(c->yaw_rate_max_rad_s) || !qa_isfinite(c->divergence_error_m))
         return QA_ERR_NONFINITE;
     if (c->ground_enabled && c->pos0_m[2] < c->ground_z_m) return QA_ERR_PARAM;
     if ((st = qa_wind_check(&c->wind)) != QA_OK) return st;
@@ -156,7 +157,7 @@ int qa_flight_check(const qa_flight_config *c)
     for (i = 0; i < 3; i++)
         if ((st = qa_gpio_init(&tmp, c->obs[i].r, c->obs[i].lambda, c->outer_period_s, c->observer_method)) != QA_OK)
             return st;
-    if (!(c->k_psi >= 0) || !(c->yaw_rate_max_rad_s > 0)) return QA_ERR_PARAM;
+    if (!(c->k_psi >= 0) || !(c->yaw_rate_max_rad_s > 0) || c->divergence_error_m < 0) return QA_ERR_PARAM;
     return QA_OK;
 }
 
@@ -360,12 +361,19 @@ int qa_flight_run(const qa_flight_config *c, qa_real *out, int capacity, qa_flig
         /* 4. log and statistics */
         if (tick) {
             long kk = J / n_in;
+            qa_real e2 = 0;
+            for (i = 0; i < 3; i++) {
+                qa_real e = w.s.pos_m[i] - k.r.pos[i];
+                e2 += e * e;
+            }
+            if (c->divergence_error_m > 0 && e2 > c->divergence_error_m * c->divergence_error_m) {
+                sum->diverged = 1; /* lost: the drone is far from its reference */
+                sum->diverged_at_s = t;
+                if (out && kk % c->log_every == 0) fs_log(&w, &k, t, eta, &held, &bo, air, out, capacity, row++);
+                break;
+            }
             if (t >= c->transient_s - QA_R(1e-9)) {
-                qa_real e2 = 0, ey;
-                for (i = 0; i < 3; i++) {
-                    qa_real e = w.s.pos_m[i] - k.r.pos[i];
-                    e2 += e * e;
-                }
+                qa_real ey;
                 ey = qa_wrap_pi(eta[0] - k.r.yaw);
                 acc_e2 += e2; acc_y2 += ey * ey; acc_f2 += k.oo.thrust_n * k.oo.thrust_n;
                 if (QA_SQRT(e2) > sum->max_position_error_m) {

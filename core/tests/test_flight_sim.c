@@ -286,6 +286,27 @@ static void test_mass_error_latency(void)
     }
 }
 
+/* A drone far from its reference is reported lost at once, and the run stops there. */
+static void test_divergence_flag(void)
+{
+    qa_flight_config c;
+    qa_flight_summary s;
+    CHECK(qa_flight_config_default(&c) == QA_OK);
+    c.duration_s = QA_R(2.0);
+    c.reference.count = 1;
+    c.reference.seg[0].kind = QA_REF_HOLD;
+    c.reference.seg[0].p0[0] = QA_R(50.0);   /* 50 m away: beyond divergence_error_m = 20 */
+    CHECK(qa_flight_run(&c, NULL, 0, &s) == QA_OK);
+    CHECK(s.diverged == 1);
+    CHECK_NEAR(s.diverged_at_s, 0.0, 1e-12);
+    CHECK(s.steps == 0);
+    c.divergence_error_m = QA_R(0.0);        /* off: the run goes on (and the drone flies off) */
+    CHECK(qa_flight_run(&c, NULL, 0, &s) == QA_OK);
+    CHECK(s.diverged == 0 && s.steps == 400);
+    c.divergence_error_m = QA_R(-1.0);
+    CHECK(qa_flight_check(&c) == QA_ERR_PARAM);
+}
+
 int main(int argc, char **argv)
 {
     (void)argc; (void)argv;
@@ -295,5 +316,6 @@ int main(int argc, char **argv)
     test_paper_flight_no_wind();
     test_paper_flight_fan();
     test_mass_error_latency();
+    test_divergence_flag();
     TEST_MAIN_END();
 }

@@ -102,6 +102,7 @@ typedef struct {
     int observer_init_from_state;  /* 1: observers start at pos0, at rest, ξ̂z = −g */
     qa_real k_psi;                 /* heading gain (1/s) */
     qa_real yaw_rate_max_rad_s;    /* |r*| limit */
+    qa_real divergence_error_m;    /* the run ends as diverged when ‖q − q*‖ exceeds this (0: off) */
 } qa_flight_config;
 
 typedef struct {
@@ -109,7 +110,8 @@ typedef struct {
     int samples;                   /* logged rows */
     int steps;                     /* outer ticks executed */
     long inner_steps;
-    int diverged;                  /* state non-finite, |pos| > 1e4 m, or rigid step failed */
+    int diverged;                  /* state non-finite, |pos| > 1e4 m, position error above
+                                    * divergence_error_m, or rigid step failed */
     qa_real diverged_at_s;
     qa_real position_error_rms_m;  /* true position vs reference, t >= transient_s */
     qa_real max_position_error_m;
