@@ -16,7 +16,7 @@ import pytest
 
 from quadadrc.msp import commands as msp
 from quadadrc.msp.codec import Decoder, Frame, encode_v1
-from quadadrc.msp.fake_fc import FakeFlightController
+from quadadrc.msp.fake_fc import FakeFlightController, msp_rc_order
 from quadadrc.msp.transport import (
     FdTransport,
     MspClient,
@@ -159,7 +159,7 @@ def test_stream_200hz_and_read_rc_back(threaded_fc) -> None:
     channels = [1400, 1600, 1100, 1500, 1000, 1900, 1234, 1777]
     sent = stream_set_raw_rc(client, channels, duration_s=0.5)
     rc = msp.unpack_rc(client.request(msp.MSP_RC, timeout_s=2.0).payload)
-    assert rc == tuple(channels)
+    assert rc == msp_rc_order(channels)  # Betaflight's order: roll, pitch, yaw, throttle
 
     times = fc.receive_times_s(msp.MSP_SET_RAW_RC)
     assert len(times) == sent  # nothing lost on an idle pty
@@ -334,7 +334,7 @@ def test_fake_fc_over_loopback_tcp() -> None:
         assert msp.unpack_fc_variant(client.request(msp.MSP_FC_VARIANT, timeout_s=2.0).payload) == "BTFL"
         channels = [1450, 1550, 1000, 1500, 1000, 1000]
         stream_set_raw_rc(client, channels, duration_s=0.1)
-        assert msp.unpack_rc(client.request(msp.MSP_RC, timeout_s=2.0).payload) == tuple(channels)
+        assert msp.unpack_rc(client.request(msp.MSP_RC, timeout_s=2.0).payload) == msp_rc_order(channels)
     client.close()
     fc.transport.close()
     assert client.transport.closed
@@ -361,7 +361,7 @@ def test_fake_fc_over_loopback_udp() -> None:
         api = msp.unpack_api_version(client.request(msp.MSP_API_VERSION, timeout_s=2.0).payload)
         assert api.api_major == 1
         stream_set_raw_rc(client, sticks(aux1=LOW), duration_s=0.05)
-        assert msp.unpack_rc(client.request(msp.MSP_RC, timeout_s=2.0).payload) == tuple(sticks(aux1=LOW))
+        assert msp.unpack_rc(client.request(msp.MSP_RC, timeout_s=2.0).payload) == msp_rc_order(sticks(aux1=LOW))
     client.close()
     fc_transport.close()
 

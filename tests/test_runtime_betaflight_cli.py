@@ -43,8 +43,9 @@ GOLDEN_PAPER = [
 GOLDEN_SITL = [
     "# quadadrc: Betaflight 4.6 setup for lab-sitl (rx_msp, 200 Hz)",
     "# assumes the default channel map AETR1234 (check with `map`)",
-    "# receiver: MSP (turn off any other receiver feature, e.g. `feature -RX_SERIAL`)",
-    "feature RX_MSP",
+    # 4.6 has no CLI name for the MSP receiver: `feature RX_MSP` is rejected (measured on SITL)
+    "# receiver: MSP. Betaflight 4.6 has no CLI name for it (`feature RX_MSP` is rejected):",
+    "# choose Receiver mode 'MSP' in the Configurator's Receiver tab (SITL uses MSP by default)",
     "aux 0 0 0 1700 2100 0 0",
     "aux 1 1 1 1700 2100 0 0",
     "# one MSP command per serial task run: 200 Hz setpoints need >= 500",
@@ -61,6 +62,15 @@ def test_golden_paper():
 
 def test_golden_sitl():
     assert betaflight_cli_lines(load_lab_config(ROOT / "examples" / "lab-sitl.toml")) == GOLDEN_SITL
+
+
+@pytest.mark.parametrize("version, feature", [("4.3", True), ("4.4", True), ("4.5", False), ("4.6", False)])
+def test_rx_msp_feature_line_per_version(version, feature):
+    cfg = load_lab_config(ROOT / "examples" / "lab-sitl.toml", [f'fc.betaflight_version="{version}"'])
+    lines = betaflight_cli_lines(cfg)
+    assert ("feature RX_MSP" in lines) is feature
+    assert not any(ln.startswith("feature") for ln in lines if ln != "feature RX_MSP")
+    assert "set angle_limit = 60" in lines or "set level_angle_limit = 60" in lines
 
 
 def test_box_ids_from_betaflight():

@@ -35,8 +35,32 @@ def test_paper_example():
 def test_sitl_example():
     cfg = load_lab_config(SITL)
     assert cfg.fc.kind == "tcp" and cfg.fc.port_number == 5761 and cfg.fc.host == "127.0.0.1"
-    assert cfg.mode == "rx_msp" and cfg.pose.kind == "sim"
-    assert Path(cfg.pose.scenario).is_absolute() and Path(cfg.pose.scenario).is_file()
+    # the pose comes as motion capture over UDP from the SITL flight-dynamics bridge
+    assert cfg.mode == "rx_msp" and cfg.pose.kind == "udp" and cfg.pose.port == 9100
+    ph = cfg.reference.phases()
+    assert (cfg.reference.circle_radius_m, cfg.reference.circle_period_s) == (0.5, 10.0)  # EQUATIONS.md §8
+    assert ph == {"hover": 3.0, "circle": 8.0, "circle_end": 18.0, "land": 21.0, "end": 24.0}
+
+
+def test_reference_section_defaults_and_errors():
+    from quadadrc.core import Reference
+
+    cfg = load_lab_config(PAPER)
+    assert cfg.reference is None  # no section: climb to 1 m and hold (the old default)
+    cfg = load_lab_config(SITL, ["reference.circle_radius_m=0.0", "reference.land=false"])
+    assert cfg.reference.phases()["circle"] is None and cfg.reference.phases()["end"] is None
+    with pytest.raises(LabConfigError, match="reference.hover_s"):
+        load_lab_config(SITL, ["reference.hover_s=nan"])
+    with pytest.raises(LabConfigError, match="land_height_m"):
+        load_lab_config(SITL, ["reference.land_height_m=2.0"])
+    with pytest.raises(LabConfigError, match="unknown key"):
+        load_lab_config(SITL, ["reference.radius=1.0"])
+    spec = load_lab_config(SITL).reference
+    ref = Reference(spec.segments((0.2, -0.1, 0.0), 0.0))
+    top = ref(3.0)["pos"]
+    assert tuple(round(v, 9) for v in top) == (0.2, -0.1, 1.0)
+    assert ref(8.0 + 2.5)["pos"][1] == pytest.approx(-0.1 + 0.5)  # quarter lap: y = y0 + r
+    assert ref(24.5)["pos"][2] == pytest.approx(0.05)
 
 
 def test_overrides_apply():

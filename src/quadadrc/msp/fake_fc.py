@@ -34,6 +34,14 @@ from quadadrc.msp.transport import Transport
 __all__ = ["FakeFlightController", "ReceivedFrame"]
 
 _DEFAULT_CHANNELS_US = (1500, 1500, 1000, 1500, 1000, 1000, 1000, 1000)
+
+
+def msp_rc_order(channels_aetr):
+    """Channels as Betaflight's ``MSP_RC`` reports them: ``rcData`` in its internal order
+    roll, pitch, yaw, throttle, then AUX (not AETR; measured on 4.6.0 SITL,
+    docs/betaflight-sitl.md), from AETR channels (default channel map)."""
+    c = tuple(channels_aetr)
+    return c[:2] + c[3:4] + c[2:3] + c[4:] if len(c) >= 4 else c
 _ARM_SWITCH_BIT = len(msp.ARMING_DISABLE_FLAG_NAMES_4_5) - 1
 ARMING_DISABLED_ARM_SWITCH = 1 << _ARM_SWITCH_BIT
 
@@ -240,7 +248,7 @@ class FakeFlightController:
             self._reply(request, self._status_payload(now, extended=cmd == msp.MSP_STATUS_EX))
         elif cmd == msp.MSP_RC:
             channels = self._channels_us or _DEFAULT_CHANNELS_US
-            self._reply(request, msp.pack_rc(channels))
+            self._reply(request, msp.pack_rc(msp_rc_order(channels)))
         elif cmd == msp.MSP_ATTITUDE:
             self._reply(request, msp.pack_attitude(*self._attitude))
         elif cmd == msp.MSP_BOXIDS:

@@ -18,7 +18,17 @@ Facts used (checked against Betaflight's source, 4.5 / master):
   ``roll_srate``, ``roll_expo`` (and pitch, yaw), ``roll_rate_limit`` …; ``deadband``,
   ``yaw_deadband``.
 * Angle limit: ``angle_limit`` (10 … 85) in 4.5 and later; ``level_angle_limit`` in 4.3/4.4.
-* ``feature RX_MSP`` selects MSP as the receiver. Lines starting with ``#`` are comments.
+* Receiver: ``FEATURE_RX_MSP`` (bit 14 of the feature mask) selects MSP as the receiver.
+  Up to 4.4 the CLI names it (``feature RX_MSP``). In 4.5 and later the bit still exists
+  but the CLI has no name for it: 4.6.0's ``featureNames`` in ``cli/cli.c`` lists
+  RX_PPM, RX_SERIAL, RX_PARALLEL_PWM and RX_SPI only, and ``feature RX_MSP`` is rejected
+  with ``###ERROR IN feature: INVALID NAME: RX_MSP###`` (measured against 4.6.0 SITL,
+  docs/betaflight-sitl.md). There MSP is chosen in the Configurator's Receiver tab
+  (Receiver mode "MSP", sent as ``MSP_SET_FEATURE_CONFIG``); with no receiver feature
+  set, ``validateAndFixConfig`` falls back to the board's ``DEFAULT_RX_FEATURE``
+  (RX_MSP on SITL, usually RX_SERIAL on real boards), so turning the others off is not
+  enough. For 4.5+ the lines therefore say so in comments and set no feature.
+  Lines starting with ``#`` are comments.
 """
 from __future__ import annotations
 
@@ -27,7 +37,7 @@ import math
 from quadadrc.runtime.labconfig import LabConfig
 
 __all__ = ["betaflight_cli_lines", "PERMANENT_ID_ARM", "PERMANENT_ID_ANGLE", "PERMANENT_ID_MSP_OVERRIDE",
-           "serial_update_rate_hz", "override_channels_mask"]
+           "serial_update_rate_hz", "override_channels_mask", "rx_msp_feature_lines"]
 
 PERMANENT_ID_ARM = 0
 PERMANENT_ID_ANGLE = 1
@@ -51,6 +61,15 @@ def override_channels_mask(cfg: LabConfig) -> int:
     return mask
 
 
+def rx_msp_feature_lines(version: str) -> list[str]:
+    """Lines that make MSP the receiver on Betaflight ``version`` (see the module notes)."""
+    if version in ("4.3", "4.4"):
+        return ["# receiver: MSP (turn off any other receiver feature, e.g. `feature -RX_SERIAL`)",
+                "feature RX_MSP"]
+    return [f"# receiver: MSP. Betaflight {version} has no CLI name for it (`feature RX_MSP` is rejected):",
+            "# choose Receiver mode 'MSP' in the Configurator's Receiver tab (SITL uses MSP by default)"]
+
+
 def _aux(slot: int, pid: int, aux_number: int, lo: int, hi: int) -> str:
     return f"aux {slot} {pid} {aux_number - 1} {lo} {hi} 0 0"
 
@@ -72,8 +91,7 @@ def betaflight_cli_lines(cfg: LabConfig) -> list[str]:
     lines = [f"# quadadrc: Betaflight {version} setup for {cfg.name} ({cfg.mode}, {cfg.rates.loop_hz:g} Hz)",
              "# assumes the default channel map AETR1234 (check with `map`)"]
     if cfg.mode == "rx_msp":
-        lines += ["# receiver: MSP (turn off any other receiver feature, e.g. `feature -RX_SERIAL`)",
-                  "feature RX_MSP",
+        lines += [*rx_msp_feature_lines(version),
                   _aux(0, PERMANENT_ID_ARM, aux.arm, lo, hi),
                   _aux(1, PERMANENT_ID_ANGLE, aux.angle, lo, hi)]
     else:

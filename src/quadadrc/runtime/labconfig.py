@@ -29,7 +29,7 @@ from quadadrc.runtime.safety import G_MPS2, SafetyLimits
 
 __all__ = [
     "LabConfigError", "LabConfig", "load_lab_config", "validate_lab_config", "safety_limits",
-    "stick_map", "stick_map_fields", "outer_params", "MOCAP_SYSTEMS",
+    "stick_map", "stick_map_fields", "outer_params", "MOCAP_SYSTEMS", "ReferenceSpec",
 ]
 
 #: System names of the PyPI ``motioncapture`` package's ``connect(type, …)``.
@@ -328,6 +328,92 @@ class StickMap(_Strict):
         return self
 
 
+# --------------------------------------------------------------------------- reference
+
+class ReferenceSpec(_Strict):
+    """``[reference]``: what ``quadadrc fly`` flies, timed from take-off (entry into FLYING).
+
+    Without this section the reference is a smooth climb to 1 m in 3 s, then a hold until
+    ``--duration`` or Ctrl-C. With it::
+
+        take-off   poly (EQUATIONS.md §8 β) from the take-off pose to takeoff_height_m
+                   over takeoff_s, then a hold for hover_s (omit: hold until
+                   --duration / Ctrl-C; nothing below is flown)
+        circle     (circle_radius_m > 0) x = x0 + r cos ωτ, y = y0 + r sin ωτ at the hover
+                   height, ω = 2π / circle_period_s, for circle_laps laps; as in §8 the
+                   reference jumps from the centre onto the circle and back, then holds
+                   the centre for hover_after_s
+        land       (land = true) poly down to land_height_m over land_s, then the
+                   supervisor's LAND (controlled descent below landed_height_m, spool
+                   down, disarm); the session ends DISARMED
+
+    The paper's circle: ``circle_radius_m = 0.5``, ``circle_period_s = 10``.
+    """
+
+    takeoff_height_m: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = 1.0
+    takeoff_s: PositiveFloat = 3.0
+    hover_s: NonNegativeFloat | None = None
+    circle_radius_m: NonNegativeFloat = 0.0
+    circle_period_s: PositiveFloat = 10.0
+    circle_laps: PositiveFloat = 1.0
+    hover_after_s: NonNegativeFloat = 2.0
+    land: bool = False
+    land_s: PositiveFloat = 3.0
+    land_height_m: NonNegativeFloat = 0.05
+
+    @model_validator(mode="after")
+    def _timeline(self):
+        if self.hover_s is None and (self.circle_radius_m > 0 or self.land):
+            raise PydanticCustomError("timeline", "must be set when a circle or a landing follows the hover",
+                                      {"field": "hover_s", "value": None})
+        if self.land and self.land_height_m >= self.takeoff_height_m:
+            raise PydanticCustomError("timeline", "must be below takeoff_height_m = {h}",
+                                      {"field": "land_height_m", "value": self.land_height_m,
+                                       "h": self.takeoff_height_m})
+        return self
+
+    def segments(self, start_m, yaw_rad: float = 0.0) -> list:
+        """``Reference`` segments from a take-off position (x0, y0, z0) and heading."""
+        x, y, z = (float(v) for v in start_m)
+        h = self.takeoff_height_m
+        top = [x, y, h]
+        segs = [{"kind": "poly", "p0": [x, y, z], "p1": top, "duration": self.takeoff_s, "yaw0": yaw_rad},
+                {"kind": "hold", "t_begin": self.takeoff_s, "p0": top, "yaw0": yaw_rad}]
+        if self.hover_s is None:
+            return segs
+        t = self.takeoff_s + self.hover_s
+        if self.circle_radius_m > 0:
+            segs.append({"kind": "circle", "t_begin": t, "p0": top, "radius": self.circle_radius_m,
+                         "omega": 2.0 * 3.141592653589793 / self.circle_period_s, "phase0": 0.0,
+                         "yaw0": yaw_rad})
+            t += self.circle_laps * self.circle_period_s
+            segs.append({"kind": "hold", "t_begin": t, "p0": top, "yaw0": yaw_rad})
+            t += self.hover_after_s
+        if self.land:
+            low = [x, y, self.land_height_m]
+            segs.append({"kind": "poly", "t_begin": t, "p0": top, "p1": low, "duration": self.land_s,
+                         "yaw0": yaw_rad})
+            segs.append({"kind": "hold", "t_begin": t + self.land_s, "p0": low, "yaw0": yaw_rad})
+        return segs
+
+    def phases(self) -> dict:
+        """Start times (s from take-off) of each phase: ``hover``, ``circle``, ``circle_end``,
+        ``land``, ``end`` (the LAND command); None for phases not flown."""
+        out = {"hover": self.takeoff_s, "circle": None, "circle_end": None, "land": None, "end": None}
+        if self.hover_s is None:
+            return out
+        t = self.takeoff_s + self.hover_s
+        if self.circle_radius_m > 0:
+            out["circle"] = t
+            t += self.circle_laps * self.circle_period_s
+            out["circle_end"] = t
+            t += self.hover_after_s
+        if self.land:
+            out["land"] = t
+            out["end"] = t + self.land_s
+        return out
+
+
 # --------------------------------------------------------------------------- aux, root
 
 class Aux(_Strict):
@@ -378,6 +464,7 @@ class LabConfig(_Strict):
     limits: Limits = Limits()
     stick_map: StickMap = StickMap()
     aux: Aux = Aux()
+    reference: ReferenceSpec | None = None
     log_dir: NonEmpty = "logs"
 
     @model_validator(mode="after")

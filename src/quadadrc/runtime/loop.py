@@ -39,7 +39,7 @@ from quadadrc.runtime.types import AttitudeSetpoint, FlightState, Pose
 
 __all__ = [
     "FlyLoop", "LoopResult", "RUNTIME_FIELDS", "default_outer_params", "run_fly", "run_replay",
-    "build_fly_loop", "make_pose_source", "make_sink", "takeoff_reference",
+    "build_fly_loop", "make_pose_source", "make_sink", "takeoff_reference", "lab_reference",
     "EXIT_OK", "EXIT_ERROR", "EXIT_CONFIG", "EXIT_KILLED",
 ]
 
@@ -243,6 +243,7 @@ class FlyLoop:
                     self.sink.send_disarm()
                     ev = self.supervisor.events
                     reason = ev[-1].reason if ev else "disarmed"
+                    self._confirm_disarm()
                     break
         except BaseException as exc:  # noqa: BLE001 - disarm first, then report
             try:
@@ -270,6 +271,38 @@ class FlyLoop:
         return LoopResult(code, self.supervisor.state, sched.iterations, sched.stats(), reason,
                           list(self.supervisor.events), p50, p99,
                           None if self.log is None else self.log.path)
+
+    def _confirm_disarm(self, timeout_s: float = 1.5) -> bool | None:
+        """Keep sending disarmed frames until an ``MSP_STATUS`` newer than now says the FC
+        is disarmed (bounded by ``timeout_s``; logged as a ``note`` event).
+
+        Needed because the last frames can be lost when the link closes right after
+        them (measured on Betaflight SITL: the FC stayed armed until its RX-loss
+        failsafe), and Betaflight SITL ignores ``MSP_SET_ARMING_DISABLED``.
+        Returns True (confirmed), False (still armed) or None (no status read-back).
+        """
+        sink = self.sink
+        tel = getattr(sink, "telemetry", None)
+        if tel is None or not hasattr(sink, "fc_armed"):
+            return None
+        t0 = self.clock()
+        deadline = time.monotonic() + timeout_s  # wall time: the loop's clock may be virtual
+        t_real = time.monotonic()
+        result = None
+        while time.monotonic() < deadline:
+            sink.send(None, False)
+            if tel.status is not None and tel.status_t_s is not None and tel.status_t_s > t0:
+                result = not tel.status.armed
+                if result:
+                    break
+            time.sleep(self.period_s)
+        if self.log is not None:
+            msg = {True: "FC confirmed disarmed (MSP_STATUS)", False: f"FC still reports armed after {timeout_s:g} s",
+                   None: f"no MSP_STATUS within {timeout_s:g} s after disarming"}[result]
+            self.log.event(self.clock(), "note", msg, fc_disarmed=result, after_s=time.monotonic() - t_real)
+        if result is not True:
+            log.warning("after disarming: %s", "FC still armed" if result is False else "no status read-back")
+        return result
 
     # ------------------------------------------------------------ iteration
 
@@ -453,6 +486,13 @@ def takeoff_reference(pose: Pose, height_m: float = 1.0, duration_s: float = 3.0
     ])
 
 
+def lab_reference(pose: Pose, spec: Any) -> Reference:
+    """The reference of a LAB.toml ``[reference]`` section
+    (:class:`~quadadrc.runtime.labconfig.ReferenceSpec`) from the take-off pose:
+    climb, hover, optional circle (the paper's r = 0.5 m, ω = 2π/10), optional landing."""
+    return Reference(spec.segments(pose.position_m, pose.euler_rad[0]))
+
+
 def make_pose_source(cfg: Any, *, clock: Callable[[], float] = time.monotonic) -> Any:
     """A pose source from a LAB.toml ``[pose]`` section (:mod:`quadadrc.runtime.labconfig`)."""
     from quadadrc.runtime import pose as poses
@@ -505,7 +545,8 @@ def build_fly_loop(cfg: Any, *, log_path: str | Path | None = None, clock: Calla
     """A :class:`FlyLoop` from a validated :class:`~quadadrc.runtime.labconfig.LabConfig`.
 
     ``pose_source`` / ``sink`` / ``reference`` replace the configured ones (tests, SITL).
-    Default reference: :func:`takeoff_reference` to ``height_m`` from the take-off pose.
+    Default reference: the LAB.toml's ``[reference]`` (:func:`lab_reference`) if it has one,
+    else :func:`takeoff_reference` to ``height_m`` from the take-off pose.
     The flight log goes to ``log_path`` or ``<log_dir>/<name>-<UTC time>.qalog``.
     """
     from quadadrc.runtime import labconfig
@@ -532,8 +573,13 @@ def build_fly_loop(cfg: Any, *, log_path: str | Path | None = None, clock: Calla
         for thing in own:
             thing.close()
         raise
-    ref_kw = {"reference": reference} if reference is not None else {
-        "reference_factory": lambda pose: takeoff_reference(pose, height_m)}
+    spec = getattr(cfg, "reference", None)
+    if reference is not None:
+        ref_kw = {"reference": reference}
+    elif spec is not None:
+        ref_kw = {"reference_factory": lambda pose: lab_reference(pose, spec)}
+    else:
+        ref_kw = {"reference_factory": lambda pose: takeoff_reference(pose, height_m)}
     return FlyLoop(pose_source, sink, outer, supervisor=supervisor, log=writer, scheduler=sched, clock=clock,
                    **ref_kw)
 
@@ -548,7 +594,8 @@ def run_fly(lab_config: Any, *, duration_s: float | None = None, quiet: bool = F
         A validated :class:`~quadadrc.runtime.labconfig.LabConfig`, or a LAB.toml path
         (loaded with :func:`~quadadrc.runtime.labconfig.load_lab_config`).
     duration_s : float, optional
-        Flight time before an automatic landing (None: until Ctrl-C or a failsafe).
+        Flight time before an automatic landing (None: the end of the LAB.toml's
+        ``[reference]`` when it has ``land = true``, else until Ctrl-C or a failsafe).
     quiet : bool
         Only warnings and errors on the console.
     log_path : path, optional
@@ -574,6 +621,9 @@ def run_fly(lab_config: Any, *, duration_s: float | None = None, quiet: bool = F
     except (ValueError, ImportError, OSError, TimeoutError) as exc:
         log.error("cannot fly: %s", exc)
         return EXIT_CONFIG
+    spec = getattr(lab_config, "reference", None)
+    if duration_s is None and spec is not None and spec.land:
+        duration_s = spec.phases()["end"]
     try:
         result = loop.run(duration_s)
     finally:

@@ -381,6 +381,12 @@ class SafetySupervisor:
         else:
             out.append(PreflightCheck("fc_disarmed", not self._fc.armed,
                                       "FC reports armed (disarm it first)" if self._fc.armed else "FC reports disarmed"))
+            # Betaflight latches ARM_SWITCH if ARM is asserted while any other flag is up
+            # (e.g. CALIB for ~1 s after boot, RXLOSS until RC flows): wait for none
+            blocking = tuple(self._fc.arming_disable_names)
+            out.append(PreflightCheck("fc_arming_allowed", not blocking,
+                                      "arming disabled by: " + ", ".join(blocking) if blocking
+                                      else "FC reports no arming-disable flags"))
         thr = None if self._fc is None else self._fc.throttle_us
         if thr is None:
             out.append(PreflightCheck("throttle_low", True, "no RC read-back; commanded throttle is minimum"))

@@ -82,7 +82,8 @@ class SinkTelemetry:
     attitude : quadadrc.msp.commands.Attitude or None
     attitude_t_s : float or None
     rc_us : tuple of int or None
-        Channels the FC sees (``MSP_RC``).
+        Channels the FC sees (``MSP_RC``), reordered to AETR (Betaflight replies roll,
+        pitch, yaw, throttle).
     rc_t_s : float or None
     last_reply_t_s : float or None
         Newest reply of any kind.
@@ -301,7 +302,12 @@ class MspSetpointSink:
             elif f.cmd == msp.MSP_ATTITUDE:
                 tel.attitude, tel.attitude_t_s = msp.unpack_attitude(f.payload), now
             elif f.cmd == msp.MSP_RC:
-                tel.rc_us, tel.rc_t_s = msp.unpack_rc(f.payload), now
+                # Betaflight reports rcData in its internal order roll, pitch, yaw, throttle
+                # (measured on 4.6.0 SITL): back to AETR, the order everything here uses
+                ch = msp.unpack_rc(f.payload)
+                if len(ch) >= 4:
+                    ch = ch[:2] + ch[3:4] + ch[2:3] + ch[4:]
+                tel.rc_us, tel.rc_t_s = ch, now
         except ValueError as error:
             self.stats.bad_payloads += 1
             log.debug("bad %s payload: %s", msp.command_name(f.cmd), error)
