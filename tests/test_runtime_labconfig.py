@@ -178,3 +178,12 @@ def test_nothing_written(tmp_path, monkeypatch):
     load_lab_config(PAPER)
     assert list(tmp_path.iterdir()) == []
     assert math.isfinite(load_lab_config(PAPER).hover_thrust_n)
+
+
+def test_period_bounds_name_the_period_in_seconds():
+    from quadadrc.runtime.labconfig import LabConfigError, load_lab_config
+    for key, val, msg in (("rates.busy_wait_s", "0.01", "must be shorter than one loop period (0.0050 s)"),
+                          ("limits.pose_timeout_s", "0.001", "must be at least one loop period (0.0050 s)")):
+        with pytest.raises(LabConfigError) as e:
+            load_lab_config("examples/lab-paper.toml", [f"{key}={val}"])
+        assert any(p.startswith(f"{key} = {val}") and msg in p for p in e.value.problems), e.value.problems

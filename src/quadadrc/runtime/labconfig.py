@@ -167,12 +167,20 @@ class Rates(_Strict):
 
     loop_hz: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)] = 200.0
     telemetry_hz: Annotated[float, Field(gt=0, le=200, allow_inf_nan=False)] = 10.0
+    # the scheduler spins (instead of sleeping) this long before each deadline; 1 ms keeps
+    # the p99 compute latency at 200 Hz under 0.2 ms on a VM whose idle vCPU wakes slowly
+    # (benchmarks/bench_runtime.py: 0.25 ms with 0.3 ms, 0.196 ms with 1 ms), at the cost of
+    # 20 % of a core at 200 Hz
+    busy_wait_s: Annotated[float, Field(ge=0, le=0.01, allow_inf_nan=False)] = 1e-3
 
     @model_validator(mode="after")
     def _tele(self):
         if self.telemetry_hz > self.loop_hz:
             raise PydanticCustomError("rate", "must not exceed loop_hz = {hz}",
                                       {"field": "telemetry_hz", "value": self.telemetry_hz, "hz": self.loop_hz})
+        if self.busy_wait_s >= 1.0 / self.loop_hz:
+            raise PydanticCustomError("rate", "must be shorter than one loop period ({p} s)",
+                                      {"field": "busy_wait_s", "value": self.busy_wait_s, "p": f"{1.0 / self.loop_hz:.4f}"})
         return self
 
 
@@ -470,9 +478,9 @@ class LabConfig(_Strict):
     @model_validator(mode="after")
     def _cross(self):
         if self.limits.pose_timeout_s < 1.0 / self.rates.loop_hz:
-            raise PydanticCustomError("timeout", "must be at least one loop period ({p:.4f} s)",
+            raise PydanticCustomError("timeout", "must be at least one loop period ({p} s)",
                                       {"field": "limits.pose_timeout_s", "value": self.limits.pose_timeout_s,
-                                       "p": 1.0 / self.rates.loop_hz})
+                                       "p": f"{1.0 / self.rates.loop_hz:.4f}"})
         return self
 
     @property

@@ -563,7 +563,7 @@ def build_fly_loop(cfg: Any, *, log_path: str | Path | None = None, clock: Calla
         if sink is None:
             sink = make_sink(cfg, sticks, clock=clock)
             own.append(sink)
-        sched = PeriodicScheduler(outer["period_s"], clock=clock)
+        sched = PeriodicScheduler(outer["period_s"], clock=clock, busy_wait_s=cfg.rates.busy_wait_s)
         if log_path is None:
             stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
             log_path = Path(cfg.log_dir) / f"{cfg.name}-{stamp}.qalog"
