@@ -21,17 +21,16 @@ from __future__ import annotations
 
 import math
 import tomllib
-import types
-import typing
 from pathlib import Path
 from typing import Annotated, Any, Iterable, Literal, Mapping, Sequence, Union
 
-from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, ValidationError,
+from pydantic import (AfterValidator, BaseModel, Field, ValidationError,
                       model_validator)
 from pydantic_core import PydanticCustomError
 
 from quadadrc import core
 from quadadrc._core import lib
+from quadadrc.validation import ProblemsError, Strict, format_value, validation_problems
 
 __all__ = [
     "CONTROLLERS", "ScenarioError", "Scenario", "FlightScenario", "load_scenario", "parse_overrides",
@@ -46,30 +45,15 @@ CONTROLLERS: tuple[str, ...] = ("adrc", "ct", "pid")
 _MULTIPLE_TOL = 1e-9
 
 
-class ScenarioError(Exception):
-    """A scenario cannot be used; ``problems`` holds one line per problem.
+class ScenarioError(ProblemsError):
+    """A scenario cannot be used; ``problems`` holds one line per problem (CLI: exit code 2)."""
 
-    Parameters
-    ----------
-    problems : sequence of str
-        One human-readable line each: dotted field path, bad value, what is allowed.
-    source : str, optional
-        The file (or other origin) the scenario came from, for the heading.
-    """
-
-    def __init__(self, problems: Sequence[str], source: str = ""):
-        self.problems = list(problems)
-        self.source = source
-        head = f"invalid scenario {source}" if source else "invalid scenario"
-        super().__init__(head + ":\n" + "\n".join(f"  {p}" for p in self.problems))
+    what = "scenario"
 
 
 # --------------------------------------------------------------------------- types
 
-class _Strict(BaseModel):
-    """Base of every scenario table: unknown keys are errors, no silent type coercion."""
-
-    model_config = ConfigDict(extra="forbid", strict=True, validate_default=True)
+_Strict = Strict
 
 
 def _hurwitz_positive(v: float) -> float:
@@ -882,105 +866,7 @@ def is_flight(scn: Any) -> bool:
 
 # --------------------------------------------------------------------------- loading
 
-def _fmt_value(v: Any) -> str:
-    s = repr(v)
-    return s if len(s) <= 60 else s[:57] + "..."
-
-
-def _path(loc: Iterable[Any]) -> str:
-    return ".".join(str(p) for p in loc)
-
-
-#: Discriminator keys of the scenario's tagged unions.
-_TAGS = ("model", "kind", "tuning", "source")
-
-
-def _strip_tags(loc: tuple, data: Any) -> tuple:
-    """Remove the discriminator tags pydantic inserts into error locations."""
-    out, node = [], data
-    for part in loc:
-        if isinstance(node, Mapping) and isinstance(part, str) and part not in node and \
-                part in {node.get(k) for k in _TAGS}:
-            continue
-        out.append(part)
-        if isinstance(node, Mapping):
-            node = node.get(part)
-        elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
-            node = node[part]
-        else:
-            node = None
-    return tuple(out)
-
-
-def _model_at(loc: tuple, data: Any, root: type[BaseModel] | None = None) -> type[BaseModel] | None:
-    """The scenario table class at ``loc`` (tags already stripped), for listing allowed keys."""
-    ann: Any = root if root is not None else Scenario
-    node = data
-    for part in loc:
-        ann = _pick(ann, node)
-        if isinstance(part, int):
-            if typing.get_origin(ann) is list:
-                ann = typing.get_args(ann)[0]
-            node = node[part] if isinstance(node, list) and part < len(node) else None
-            continue
-        if not (isinstance(ann, type) and issubclass(ann, BaseModel)) or part not in ann.model_fields:
-            return None
-        ann = ann.model_fields[part].annotation
-        node = node.get(part) if isinstance(node, Mapping) else None
-    ann = _pick(ann, node)
-    return ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
-
-
-def _pick(ann: Any, node: Any) -> Any:
-    """Unwrap Annotated/Optional and choose a union member by its discriminator value."""
-    while True:
-        origin = typing.get_origin(ann)
-        if origin is Annotated:
-            ann = typing.get_args(ann)[0]
-        elif origin in (Union, types.UnionType):
-            members = [a for a in typing.get_args(ann) if a is not type(None)]
-            models = [a for a in members if isinstance(a, type) and issubclass(a, BaseModel)]
-            if len(members) == 1:
-                ann = members[0]
-                continue
-            chosen = None
-            for m in models:
-                for key in _TAGS:
-                    f = m.model_fields.get(key)
-                    if f is not None and isinstance(node, Mapping) and node.get(key) in typing.get_args(f.annotation):
-                        chosen = m
-            return chosen if chosen is not None else ann
-        else:
-            return ann
-
-
-def _problems(err: ValidationError, data: Any, root: type[BaseModel] | None = None) -> list[str]:
-    lines = []
-    for e in err.errors():
-        loc = _strip_tags(tuple(e["loc"]), data)
-        where = _path(loc)
-        kind, val = e["type"], e.get("input")
-        if kind == "extra_forbidden":
-            parent = _model_at(loc[:-1], data, root)
-            allowed = ", ".join(parent.model_fields) if parent else "see the scenario reference"
-            lines.append(f"{where}: unknown key (value {_fmt_value(val)}); allowed keys here: {allowed}")
-        elif kind == "missing":
-            lines.append(f"{where}: required field missing")
-        elif kind in ("union_tag_invalid", "union_tag_not_found"):
-            disc = e.get("ctx", {}).get("discriminator", "").strip("'")
-            tags = e.get("ctx", {}).get("expected_tags", "")
-            got = val.get(disc) if isinstance(val, Mapping) else val
-            lines.append(f"{where}.{disc} = {_fmt_value(got)}: must be one of {tags}")
-        elif "field" in e.get("ctx", {}):  # a table-level check that concerns one field
-            ctx = e["ctx"]
-            where = f"{where}.{ctx['field']}" if where else ctx["field"]
-            lines.append(f"{where} = {_fmt_value(ctx['value'])}: {e['msg']}")
-        elif isinstance(val, Mapping):
-            lines.append(f"{where}: {e['msg']}")
-        else:
-            msg = e["msg"]
-            lines.append(f"{where} = {_fmt_value(val)}: {msg[0].lower() + msg[1:]}")
-    return lines
+_fmt_value = format_value
 
 
 def parse_overrides(items: Sequence[str]) -> list[tuple[list[str], Any]]:
@@ -1124,7 +1010,7 @@ def validate_scenario(data: Mapping[str, Any], source: str = "") -> Scenario | F
     try:
         return cls.model_validate(data)
     except ValidationError as exc:
-        raise ScenarioError(_problems(exc, data, cls), source) from None
+        raise ScenarioError(validation_problems(exc, data, cls, "the scenario reference"), source) from None
 
 
 def load_scenario(path: str | Path, overrides: Sequence[str] = (), check: bool = True) -> Scenario | FlightScenario:

@@ -18,14 +18,14 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
-import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal, Mapping, Sequence, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
 from quadadrc.runtime.safety import G_MPS2, SafetyLimits
+from quadadrc.validation import ProblemsError, Strict, validation_problems
 
 __all__ = [
     "LabConfigError", "LabConfig", "load_lab_config", "validate_lab_config", "safety_limits",
@@ -37,25 +37,13 @@ MOCAP_SYSTEMS = ("vicon", "optitrack", "optitrack_closed_source", "qualisys", "n
                  "motionanalysis", "mock")
 
 
-class LabConfigError(Exception):
-    """A LAB.toml cannot be used; ``problems`` holds one line per problem (CLI: exit code 2).
+class LabConfigError(ProblemsError):
+    """A LAB.toml cannot be used; ``problems`` holds one line per problem (CLI: exit code 2)."""
 
-    Parameters
-    ----------
-    problems : sequence of str
-    source : str, optional
-        The file the configuration came from.
-    """
-
-    def __init__(self, problems: Sequence[str], source: str = ""):
-        self.problems = list(problems)
-        self.source = source
-        head = f"invalid lab configuration {source}" if source else "invalid lab configuration"
-        super().__init__(head + ":\n" + "\n".join(f"  {p}" for p in self.problems))
+    what = "lab configuration"
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, validate_default=True)
+_Strict = Strict
 
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -491,80 +479,6 @@ class LabConfig(_Strict):
 
 # --------------------------------------------------------------------------- errors
 
-def _fmt(v: Any) -> str:
-    s = repr(v)
-    return s if len(s) <= 60 else s[:57] + "..."
-
-
-def _unwrap(ann: Any, node: Any) -> Any:
-    while True:
-        origin = typing.get_origin(ann)
-        if origin is Annotated:
-            ann = typing.get_args(ann)[0]
-        elif origin is Union or (origin is not None and str(origin) == "<class 'types.UnionType'>"):
-            members = [a for a in typing.get_args(ann) if a is not type(None)]
-            if len(members) == 1:
-                ann = members[0]
-                continue
-            for m in members:
-                if isinstance(m, type) and issubclass(m, BaseModel) and "kind" in m.model_fields \
-                        and isinstance(node, Mapping) and node.get("kind") in typing.get_args(m.model_fields["kind"].annotation):
-                    return m
-            return None
-        else:
-            return ann
-
-
-def _model_at(loc: Sequence[Any], data: Any):
-    ann: Any = LabConfig
-    node = data
-    for part in loc:
-        ann = _unwrap(ann, node)
-        if not (isinstance(ann, type) and issubclass(ann, BaseModel)) or part not in ann.model_fields:
-            return None
-        ann = ann.model_fields[part].annotation
-        node = node.get(part) if isinstance(node, Mapping) else None
-    ann = _unwrap(ann, node)
-    return ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
-
-
-def _strip_tags(loc: tuple, data: Any) -> tuple:
-    out, node = [], data
-    for part in loc:
-        if isinstance(node, Mapping) and isinstance(part, str) and part not in node and part == node.get("kind"):
-            continue
-        out.append(part)
-        node = node.get(part) if isinstance(node, Mapping) else None
-    return tuple(out)
-
-
-def _problems(err: ValidationError, data: Any) -> list[str]:
-    lines = []
-    for e in err.errors():
-        loc = _strip_tags(tuple(e["loc"]), data)
-        where = ".".join(str(p) for p in loc)
-        kind, val, ctx = e["type"], e.get("input"), e.get("ctx") or {}
-        if kind == "extra_forbidden":
-            parent = _model_at(loc[:-1], data)
-            allowed = ", ".join(parent.model_fields) if parent else "see the LAB.toml reference"
-            lines.append(f"{where}: unknown key (value {_fmt(val)}); allowed keys here: {allowed}")
-        elif kind == "missing":
-            lines.append(f"{where}: required field missing")
-        elif kind in ("union_tag_invalid", "union_tag_not_found"):
-            tags = ctx.get("expected_tags", "")
-            got = val.get("kind") if isinstance(val, Mapping) else val
-            lines.append(f"{where}.kind = {_fmt(got)}: must be one of {tags}")
-        elif "field" in ctx:
-            field = f"{where}.{ctx['field']}" if where else ctx["field"]
-            lines.append(f"{field} = {_fmt(ctx['value'])}: {e['msg']}")
-        elif isinstance(val, Mapping):
-            lines.append(f"{where}: {e['msg']}")
-        else:
-            msg = e["msg"]
-            lines.append(f"{where} = {_fmt(val)}: {msg[0].lower() + msg[1:]}")
-    return lines
-
-
 # --------------------------------------------------------------------------- loading
 
 def validate_lab_config(data: Mapping[str, Any], source: str = "") -> LabConfig:
@@ -578,7 +492,7 @@ def validate_lab_config(data: Mapping[str, Any], source: str = "") -> LabConfig:
     try:
         cfg = LabConfig.model_validate(data)
     except ValidationError as exc:
-        raise LabConfigError(_problems(exc, data), source) from None
+        raise LabConfigError(validation_problems(exc, data, LabConfig, "the LAB.toml reference"), source) from None
     problems = []
     try:
         stick_map(cfg)
