@@ -402,10 +402,7 @@ int qa_flight_run(const qa_flight_config *c, qa_real *out, int capacity, qa_flig
         st = qa_rigid_step(&w.body, &w.s, bo.motor, air, dt, c->body_method);
         qa_wind_advance(&w.wind, dt);
         sum->inner_steps++;
-        if (c->ground_enabled && w.s.pos_m[2] < c->ground_z_m) {
-            w.s.pos_m[2] = c->ground_z_m;
-            for (i = 0; i < 3; i++) w.s.vel_m_s[i] = QA_R(0.0);
-        }
+        if (c->ground_enabled) (void)qa_rigid_ground_contact(&w.s, c->ground_z_m, 0);
         if (st != QA_OK || !fs_state_ok(&w.s)) {
             sum->diverged = 1;
             sum->diverged_at_s = t + dt;

@@ -722,3 +722,21 @@ qa_status qa_body_rates_to_eta_dot(const qa_real eta[3], const qa_real rates[3],
     eta_dot[2] = rates[0] + a * QA_SIN(eta[1]) / cth;
     return QA_OK;
 }
+
+int qa_rigid_ground_contact(qa_rigid_state *s, qa_real ground_z_m, int level)
+{
+    int i;
+    /* resting on the plane counts as contact; lifting off from it does not */
+    if (!s || !(s->pos_m[2] < ground_z_m || (s->pos_m[2] == ground_z_m && s->vel_m_s[2] <= 0))) return 0;
+    s->pos_m[2] = ground_z_m;
+    for (i = 0; i < 3; i++) s->vel_m_s[i] = QA_R(0.0);
+    if (level) {
+        qa_real eta[3];
+        if (qa_quat_to_eta(s->quat, eta) != QA_OK) eta[0] = QA_R(0.0);
+        eta[1] = QA_R(0.0);
+        eta[2] = QA_R(0.0);
+        (void)qa_eta_to_quat(eta, s->quat);
+        for (i = 0; i < 3; i++) s->rates_rad_s[i] = QA_R(0.0);
+    }
+    return 1;
+}

@@ -539,8 +539,39 @@ static void test_robustness(void)
     CHECK_NEAR(s.omega_rad_s[2], bad.omega_max_rad_s, 1e-12);
 }
 
+/* The ground plane: clamps and stops a body below it, levels it on request (yaw kept),
+ * and lets a body resting on it lift off. */
+static void test_ground_contact(void)
+{
+    qa_rigid_state s;
+    qa_real eta[3] = {QA_R(0.7), QA_R(0.2), QA_R(-0.1)}, out[3];
+    int i;
+    for (i = 0; i < 3; i++) { s.pos_m[i] = 0; s.vel_m_s[i] = 0; s.rates_rad_s[i] = QA_R(1.0); }
+    s.pos_m[2] = QA_R(-0.01);
+    s.vel_m_s[2] = QA_R(-2.0);
+    s.vel_m_s[0] = QA_R(0.5);
+    CHECK(qa_eta_to_quat(eta, s.quat) == QA_OK);
+    CHECK(qa_rigid_ground_contact(&s, QA_R(0.0), 0) == 1);
+    CHECK(s.pos_m[2] == 0 && s.vel_m_s[2] == 0 && s.vel_m_s[0] == 0);
+    CHECK(s.rates_rad_s[0] == QA_R(1.0)); /* level = 0: attitude and rates untouched */
+    s.pos_m[2] = QA_R(-0.01);
+    CHECK(qa_rigid_ground_contact(&s, QA_R(0.0), 1) == 1);
+    CHECK(qa_quat_to_eta(s.quat, out) == QA_OK);
+    CHECK_NEAR(out[0], 0.7, 1e-12);
+    CHECK_NEAR(out[1], 0.0, 1e-12);
+    CHECK_NEAR(out[2], 0.0, 1e-12);
+    CHECK(s.rates_rad_s[0] == 0 && s.rates_rad_s[2] == 0);
+    s.vel_m_s[2] = QA_R(0.3); /* on the plane and rising: lift-off, not contact */
+    CHECK(qa_rigid_ground_contact(&s, QA_R(0.0), 1) == 0);
+    CHECK(s.vel_m_s[2] == QA_R(0.3));
+    s.pos_m[2] = QA_R(0.5);
+    CHECK(qa_rigid_ground_contact(&s, QA_R(0.0), 1) == 0);
+    CHECK(qa_rigid_ground_contact(NULL, QA_R(0.0), 1) == 0);
+}
+
 int main(void)
 {
+    test_ground_contact();
     test_defaults();
     test_mixer_signs();
     test_allocation_round_trip();

@@ -126,6 +126,12 @@ qa_status qa_rigid_state_init(const qa_rigid_params *p, qa_rigid_state *s,
 qa_status qa_rigid_state_hover(const qa_rigid_params *p, qa_rigid_state *s,
                                const qa_real pos_m[3], qa_real yaw_rad);
 
+/* Ground plane at z = ground_z_m: when the body is below it (or on it and not rising), z is clamped to it
+ * and the velocity zeroed (no bounce, no sliding); with level = 1 the body also comes to
+ * rest level (rates zeroed, roll and pitch zeroed, yaw kept). Returns 1 on contact,
+ * 0 in the air (and for a NULL state). */
+int qa_rigid_ground_contact(qa_rigid_state *s, qa_real ground_z_m, int level);
+
 /* --- dynamics --- */
 
 /* Time derivative of the state for commanded rotor speeds omega_cmd (rad/s, clamped to

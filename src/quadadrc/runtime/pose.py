@@ -47,7 +47,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -696,14 +696,7 @@ class SimPoseSource(PoseSource):
         status = lib.qa_rigid_step(self._rp, s, self._motor, ffi.NULL, self.dt_s, lib.QA_RIGID_RK4)
         if status != lib.QA_OK:
             raise RuntimeError(f"simulated plant failed (core status {status})")
-        if s.pos_m[2] <= 0.0:  # ground contact: rest level on z = 0
-            lib.qa_quat_to_eta(s.quat, self._eta)
-            psi = self._eta[0]
-            s.pos_m[2] = 0.0
-            for i in range(3):
-                s.vel_m_s[i] = 0.0
-                s.rates_rad_s[i] = 0.0
-            s.quat[0], s.quat[1], s.quat[2], s.quat[3] = math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)
+        lib.qa_rigid_ground_contact(s, 0.0, 1)  # ground contact: rest level on z = 0
         self.t_sim_s += self.dt_s
         self.steps += 1
 

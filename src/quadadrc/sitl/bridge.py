@@ -39,10 +39,8 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import signal
 import socket
-import struct
 import sys
 import time
 from pathlib import Path
@@ -137,18 +135,8 @@ class Plant:
         self.t_s += dt
 
     def _ground(self) -> None:
-        s = self.s
-        if s.pos_m[2] > 0.0:
-            self.on_ground = False
-            return
-        self.lib.qa_quat_to_eta(s.quat, self.eta)
-        psi = self.eta[0]
-        s.pos_m[2] = 0.0
-        for i in range(3):
-            s.vel_m_s[i] = 0.0
-            s.rates_rad_s[i] = 0.0
-        s.quat[0], s.quat[1], s.quat[2], s.quat[3] = math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)
-        self.on_ground = True
+        # the core's ground plane at z = 0, resting level (yaw kept)
+        self.on_ground = bool(self.lib.qa_rigid_ground_contact(self.s, 0.0, 1))
 
     def specific_force_flu(self) -> tuple[float, float, float]:
         if self.on_ground:
