@@ -30,7 +30,7 @@ from pydantic_core import PydanticCustomError
 
 from quadadrc import core
 from quadadrc._core import lib
-from quadadrc.validation import ProblemsError, Strict, format_value, validation_problems
+from quadadrc.validation import ProblemsError, Strict, format_value, read_toml_file, validation_problems
 
 __all__ = [
     "CONTROLLERS", "ScenarioError", "Scenario", "FlightScenario", "load_scenario", "parse_overrides",
@@ -959,14 +959,7 @@ def _deep_merge(base: dict, over: Mapping) -> dict:
 
 def _read_toml(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     """Read a scenario file, resolving ``extends = "other.toml"`` (relative to the file)."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError([f"cannot read {path}: {exc.strerror or exc}"], str(path)) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError([f"TOML syntax error: {exc}"], str(path)) from None
+    data = read_toml_file(path, ScenarioError)
     parent = data.pop("extends", None)
     if parent is None:
         return data

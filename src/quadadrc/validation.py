@@ -6,13 +6,15 @@ as a :class:`ProblemsError` subclass that the CLI turns into exit code 2.
 """
 from __future__ import annotations
 
+import tomllib
 import types
 import typing
+from pathlib import Path
 from typing import Annotated, Any, Iterable, Mapping, Sequence, Union
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-__all__ = ["ProblemsError", "Strict", "format_value", "validation_problems"]
+__all__ = ["ProblemsError", "Strict", "format_value", "read_toml_file", "validation_problems"]
 
 #: Discriminator keys of the tagged unions in our files.
 TAGS = ("model", "kind", "tuning", "source")
@@ -43,6 +45,19 @@ class Strict(BaseModel):
     """Base of every table: unknown keys are errors, no silent type coercion."""
 
     model_config = ConfigDict(extra="forbid", strict=True, validate_default=True)
+
+
+def read_toml_file(path: Path, error: type[ProblemsError]) -> dict:
+    """Read and parse a TOML file; an unreadable file or a syntax error raises ``error``
+    with one line saying which."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise error([f"cannot read {path}: {exc.strerror or exc}"], str(path)) from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error([f"TOML syntax error: {exc}"], str(path)) from None
 
 
 def format_value(v: Any) -> str:

@@ -17,7 +17,6 @@ Examples
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal, Mapping, Sequence, Union
 
@@ -25,7 +24,7 @@ from pydantic import Field, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
 from quadadrc.runtime.safety import G_MPS2, SafetyLimits
-from quadadrc.validation import ProblemsError, Strict, validation_problems
+from quadadrc.validation import ProblemsError, Strict, read_toml_file, validation_problems
 
 __all__ = [
     "LabConfigError", "LabConfig", "load_lab_config", "validate_lab_config", "safety_limits",
@@ -528,14 +527,7 @@ def load_lab_config(path: str | Path, overrides: Sequence[str] = (), check_files
     from quadadrc.scenario import ScenarioError, apply_overrides, parse_overrides
 
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise LabConfigError([f"cannot read {path}: {exc.strerror or exc}"], str(path)) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise LabConfigError([f"TOML syntax error: {exc}"], str(path)) from None
+    data = read_toml_file(path, LabConfigError)
     data.setdefault("name", path.stem)
     try:
         data = apply_overrides(data, parse_overrides(overrides))
