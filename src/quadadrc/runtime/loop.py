@@ -29,7 +29,7 @@ import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping
 
 from quadadrc.core import OuterLoop, Reference
 from quadadrc.runtime.flightlog import FLIGHT_FIELDS, FlightLogWriter
@@ -653,8 +653,6 @@ def run_replay(log_path: str | Path, *, out_path: str | Path | None = None,
         0 when the replay reproduces the logged setpoints to 1e-9 (same controller),
         3 when it differs (e.g. other gains), 2 when the log cannot be used.
     """
-    import numpy as np
-
     from quadadrc.runtime.flightlog import read_flight_log
 
     try:

@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
-from typing import Any, Callable, Literal, Sequence
+from dataclasses import dataclass
+from typing import Any, Callable, Literal
 
 from quadadrc.msp import commands as msp
 from quadadrc.msp.codec import Frame
