@@ -179,14 +179,19 @@ class FlyLoop:
         self.last_output = None
         self.last_setpoint: AttitudeSetpoint | None = None
         self._row: list[float] | None = None
+        self._lix: dict[str, int] | None = None
         if log is not None:
-            missing = [f["name"] for f in RUNTIME_FIELDS if f["name"] not in log.index]
-            self._ix = {name: i - 1 for name, i in log.index.items() if i > 0}
+            names = [f["name"] for f in RUNTIME_FIELDS]
+            missing = [n for n in names if n not in log.index]
             if missing:
-                log_missing = ", ".join(missing[:5])
-                logging.getLogger(__name__).warning("flight log lacks fields %s…; they are not logged", log_missing)
+                logging.getLogger(__name__).warning("flight log lacks fields %s…; they are not logged",
+                                                    ", ".join(missing[:5]))
             self._row = [_NAN] * (log.n_fields - 1)
-        self._lix: dict | None = None
+            # a name the log's schema lacks goes to a scratch slot past the row's end
+            scratch = len(self._row)
+            self._lix = {n: log.index[n] - 1 if n in log.index else scratch for n in names}
+            if missing:
+                self._row.append(_NAN)
         self._polled_early = False
         self._fast_ref: tuple | None = None
 
@@ -381,20 +386,6 @@ class FlyLoop:
     def _log_row(self, tick, now, t_sent, held, accepted, fresh, ref, out, sp, frame, latency, decision) -> None:
         row = self._row
         ix = self._lix
-        if ix is None:
-            names = ["t_s", "pose_t_s", "pose_x_m", "pose_y_m", "pose_z_m", "pose_psi_rad", "pose_theta_rad",
-                     "pose_phi_rad", "pose_frame", "pose_source_t_s", "pose_fresh", "pose_accepted",
-                     *[f"ref_{a}_m" for a in "xyz"], *[f"ref_v{a}_mps" for a in "xyz"],
-                     *[f"ref_a{a}_mps2" for a in "xyz"], "ref_psi_rad",
-                     *[f"est_{a}_m" for a in "xyz"], *[f"est_v{a}_mps" for a in "xyz"],
-                     *[f"est_xi_{a}_mps2" for a in "xyz"], *[f"u_{a}_mps2" for a in "xyz"],
-                     "setpoint_roll_rad", "setpoint_pitch_rad", "setpoint_yaw_rate_radps", "setpoint_thrust_n",
-                     *[f"rc_us_{k}" for k in range(8)], "period_s", "period_error_s", "lateness_s", "latency_s",
-                     "compute_s", "state_code", "arm", "use_controller", "link_age_s", "fc_armed"]
-            # a name the log's schema lacks goes to a scratch slot past the row's end
-            scratch = len(row)
-            ix = self._lix = {n: self._ix.get(n, scratch) for n in names}
-            row.append(_NAN)
         for i in range(len(row)):
             row[i] = _NAN
         if held is not None:
