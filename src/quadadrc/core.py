@@ -544,6 +544,7 @@ class Reference:
         self._r = ffi.new("qa_reference *")
         fill_struct(self._r, reference_fields(segments), "reference")
         check(lib.qa_reference_check(self._r), "Reference")
+        self._sample = ffi.new("qa_ref_sample *")
 
     def __call__(self, t: float) -> dict:
         """Sample at t: pos, vel, acc, jerk, snap (3-vectors), yaw, yaw_rate, yaw_acc."""
@@ -551,6 +552,15 @@ class Reference:
         lib.qa_reference_eval(self._r, t, o)
         d = struct_to_dict(o)
         return {k: (np.array(v) if isinstance(v, list) else v) for k, v in d.items()}
+
+    def sample(self, t: float) -> dict:
+        """Sample at t as tuples, without the NumPy conversion (for the real-time loop):
+        pos, vel, acc (3-tuples), yaw, yaw_rate, what :meth:`OuterLoop.step` and the
+        flight log read. Evaluated into one preallocated C sample."""
+        o = self._sample
+        lib.qa_reference_eval(self._r, t, o)
+        return {"pos": tuple(o.pos), "vel": tuple(o.vel), "acc": tuple(o.acc), "yaw": o.yaw,
+                "yaw_rate": o.yaw_rate}
 
 
 def reference_fields(segments: Sequence[Mapping[str, Any]]) -> dict:

@@ -193,7 +193,6 @@ class FlyLoop:
             if missing:
                 self._row.append(_NAN)
         self._polled_early = False
-        self._fast_ref: tuple | None = None
 
     # -------------------------------------------------------------- commands
 
@@ -317,10 +316,7 @@ class FlyLoop:
 
     def _reference(self, t: float) -> Mapping[str, Any]:
         ref = self.reference
-        fast = self._fast_ref
-        if fast is None or fast[0] is not ref:
-            fast = self._fast_ref = (ref, _FastReference(ref) if isinstance(ref, Reference) else None)
-        return fast[1](t) if fast[1] is not None else ref(t)
+        return ref.sample(t) if isinstance(ref, Reference) else ref(t)
 
     def _iterate(self, tick: Any, now: float, duration_s: float | None) -> FlightState:
         sup = self.supervisor
@@ -440,23 +436,6 @@ class FlyLoop:
         for ev in events[self._events_logged:]:
             log.info("%.3f %s → %s: %s", ev.t_s, ev.from_state.value, ev.to_state.value, ev.reason)
         self._events_logged = len(events)
-
-
-class _FastReference:
-    """``Reference(t)`` without the NumPy conversion: the core's ``qa_reference_eval`` into
-    a preallocated sample, returned as tuples (what ``OuterLoop.step`` and the log read)."""
-
-    def __init__(self, ref: Reference):
-        from quadadrc._core import ffi, lib
-
-        self._lib, self._r = lib, ref._r
-        self._o = ffi.new("qa_ref_sample *")
-
-    def __call__(self, t: float) -> dict:
-        o = self._o
-        self._lib.qa_reference_eval(self._r, t, o)
-        return {"pos": tuple(o.pos), "vel": tuple(o.vel), "acc": tuple(o.acc), "yaw": o.yaw,
-                "yaw_rate": o.yaw_rate}
 
 
 # ------------------------------------------------------------------ entry points
