@@ -8,6 +8,11 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
+#: Controller names a scenario may define; each selects the same outer and attitude law.
+#: Kept here, free of imports, so ``quadadrc --help`` lists them without loading the
+#: core, NumPy or pydantic (:mod:`quadadrc.scenario` re-exports it).
+CONTROLLERS: tuple[str, ...] = ("adrc", "ct", "pid")
+
 _CORE_NAMES = {
     "CoreError", "ConfigError", "GPIO", "AdrcZ", "AdrcXY", "AttitudeAdrc", "ContinuousTwisting",
     "RobustExactDifferentiator", "Pid", "OuterLoop", "PaperPlant", "Reference", "SimResult", "simulate",

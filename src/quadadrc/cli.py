@@ -84,7 +84,7 @@ def _err(msg: str) -> None:
 
 def add_simulate(subparsers: argparse._SubParsersAction) -> None:
     """Register ``quadadrc simulate``."""
-    from quadadrc.scenario import CONTROLLERS
+    from quadadrc import CONTROLLERS
 
     p = subparsers.add_parser(
         "simulate", help="run a scenario through the C core; write time series, indices and figures",

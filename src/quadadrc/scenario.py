@@ -28,7 +28,7 @@ from pydantic import (AfterValidator, BaseModel, Field, ValidationError,
                       model_validator)
 from pydantic_core import PydanticCustomError
 
-from quadadrc import core
+from quadadrc import CONTROLLERS, core
 from quadadrc._core import lib
 from quadadrc.validation import ProblemsError, Strict, format_value, read_toml_file, validation_problems
 
@@ -39,8 +39,6 @@ __all__ = [
     "is_flight",
 ]
 
-#: Controller names a scenario may define; each selects the same outer and attitude law.
-CONTROLLERS: tuple[str, ...] = ("adrc", "ct", "pid")
 #: Relative tolerance when checking that durations are integer multiples of steps.
 _MULTIPLE_TOL = 1e-9
 
