@@ -373,13 +373,6 @@ class MspSetpointSink:
         """ANGLE mode active, per the newest status; None if unknown."""
         return self.box_active(msp.BOX_PERMANENT_ID_ANGLE)
 
-    def take_status(self, since_s: float | None) -> tuple[msp.Status | None, float | None]:
-        """The newest status if it arrived after ``since_s`` (for passing each reply once)."""
-        tel = self.telemetry
-        if tel.status is None or (since_s is not None and tel.status_t_s is not None and tel.status_t_s <= since_s):
-            return None, None
-        return tel.status, tel.status_t_s
-
     def close(self) -> None:
         """Close the link."""
         self.client.close()
