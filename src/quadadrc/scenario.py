@@ -30,7 +30,8 @@ from pydantic_core import PydanticCustomError
 
 from quadadrc import CONTROLLERS, core
 from quadadrc._core import lib
-from quadadrc.validation import ProblemsError, Strict, format_value, read_toml_file, validation_problems
+from quadadrc.validation import (ProblemsError, Strict, format_value, read_toml_file, strictly_increasing,
+                                 validation_problems)
 
 __all__ = [
     "CONTROLLERS", "ScenarioError", "Scenario", "FlightScenario", "load_scenario", "parse_overrides",
@@ -548,10 +549,6 @@ Fraction = Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)]
 Seed = Annotated[int, Field(ge=0, le=2**31 - 1)]
 
 
-def _strictly_increasing(xs: Sequence[float]) -> bool:
-    return all(b > a for a, b in zip(xs, xs[1:]))
-
-
 class FlightInitialState(_Strict):
     """Start: at rest, level, rotors at idle, at ``position_m`` with heading ``yaw_rad``."""
 
@@ -595,7 +592,7 @@ class ThrustTable(_Strict):
                                       {"field": "thrust_n", "value": self.thrust_n, "n": len(self.thrust_n),
                                        "m": len(self.us)})
         for key in ("us", "thrust_n"):
-            if not _strictly_increasing(getattr(self, key)):
+            if not strictly_increasing(getattr(self, key)):
                 raise PydanticCustomError("increasing", "must be strictly increasing",
                                           {"field": key, "value": getattr(self, key)})
         return self
@@ -700,7 +697,7 @@ class FanTable(_Strict):
             raise PydanticCustomError("table_len", "has {n} entries but distance_m has {m}",
                                       {"field": "speed_mps", "value": self.speed_mps, "n": len(self.speed_mps),
                                        "m": len(self.distance_m)})
-        if not _strictly_increasing(self.distance_m):
+        if not strictly_increasing(self.distance_m):
             raise PydanticCustomError("increasing", "must be strictly increasing",
                                       {"field": "distance_m", "value": self.distance_m})
         return self

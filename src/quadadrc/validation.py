@@ -14,7 +14,7 @@ from typing import Annotated, Any, Iterable, Mapping, Sequence, Union
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-__all__ = ["ProblemsError", "Strict", "format_value", "read_toml_file", "validation_problems"]
+__all__ = ["ProblemsError", "Strict", "format_value", "read_toml_file", "strictly_increasing", "validation_problems"]
 
 #: Discriminator keys of the tagged unions in our files.
 TAGS = ("model", "kind", "tuning", "source")
@@ -45,6 +45,11 @@ class Strict(BaseModel):
     """Base of every table: unknown keys are errors, no silent type coercion."""
 
     model_config = ConfigDict(extra="forbid", strict=True, validate_default=True)
+
+
+def strictly_increasing(xs: Sequence[float]) -> bool:
+    """Whether every entry is larger than the one before (tables, breakpoints)."""
+    return all(b > a for a, b in zip(xs, xs[1:]))
 
 
 def read_toml_file(path: Path, error: type[ProblemsError]) -> dict:

@@ -24,7 +24,7 @@ from pydantic import Field, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
 from quadadrc.runtime.safety import G_MPS2, SafetyLimits
-from quadadrc.validation import ProblemsError, Strict, read_toml_file, validation_problems
+from quadadrc.validation import ProblemsError, Strict, read_toml_file, strictly_increasing, validation_problems
 
 __all__ = [
     "LabConfigError", "LabConfig", "load_lab_config", "validate_lab_config", "safety_limits",
@@ -274,7 +274,7 @@ class ThrustTable(_Strict):
             raise PydanticCustomError("table", "must have as many entries as us ({n})",
                                       {"field": "thrust_n", "value": self.thrust_n, "n": len(self.us)})
         for name, col in (("us", self.us), ("thrust_n", self.thrust_n)):
-            if any(b <= a for a, b in zip(col, col[1:])):
+            if not strictly_increasing(col):
                 raise PydanticCustomError("table", "must be strictly increasing", {"field": name, "value": col})
         return self
 
