@@ -8,13 +8,6 @@ static qa_real finite_or(qa_real v, qa_real fallback)
     return qa_isfinite(v) ? v : fallback;
 }
 
-static int all_finite(const qa_real *v, int n)
-{
-    int i;
-    for (i = 0; i < n; i++) if (!qa_isfinite(v[i])) return 0;
-    return 1;
-}
-
 int qa_adrc_z_check(const qa_adrc_z_params *p)
 {
     if (!p) return QA_ERR_NULL;
@@ -58,7 +51,7 @@ void qa_adrc_z(const qa_adrc_z_params *p, const qa_real ref[3], qa_real z, qa_re
 int qa_adrc_xy_check(const qa_adrc_xy_params *p)
 {
     if (!p) return QA_ERR_NULL;
-    if (!all_finite(p->k0, 2) || !all_finite(p->k1, 2) || !qa_isfinite(p->angle_max_rad) ||
+    if (!qa_all_finite(p->k0, 2) || !qa_all_finite(p->k1, 2) || !qa_isfinite(p->angle_max_rad) ||
         !qa_isfinite(p->u_z_min))
         return QA_ERR_NONFINITE;
     if (p->k0[0] <= 0 || p->k0[1] <= 0 || p->k1[0] <= 0 || p->k1[1] <= 0) return QA_ERR_NOT_HURWITZ;

@@ -130,10 +130,9 @@ int qa_flight_check(const qa_flight_config *c)
     body = c->body;
     if ((st = qa_rigid_params_init(&body)) != QA_OK) return st;
     if (c->body_method != QA_RIGID_EULER && c->body_method != QA_RIGID_RK4) return QA_ERR_METHOD;
-    for (i = 0; i < 3; i++) if (!qa_isfinite(c->pos0_m[i])) return QA_ERR_NONFINITE;
-    if (!qa_isfinite(c->yaw0_rad) || !qa_isfinite(c->ground_z_m) || !qa_isfinite(c->outer_period_s) ||
-        !qa_isfinite(c->duration_s) || !qa_isfinite(c->transient_s) || !qa_isfinite(c->k_psi) ||
-        !qa_isfinite(c->yaw_rate_max_rad_s) || !qa_isfinite(c->divergence_error_m))
+    if (!qa_all_finite(c->pos0_m, 3) || !qa_isfinite(c->yaw0_rad) || !qa_isfinite(c->ground_z_m) ||
+        !qa_isfinite(c->outer_period_s) || !qa_isfinite(c->duration_s) || !qa_isfinite(c->transient_s) ||
+        !qa_isfinite(c->k_psi) || !qa_isfinite(c->yaw_rate_max_rad_s) || !qa_isfinite(c->divergence_error_m))
         return QA_ERR_NONFINITE;
     if (c->ground_enabled && c->pos0_m[2] < c->ground_z_m) return QA_ERR_PARAM;
     if ((st = qa_wind_check(&c->wind)) != QA_OK) return st;

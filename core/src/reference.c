@@ -3,16 +3,15 @@
 
 int qa_reference_check(const qa_reference *r)
 {
-    int i, j;
+    int i;
     if (!r) return QA_ERR_NULL;
     if (r->count < 1 || r->count > QA_REF_MAX_SEGMENTS) return QA_ERR_PARAM;
     for (i = 0; i < r->count; i++) {
         const qa_ref_segment *s = &r->seg[i];
-        const qa_real *vals[6];
-        vals[0] = s->p0; vals[1] = s->p1; vals[2] = s->amp; vals[3] = s->freq; vals[4] = s->phase; vals[5] = s->offset;
         if (s->kind < QA_REF_HOLD || s->kind > QA_REF_POLY) return QA_ERR_METHOD;
-        for (j = 0; j < 18; j++) if (!qa_isfinite(vals[j / 3][j % 3])) return QA_ERR_NONFINITE;
-        if (!qa_isfinite(s->t_begin) || !qa_isfinite(s->radius) || !qa_isfinite(s->omega) ||
+        if (!qa_all_finite(s->p0, 3) || !qa_all_finite(s->p1, 3) || !qa_all_finite(s->amp, 3) ||
+            !qa_all_finite(s->freq, 3) || !qa_all_finite(s->phase, 3) || !qa_all_finite(s->offset, 3) ||
+            !qa_isfinite(s->t_begin) || !qa_isfinite(s->radius) || !qa_isfinite(s->omega) ||
             !qa_isfinite(s->phase0) || !qa_isfinite(s->duration) || !qa_isfinite(s->yaw0) ||
             !qa_isfinite(s->yaw_rate) || !qa_isfinite(s->yaw_amp) || !qa_isfinite(s->yaw_freq) ||
             !qa_isfinite(s->yaw_phase))

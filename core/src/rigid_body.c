@@ -16,14 +16,6 @@
 
 /* ---------- small helpers ---------- */
 
-static int all_finite(const qa_real *v, int n)
-{
-    int i;
-    for (i = 0; i < n; i++)
-        if (!qa_isfinite(v[i])) return 0;
-    return 1;
-}
-
 /* Rotation matrix of a (not necessarily unit) quaternion: the standard formula with
  * 2/|q|² so that R stays orthogonal inside RK4 stages where |q| drifts slightly. */
 static void quat_rotm_raw(const qa_real q[4], qa_real R[9])
@@ -211,12 +203,12 @@ qa_status qa_rigid_params_init(qa_rigid_params *p)
     if (!p) return QA_ERR_NULL;
     p->initialized = 0;
 
-    if (!qa_isfinite(p->mass_kg) || !all_finite(p->inertia_kgm2[0], 3) ||
-        !all_finite(p->inertia_kgm2[1], 3) || !all_finite(p->inertia_kgm2[2], 3) ||
+    if (!qa_isfinite(p->mass_kg) || !qa_all_finite(p->inertia_kgm2[0], 3) ||
+        !qa_all_finite(p->inertia_kgm2[1], 3) || !qa_all_finite(p->inertia_kgm2[2], 3) ||
         !qa_isfinite(p->arm_m) || !qa_isfinite(p->k_thrust) || !qa_isfinite(p->c_yaw) ||
         !qa_isfinite(p->motor_tau_s) || !qa_isfinite(p->omega_min_rad_s) ||
-        !qa_isfinite(p->omega_max_rad_s) || !all_finite(p->drag_lin, 3) ||
-        !all_finite(p->drag_quad, 3) || !all_finite(p->drag_rot, 3))
+        !qa_isfinite(p->omega_max_rad_s) || !qa_all_finite(p->drag_lin, 3) ||
+        !qa_all_finite(p->drag_quad, 3) || !qa_all_finite(p->drag_rot, 3))
         return QA_ERR_NONFINITE;
     if (!(p->mass_kg > 0) || !(p->arm_m > 0) || !(p->k_thrust > 0) || !(p->c_yaw > 0))
         return QA_ERR_PARAM;
@@ -298,7 +290,7 @@ qa_status qa_rigid_alloc_forward(const qa_rigid_params *p, const qa_real omega_s
     for (i = 0; i < 4; i++)
         wrench[i] = p->alloc[i][0] * omega_sq[0] + p->alloc[i][1] * omega_sq[1] +
                     p->alloc[i][2] * omega_sq[2] + p->alloc[i][3] * omega_sq[3];
-    return all_finite(wrench, 4) ? QA_OK : QA_ERR_NONFINITE;
+    return qa_all_finite(wrench, 4) ? QA_OK : QA_ERR_NONFINITE;
 }
 
 qa_status qa_rigid_alloc_inverse(const qa_rigid_params *p, const qa_real wrench[4],
@@ -308,7 +300,7 @@ qa_status qa_rigid_alloc_inverse(const qa_rigid_params *p, const qa_real wrench[
     if (clamped) *clamped = 0;
     if (!p || !wrench || !omega_sq) return QA_ERR_NULL;
     if (!p->initialized) return QA_ERR_PARAM;
-    if (!all_finite(wrench, 4)) {
+    if (!qa_all_finite(wrench, 4)) {
         for (i = 0; i < 4; i++) omega_sq[i] = QA_R(0.0);
         return QA_ERR_NONFINITE;
     }
@@ -357,7 +349,7 @@ qa_status qa_rigid_state_init(const qa_rigid_params *p, qa_rigid_state *s,
     int i;
     if (!p || !s) return QA_ERR_NULL;
     if (!p->initialized) return QA_ERR_PARAM;
-    if (!qa_isfinite(yaw_rad) || (pos_m && !all_finite(pos_m, 3))) return QA_ERR_NONFINITE;
+    if (!qa_isfinite(yaw_rad) || (pos_m && !qa_all_finite(pos_m, 3))) return QA_ERR_NONFINITE;
     for (i = 0; i < 3; i++) {
         s->pos_m[i] = pos_m ? pos_m[i] : QA_R(0.0);
         s->vel_m_s[i] = QA_R(0.0);
@@ -482,8 +474,8 @@ static void state_unpack(const qa_real x[NX], qa_rigid_state *s)
 
 static int state_finite(const qa_rigid_state *s)
 {
-    return all_finite(s->pos_m, 3) && all_finite(s->vel_m_s, 3) && all_finite(s->quat, 4) &&
-           all_finite(s->rates_rad_s, 3) && all_finite(s->omega_rad_s, 4);
+    return qa_all_finite(s->pos_m, 3) && qa_all_finite(s->vel_m_s, 3) && qa_all_finite(s->quat, 4) &&
+           qa_all_finite(s->rates_rad_s, 3) && qa_all_finite(s->omega_rad_s, 4);
 }
 
 qa_status qa_rigid_derivative(const qa_rigid_params *p, const qa_rigid_state *s,
@@ -608,7 +600,7 @@ qa_status qa_quat_normalize(qa_real q[4])
 qa_status qa_quat_to_rotm(const qa_real q[4], qa_real R[9])
 {
     if (!q || !R) return QA_ERR_NULL;
-    if (!all_finite(q, 4)) return QA_ERR_NONFINITE;
+    if (!qa_all_finite(q, 4)) return QA_ERR_NONFINITE;
     if (!(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] > 0)) return QA_ERR_PARAM;
     quat_rotm_raw(q, R);
     return QA_OK;
@@ -618,7 +610,7 @@ qa_status qa_rotm_to_quat(const qa_real R[9], qa_real q[4])
 {
     qa_real tr, s;
     if (!R || !q) return QA_ERR_NULL;
-    if (!all_finite(R, 9)) return QA_ERR_NONFINITE;
+    if (!qa_all_finite(R, 9)) return QA_ERR_NONFINITE;
     /* Shepperd: divide by the largest of 4w², 4x², 4y², 4z² for accuracy */
     tr = R[0] + R[4] + R[8];
     if (tr >= R[0] && tr >= R[4] && tr >= R[8]) {
@@ -655,7 +647,7 @@ qa_status qa_quat_to_eta(const qa_real q[4], qa_real eta[3])
     qa_real u[4], sp;
     int i;
     if (!q || !eta) return QA_ERR_NULL;
-    if (!all_finite(q, 4)) return QA_ERR_NONFINITE;
+    if (!qa_all_finite(q, 4)) return QA_ERR_NONFINITE;
     for (i = 0; i < 4; i++) u[i] = q[i];
     if (qa_quat_normalize(u) != QA_OK) return QA_ERR_PARAM;
     /* from R = Rz Ry Rx: R20 = −sθ, R21 = cθ sφ, R22 = cθ cφ, R10 = sψ cθ, R00 = cψ cθ */
@@ -672,7 +664,7 @@ qa_status qa_eta_to_quat(const qa_real eta[3], qa_real q[4])
 {
     qa_real cy, sy, cp, sp, cr, sr;
     if (!eta || !q) return QA_ERR_NULL;
-    if (!all_finite(eta, 3)) return QA_ERR_NONFINITE;
+    if (!qa_all_finite(eta, 3)) return QA_ERR_NONFINITE;
     cy = QA_COS(QA_R(0.5) * eta[0]); sy = QA_SIN(QA_R(0.5) * eta[0]);
     cp = QA_COS(QA_R(0.5) * eta[1]); sp = QA_SIN(QA_R(0.5) * eta[1]);
     cr = QA_COS(QA_R(0.5) * eta[2]); sr = QA_SIN(QA_R(0.5) * eta[2]);
@@ -688,7 +680,7 @@ qa_status qa_eta_to_rotm(const qa_real eta[3], qa_real R[9])
 {
     qa_real cps, sps, cth, sth, cph, sph;
     if (!eta || !R) return QA_ERR_NULL;
-    if (!all_finite(eta, 3)) return QA_ERR_NONFINITE;
+    if (!qa_all_finite(eta, 3)) return QA_ERR_NONFINITE;
     cps = QA_COS(eta[0]); sps = QA_SIN(eta[0]);
     cth = QA_COS(eta[1]); sth = QA_SIN(eta[1]);
     cph = QA_COS(eta[2]); sph = QA_SIN(eta[2]);
@@ -710,7 +702,7 @@ qa_status qa_body_rates_to_eta_dot(const qa_real eta[3], const qa_real rates[3],
 {
     qa_real cth, sph, cph, a;
     if (!eta || !rates || !eta_dot) return QA_ERR_NULL;
-    if (!all_finite(eta, 3) || !all_finite(rates, 3)) return QA_ERR_NONFINITE;
+    if (!qa_all_finite(eta, 3) || !qa_all_finite(rates, 3)) return QA_ERR_NONFINITE;
     cth = QA_COS(eta[1]);
     sph = QA_SIN(eta[2]);
     cph = QA_COS(eta[2]);

@@ -42,9 +42,8 @@ int qa_sim_check(const qa_sim_config *c)
     if (!c) return QA_ERR_NULL;
     if ((st = qa_paper_plant_check(&c->plant)) != QA_OK) return st;
     if ((st = qa_reference_check(&c->reference)) != QA_OK) return st;
-    for (i = 0; i < QA_STATE_N; i++) if (!qa_isfinite(c->x0[i])) return QA_ERR_NONFINITE;
-    if (!qa_isfinite(c->dt_s) || !qa_isfinite(c->ts_s) || !qa_isfinite(c->duration_s) ||
-        !qa_isfinite(c->transient_s))
+    if (!qa_all_finite(c->x0, QA_STATE_N) || !qa_isfinite(c->dt_s) || !qa_isfinite(c->ts_s) ||
+        !qa_isfinite(c->duration_s) || !qa_isfinite(c->transient_s))
         return QA_ERR_NONFINITE;
     if (c->dt_s <= 0 || c->ts_s <= 0 || c->dt_s > c->ts_s * (1 + QA_R(1e-9))) return QA_ERR_DT;
     if (multiple_of(c->ts_s, c->dt_s) < 1 || multiple_of(c->duration_s, c->ts_s) < 1) return QA_ERR_DT;

@@ -76,6 +76,13 @@ static inline int qa_isfinite(qa_real v)
     /* v − v is 0 for finite v and NaN for ±inf and NaN */
     return (v - v) == (v - v);
 }
+static inline int qa_all_finite(const qa_real *v, int n)
+{
+    int i;
+    for (i = 0; i < n; i++)
+        if (!qa_isfinite(v[i])) return 0;
+    return 1;
+}
 static inline qa_real qa_clamp(qa_real v, qa_real lo, qa_real hi)
 {
     return (v < lo) ? lo : ((v > hi) ? hi : v);
