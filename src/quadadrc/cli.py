@@ -176,7 +176,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         progress.advance(task)
         progress.update(task, description="comparison")
         title = f"{scn.name}: controller comparison"
-        notes = [f"scenario {args.scenario}" + (f" with --set {' '.join(args.overrides)}" if args.overrides else ""),
+        notes = [_source_note(args),
                  f"steady-state rows use t ≥ transient_s = {scn.run.transient_s:g} s; "
                  f"RMS window T = {m.rms_window_s:g} s; high-frequency cut-off {m.hf_cutoff_hz:g} Hz "
                  f"(t ≥ transient_s); an RMS index settles when it stays below "
@@ -184,13 +184,7 @@ def run_simulate(args: argparse.Namespace) -> int:
                  "the core's torque τ is an angular acceleration (rad/s²), eq. (4)"]
         (out / "comparison.md").write_text(report.comparison_markdown(summaries, title, notes), encoding="utf-8")
         progress.advance(task)
-    console.print(report.comparison_table(summaries, title))
-    diverged = [n for n, s in summaries.items() if s.get("diverged")]
-    if diverged:
-        console.print(f"[bold red]diverged:[/] {', '.join(diverged)}")
-    console.print(f"outputs in {out}/ ({', '.join(n + '/' for n in names)}, comparison.md); "
-                  f"figures in {out / 'figures'}/ ({len(figures)} files); "
-                  f"total {time.perf_counter() - t_start:.1f} s")
+    _print_outcome(console, report.comparison_table(summaries, title), summaries, out, figures, t_start)
     return EXIT_OK
 
 
@@ -246,7 +240,7 @@ def _run_flight(args: argparse.Namespace, scn, variants: dict) -> int:
         progress.advance(task)
         progress.update(task, description="comparison")
         title = f"{scn.name}: " + (" vs ".join(plots.RUN_LABELS.get(n, n) for n in runs))
-        notes = [f"scenario {args.scenario}" + (f" with --set {' '.join(args.overrides)}" if args.overrides else ""),
+        notes = [_source_note(args),
                  f"flight experiment in silico (flight_sim.h): inner loop {scn.inner_loop.loop_hz:g} Hz, outer loop "
                  f"{scn.outer_loop.period_s * 1e3:g} ms, mocap {scn.sensing.mocap.rate_hz:g} Hz",
                  f"steady-state rows use t ≥ transient_s = {run.transient_s:g} s; RMS window T = {m.rms_window_s:g} s",
@@ -257,14 +251,25 @@ def _run_flight(args: argparse.Namespace, scn, variants: dict) -> int:
         (out / "comparison.md").write_text(
             report.comparison_markdown(summaries, title, notes, rows=report.FLIGHT_ROWS), encoding="utf-8")
         progress.advance(task)
-    console.print(report.comparison_table(summaries, title, rows=report.FLIGHT_ROWS))
+    _print_outcome(console, report.comparison_table(summaries, title, rows=report.FLIGHT_ROWS), summaries, out,
+                   figures, t_start)
+    return EXIT_OK
+
+
+def _source_note(args: argparse.Namespace) -> str:
+    """The comparison table's first note: the scenario file and any ``--set``."""
+    return f"scenario {args.scenario}" + (f" with --set {' '.join(args.overrides)}" if args.overrides else "")
+
+
+def _print_outcome(console, table, summaries: dict, out: Path, figures: list, t_start: float) -> None:
+    """The end of ``quadadrc simulate``: the table, the runs that diverged, where the outputs are."""
+    console.print(table)
     diverged = [n for n, s in summaries.items() if s.get("diverged")]
     if diverged:
         console.print(f"[bold red]diverged:[/] {', '.join(diverged)}")
-    console.print(f"outputs in {out}/ ({', '.join(n + '/' for n in runs)}, comparison.md); "
+    console.print(f"outputs in {out}/ ({', '.join(n + '/' for n in summaries)}, comparison.md); "
                   f"figures in {out / 'figures'}/ ({len(figures)} files); "
                   f"total {time.perf_counter() - t_start:.1f} s")
-    return EXIT_OK
 
 
 # --------------------------------------------------------------------------- compare
