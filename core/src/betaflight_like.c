@@ -41,6 +41,7 @@
  * - fc/rc.c (rc smoothing): Betaflight smooths setpoints and throttle with a PT3 whose
  *   auto cutoff is rx_rate * 1.5 / (1 + factor/10) (e.g. factor 30: 75 Hz at 200 Hz MSP). */
 #include "quadadrc/betaflight_like.h"
+#include "quadadrc/rigid_body.h"
 
 #define BF_RAD2DEG (QA_R(180.0) / QA_PI)
 #define BF_DEG2RAD (QA_PI / QA_R(180.0))
@@ -252,21 +253,14 @@ unsigned qa_bf_mix(const qa_bf_params *p, const qa_real pid_sum[3], qa_real thro
 qa_status qa_bf_euler_from_quat(const qa_real q[4], qa_real *roll, qa_real *pitch,
                                 qa_real *yaw)
 {
-    qa_real w, x, y, z, n, sp;
-    if (roll) *roll = QA_R(0.0);
-    if (pitch) *pitch = QA_R(0.0);
-    if (yaw) *yaw = QA_R(0.0);
-    if (!q) return QA_ERR_NULL;
-    if (!qa_isfinite(q[0]) || !qa_isfinite(q[1]) || !qa_isfinite(q[2]) || !qa_isfinite(q[3]))
-        return QA_ERR_NONFINITE;
-    n = QA_SQRT(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
-    if (!(n > 0) || !qa_isfinite(n)) return QA_ERR_NONFINITE;
-    w = q[0] / n; x = q[1] / n; y = q[2] / n; z = q[3] / n;
-    sp = qa_clamp(QA_R(2.0) * (w * y - z * x), QA_R(-1.0), QA_R(1.0));
-    if (roll) *roll = QA_ATAN2(QA_R(2.0) * (w * x + y * z), QA_R(1.0) - QA_R(2.0) * (x * x + y * y));
-    if (pitch) *pitch = QA_ASIN(sp);
-    if (yaw) *yaw = QA_ATAN2(QA_R(2.0) * (w * z + x * y), QA_R(1.0) - QA_R(2.0) * (y * y + z * z));
-    return QA_OK;
+    /* the plant's ZYX angles: eta = (psi, theta, phi) */
+    qa_real eta[3] = { 0 };
+    qa_status st = q ? qa_quat_to_eta(q, eta) : QA_ERR_NULL;
+    if (st == QA_ERR_PARAM) st = QA_ERR_NONFINITE; /* zero or overflowing norm */
+    if (roll) *roll = eta[2];
+    if (pitch) *pitch = eta[1];
+    if (yaw) *yaw = eta[0];
+    return st;
 }
 
 static int bf_state_finite(const qa_bf *bf)
