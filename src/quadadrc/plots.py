@@ -28,7 +28,7 @@ __all__ = [
     "figure_position_errors", "figure_orientation", "figure_rms_controls", "figure_rms_errors",
     "FIGURES", "write_figures", "RUN_COLOURS", "RUN_LABELS", "figure_tracking", "figure_errors",
     "figure_disturbances", "figure_rms_thrust_aux", "figure_rms_disturbances", "FLIGHT_FIGURES",
-    "OVERLAY_FIGURES", "write_flight_figures", "write_overlay_figures",
+    "OVERLAY_FIGURES", "write_flight_figures", "write_overlay_figures", "save_figure",
 ]
 
 Signals = Mapping[str, np.ndarray]
@@ -309,7 +309,8 @@ OVERLAY_FIGURES: dict[str, tuple[Callable, bool]] = {
 }
 
 
-def _save(fig: Figure, path_stem: Path, formats: tuple[str, ...], dpi: int) -> list[Path]:
+def save_figure(fig: Figure, path_stem: Path, formats: tuple[str, ...], dpi: int) -> list[Path]:
+    """Save ``fig`` as ``path_stem.<fmt>`` in every format, close it; return the paths."""
     out = []
     for fmt in formats:
         path = path_stem.with_suffix(f".{fmt}")
@@ -338,7 +339,7 @@ def write_flight_figures(runs: Mapping[str, Signals], series: Mapping[str, Mappi
         if about is not None and about not in runs:
             continue
         fig = build(runs, emphasis=about, title=title) if about is not None else build(runs, series)
-        written += _save(fig, outdir / stem, formats, dpi)
+        written += save_figure(fig, outdir / stem, formats, dpi)
     return written
 
 
@@ -356,7 +357,7 @@ def write_overlay_figures(runs: Mapping[str, Signals], series: Mapping[str, Mapp
     written = []
     for stem, (build, needs_series) in OVERLAY_FIGURES.items():
         fig = build(runs, series, colours=colours) if needs_series else build(runs, colours=colours)
-        written += _save(fig, outdir / stem, formats, dpi)
+        written += save_figure(fig, outdir / stem, formats, dpi)
     return written
 
 
@@ -398,9 +399,5 @@ def write_figures(runs: Mapping[str, Signals], series: Mapping[str, Mapping[str,
     written = []
     for stem, (build, needs_series) in FIGURES.items():
         fig = build(runs, series) if needs_series else build(runs)
-        for fmt in formats:
-            path = outdir / f"{stem}.{fmt}"
-            fig.savefig(path, dpi=dpi)
-            written.append(path)
-        plt.close(fig)
+        written += save_figure(fig, outdir / stem, formats, dpi)
     return written

@@ -158,8 +158,6 @@ def plot_flight_log(path: FlightLog | str | os.PathLike, out_dir: str | os.PathL
     -------
     list of pathlib.Path
     """
-    import matplotlib.pyplot as plt
-
     from quadadrc import plots
 
     s = flight_log_signals(_log(path))
@@ -176,9 +174,5 @@ def plot_flight_log(path: FlightLog | str | os.PathLike, out_dir: str | os.PathL
                 ("timing", figure_timing(s))]
     written = []
     for stem, fig in figures:
-        for fmt in formats:
-            p = out / f"{stem}.{fmt}"
-            fig.savefig(p, dpi=dpi)
-            written.append(p)
-        plt.close(fig)
+        written += plots.save_figure(fig, out / stem, formats, dpi)
     return written
