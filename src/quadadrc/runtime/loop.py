@@ -265,14 +265,14 @@ class FlyLoop:
             for sig, prev in installed:
                 signal.signal(sig, prev)
             self._log_new_events()
+            timing = sched.stats()
             if self.log is not None:
-                self.log.event(self.clock(), "end", reason, exit_code=code,
-                               timing=sched.stats().__dict__)
+                self.log.event(self.clock(), "end", reason, exit_code=code, timing=timing.__dict__)
                 self.log.close()
         lat = sorted(self.latencies)
         p50 = lat[len(lat) // 2] if lat else _NAN
         p99 = lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else _NAN
-        return LoopResult(code, self.supervisor.state, sched.iterations, sched.stats(), reason,
+        return LoopResult(code, self.supervisor.state, sched.iterations, timing, reason,
                           list(self.supervisor.events), p50, p99,
                           None if self.log is None else self.log.path)
 
