@@ -535,6 +535,7 @@ qa_status qa_rigid_step_omega(const qa_rigid_params *p, qa_rigid_state *s,
         /* rotor speeds at the step start (left-point rule, consistent with Euler) */
         deriv_core(p, x, om0, wind, k1, 0);
         for (i = 0; i < NX; i++) x[i] += dt * k1[i];
+        rotor_at(p, om0, omc, dt, om);
     } else {
         qa_real h2 = QA_R(0.5) * dt;
         deriv_core(p, x, om0, wind, k1, 0);
@@ -550,7 +551,7 @@ qa_status qa_rigid_step_omega(const qa_rigid_params *p, qa_rigid_state *s,
             x[i] += dt / QA_R(6.0) * (k1[i] + QA_R(2.0) * (k2[i] + k3[i]) + k4[i]);
     }
     state_unpack(x, &ns);
-    rotor_at(p, om0, omc, dt, ns.omega_rad_s);
+    for (i = 0; i < 4; i++) ns.omega_rad_s[i] = om[i]; /* ω(dt), already evaluated for k4 */
     if (!state_finite(&ns) || qa_quat_normalize(ns.quat) != QA_OK) return QA_ERR_DIVERGED;
     *s = ns;
     return QA_OK;
