@@ -106,6 +106,7 @@ typedef struct {
 
 typedef struct {
     qa_real thrust, tau[3], u[3], eta_ref[3];
+    qa_real e_att[3]; /* η − η*, ψ wrapped: the attitude error of this sample */
     int sat_thrust, sat_angle;
 } sim_controls;
 
@@ -189,11 +190,13 @@ static void attitude_step(const qa_sim_config *c, sim_memory *m, const qa_real *
     for (i = 0; i < 3; i++) {
         qa_real e = s[QA_S_PSI + i] - u->eta_ref[i];
         if (i == 0) e = qa_wrap_pi(e);
+        u->e_att[i] = e;
         if (c->attitude == QA_ATT_ADRC) {
             u->tau[i] = qa_adrc_attitude(&c->att[i], e, m->obs_att[i].x[1], m->obs_att[i].x[2]);
         } else {
-            qa_real ref_rate = m->started ? (u->eta_ref[i] - m->eta_ref_prev[i]) / ts : QA_R(0.0);
-            if (i == 0) ref_rate = m->started ? qa_wrap_pi(u->eta_ref[i] - m->eta_ref_prev[i]) / ts : QA_R(0.0);
+            qa_real d_ref = u->eta_ref[i] - m->eta_ref_prev[i], ref_rate = QA_R(0.0);
+            if (i == 0) d_ref = qa_wrap_pi(d_ref);
+            if (m->started) ref_rate = d_ref / ts;
             if (c->attitude == QA_ATT_CT) {
                 qa_real edot = (c->ct_rate_source == QA_RATE_RED) ? qa_red_step(&m->red_att[i], e, ts)
                                                                   : s[QA_S_DPSI + i] - ref_rate;
@@ -205,15 +208,11 @@ static void attitude_step(const qa_sim_config *c, sim_memory *m, const qa_real *
     }
 }
 
-static void update_observers(const qa_sim_config *c, sim_memory *m, const qa_real *s, const sim_controls *u)
+static void update_observers(const qa_sim_config *c, sim_memory *m, const sim_controls *u)
 {
     int i;
     for (i = 0; i < 3; i++) {
-        if (c->attitude == QA_ATT_ADRC) {
-            qa_real e = s[QA_S_PSI + i] - u->eta_ref[i];
-            if (i == 0) e = qa_wrap_pi(e);
-            qa_gpio_step(&m->obs_att[i], e, u->tau[i]);
-        }
+        if (c->attitude == QA_ATT_ADRC) qa_gpio_step(&m->obs_att[i], u->e_att[i], u->tau[i]);
         m->eta_ref_prev[i] = u->eta_ref[i];
     }
     m->started = 1;
@@ -289,9 +288,7 @@ int qa_sim_run(const qa_sim_config *c, qa_real *out, int capacity, qa_sim_summar
             qa_real e2 = 0, o2 = 0, t2 = 0;
             for (i = 0; i < 3; i++) {
                 qa_real e = s[i] - r.pos[i];
-                qa_real o = s[QA_S_PSI + i] - u.eta_ref[i];
-                if (i == 0) o = qa_wrap_pi(o);
-                e2 += e * e; o2 += o * o; t2 += u.tau[i] * u.tau[i];
+                e2 += e * e; o2 += u.e_att[i] * u.e_att[i]; t2 += u.tau[i] * u.tau[i];
             }
             acc_e2 += e2; acc_o2 += o2; acc_f2 += u.thrust * u.thrust; acc_t2 += t2;
             if (QA_SQRT(e2) > sum->max_position_error_m) sum->max_position_error_m = QA_SQRT(e2);
@@ -300,7 +297,7 @@ int qa_sim_run(const qa_sim_config *c, qa_real *out, int capacity, qa_sim_summar
         sum->thrust_saturated_steps += u.sat_thrust;
         sum->angle_saturated_steps += u.sat_angle;
         if (k == n_steps) break;
-        update_observers(c, &m, s, &u);
+        update_observers(c, &m, &u);
         for (j = 0; j < n_sub; j++)
             qa_paper_plant_step(&c->plant, t + (qa_real)j * c->dt_s, s, u.thrust, u.tau, c->dt_s, c->integrator);
         sum->steps++;
