@@ -386,7 +386,7 @@ qa_real qa_stick_throttle_fraction(const qa_stick_map *m, qa_real us, unsigned *
 
 qa_real qa_stick_us_to_thrust(const qa_stick_map *m, qa_real us, unsigned *flags)
 {
-    int n, i;
+    int n;
     if (!m) return QA_R(0.0);
     if (!qa_isfinite(us)) {
         if (flags) *flags |= QA_STICK_NAN_THROTTLE;
@@ -398,17 +398,12 @@ qa_real qa_stick_us_to_thrust(const qa_stick_map *m, qa_real us, unsigned *flags
     /* outside the measured range: hold the end values */
     if (us <= m->thrust_table_us[0]) return m->thrust_table_n[0];
     if (us >= m->thrust_table_us[n - 1]) return m->thrust_table_n[n - 1];
-    for (i = 1; i < n - 1 && us > m->thrust_table_us[i]; i++) { }
-    {
-        qa_real u0 = m->thrust_table_us[i - 1], u1 = m->thrust_table_us[i];
-        qa_real f0 = m->thrust_table_n[i - 1], f1 = m->thrust_table_n[i];
-        return f0 + (f1 - f0) * (us - u0) / (u1 - u0);
-    }
+    return qa_interp_table(m->thrust_table_us, m->thrust_table_n, n, us);
 }
 
 qa_real qa_stick_thrust_to_us(const qa_stick_map *m, qa_real thrust_n, unsigned *flags)
 {
-    int n, i;
+    int n;
     qa_real us;
     if (!m) return QA_R(1000.0);
     if (!qa_isfinite(thrust_n)) {
@@ -441,12 +436,7 @@ qa_real qa_stick_thrust_to_us(const qa_stick_map *m, qa_real thrust_n, unsigned 
         if (thrust_n > m->thrust_table_n[n - 1] && flags) *flags |= QA_STICK_SAT_THROTTLE;
         return qa_clamp(sm_round_us(m->thrust_table_us[n - 1]), m->us_min, m->us_max);
     }
-    for (i = 1; i < n - 1 && thrust_n > m->thrust_table_n[i]; i++) { }
-    {
-        qa_real u0 = m->thrust_table_us[i - 1], u1 = m->thrust_table_us[i];
-        qa_real f0 = m->thrust_table_n[i - 1], f1 = m->thrust_table_n[i];
-        us = u0 + (u1 - u0) * (thrust_n - f0) / (f1 - f0);
-    }
+    us = qa_interp_table(m->thrust_table_n, m->thrust_table_us, n, thrust_n);
     return qa_clamp(sm_round_us(us), m->us_min, m->us_max);
 }
 

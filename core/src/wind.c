@@ -78,7 +78,7 @@ int qa_wind_init(qa_wind *w, const qa_wind_params *p)
 /* table speed at axial distance d */
 static qa_real table_speed(const qa_wind_params *p, qa_real d)
 {
-    int n = p->table_len, i;
+    int n = p->table_len;
     qa_real d_last;
     if (!(d > 0)) return QA_R(0.0);
     if (d <= p->table_dist_m[0]) return p->table_speed_mps[0];
@@ -88,12 +88,7 @@ static qa_real table_speed(const qa_wind_params *p, qa_real d)
             return p->table_speed_mps[n - 1] * (QA_R(1.0) - (d - d_last) / p->taper_m);
         return (d == d_last) ? p->table_speed_mps[n - 1] : QA_R(0.0);
     }
-    for (i = 1; i < n - 1 && d > p->table_dist_m[i]; i++) { }
-    {
-        qa_real d0 = p->table_dist_m[i - 1], d1 = p->table_dist_m[i];
-        qa_real v0 = p->table_speed_mps[i - 1], v1 = p->table_speed_mps[i];
-        return v0 + (v1 - v0) * (d - d0) / (d1 - d0);
-    }
+    return qa_interp_table(p->table_dist_m, p->table_speed_mps, n, d);
 }
 
 qa_real qa_wind_fan_speed(const qa_wind *w, const qa_real pos_m[3])

@@ -91,6 +91,14 @@ static inline qa_real qa_sign(qa_real v)
 {
     return (v > 0) ? QA_R(1.0) : ((v < 0) ? QA_R(-1.0) : QA_R(0.0));
 }
+/* piecewise-linear y(x) of a table with strictly increasing xs, for xs[0] < x < xs[n-1]
+ * (the callers handle the ends) */
+static inline qa_real qa_interp_table(const qa_real *xs, const qa_real *ys, int n, qa_real x)
+{
+    int i;
+    for (i = 1; i < n - 1 && x > xs[i]; i++) { }
+    return ys[i - 1] + (ys[i] - ys[i - 1]) * (x - xs[i - 1]) / (xs[i] - xs[i - 1]);
+}
 #endif
 /* Helpers defined in qa_util.c. */
 /* ⌈a⌋^p = |a|^p sign(a) (EQUATIONS.md notation) */
