@@ -270,13 +270,13 @@ static void outer_tick(const qa_flight_config *c, fs_world *w, qa_real t, fs_tic
     k->lost = !qa_link_send(&w->link, t, v);
 }
 
+/* finiteness is qa_rigid_step's own check (it fails on a non-finite state): only the
+ * 10 km bound is left here */
 static int fs_state_ok(const qa_rigid_state *s)
 {
     int i;
     for (i = 0; i < 3; i++)
-        if (!qa_isfinite(s->pos_m[i]) || QA_FABS(s->pos_m[i]) > QA_R(1e4) || !qa_isfinite(s->vel_m_s[i]) ||
-            !qa_isfinite(s->rates_rad_s[i]))
-            return 0;
+        if (QA_FABS(s->pos_m[i]) > QA_R(1e4)) return 0;
     return 1;
 }
 
