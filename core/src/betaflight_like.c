@@ -63,15 +63,9 @@ static qa_real bf_pt1_gain(qa_real f_hz, qa_real dt)
     return w / (w + QA_R(1.0));
 }
 
-static qa_real bf_pt1(qa_real *s, qa_real g, qa_real x)
-{
-    *s += g * (x - *s);
-    return *s;
-}
-
 static qa_real bf_pt3(qa_real s[3], qa_real g, qa_real x)
 {
-    return bf_pt1(&s[2], g, bf_pt1(&s[1], g, bf_pt1(&s[0], g, x)));
+    return qa_pt1(&s[2], g, qa_pt1(&s[1], g, qa_pt1(&s[0], g, x)));
 }
 
 void qa_bf_params_default(qa_bf_params *p)
@@ -402,12 +396,12 @@ unsigned qa_bf_step(qa_bf *bf, const qa_rc_channels *rc, const qa_bf_measurement
         }
         for (a = 0; a < 3; a++) {
             qa_real ierr, P, D, F = QA_R(0.0);
-            gyro_dps[a] = bf_pt1(&bf->gyro2[a], bf->g_gyro2,
-                                 bf_pt1(&bf->gyro1[a], bf->g_gyro1, m[2 + a] * BF_RAD2DEG));
+            gyro_dps[a] = qa_pt1(&bf->gyro2[a], bf->g_gyro2,
+                                 qa_pt1(&bf->gyro1[a], bf->g_gyro1, m[2 + a] * BF_RAD2DEG));
             err = sp[a] - gyro_dps[a];
             ierr = err;
             if (p->iterm_relax && a < 2) {
-                qa_real lpf = bf_pt1(&bf->relax_lpf[a], bf->g_relax, sp[a]);
+                qa_real lpf = qa_pt1(&bf->relax_lpf[a], bf->g_relax, sp[a]);
                 qa_real hpf = QA_FABS(sp[a] - lpf);
                 qa_real fac = QA_R(1.0) - hpf / p->iterm_relax_threshold_dps;
                 ierr *= (fac > 0) ? fac : QA_R(0.0);
@@ -419,8 +413,8 @@ unsigned qa_bf_step(qa_bf *bf, const qa_rc_channels *rc, const qa_bf_measurement
                 bf->iterm[a] = qa_clamp(bf->iterm[a] + bf->ki[a] * dyn * ierr,
                                         -p->iterm_limit, p->iterm_limit);
             }
-            dterm_in = bf_pt1(&bf->dterm2[a], bf->g_dterm2,
-                              bf_pt1(&bf->dterm1[a], bf->g_dterm1, gyro_dps[a]));
+            dterm_in = qa_pt1(&bf->dterm2[a], bf->g_dterm2,
+                              qa_pt1(&bf->dterm1[a], bf->g_dterm1, gyro_dps[a]));
             D = bf->kd[a] * (-(dterm_in - bf->prev_dterm[a]) * p->loop_hz);
             bf->prev_dterm[a] = dterm_in;
             if (a == 2 && bf->kf_yaw > 0) F = bf->kf_yaw * (sp[2] - bf->prev_yaw_sp) * p->loop_hz;

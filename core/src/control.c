@@ -221,8 +221,7 @@ qa_real qa_pid_step(const qa_pid_params *p, qa_pid_state *s, qa_real setpoint, q
     d_raw = qa_isfinite(rate_meas) ? -rate_meas : -(meas - s->prev_meas) / dt;
     if (p->d_cutoff_hz > 0) {
         qa_real rc = QA_R(1.0) / (QA_R(2.0) * QA_PI * p->d_cutoff_hz);
-        qa_real a = dt / (rc + dt); /* PT1 */
-        s->d_filt += a * (d_raw - s->d_filt);
+        (void)qa_pt1(&s->d_filt, dt / (rc + dt), d_raw);
     } else {
         s->d_filt = d_raw;
     }

@@ -91,6 +91,12 @@ static inline qa_real qa_sign(qa_real v)
 {
     return (v > 0) ? QA_R(1.0) : ((v < 0) ? QA_R(-1.0) : QA_R(0.0));
 }
+/* PT1 low-pass update s += g (x − s), g the filter gain; returns the new s */
+static inline qa_real qa_pt1(qa_real *s, qa_real g, qa_real x)
+{
+    *s += g * (x - *s);
+    return *s;
+}
 /* piecewise-linear y(x) of a table with strictly increasing xs, for xs[0] < x < xs[n-1]
  * (the callers handle the ends) */
 static inline qa_real qa_interp_table(const qa_real *xs, const qa_real *ys, int n, qa_real x)
