@@ -224,19 +224,14 @@ static int sampled_design(int n, const qa_real lambda[], qa_real dt, qa_real *ph
     for (i = 0; i < n; i++) gam[i] = 0;
     gam[0] = dt * dt / QA_R(2.0);
     gam[1] = dt;
-    /* p(Φ) = Σ cp_k Φ^k */
+    /* one pass over the powers Φ^k: p(Φ) = Σ cp_k Φ^k, and the observability matrix
+     * rows C Φ^k (C = e1ᵀ): row k = first row of Φ^k */
     for (i = 0; i < n * n; i++) { pphi[i] = 0; pw[i] = 0; }
     for (i = 0; i < n; i++) pw[i * n + i] = QA_R(1.0);
     for (k = 0; k <= n; k++) {
+        if (k < n)
+            for (j = 0; j < n; j++) obs[k * n + j] = pw[j];
         for (i = 0; i < n * n; i++) pphi[i] += cp[k] * pw[i];
-        mat_mul(n, pw, fi, tmp);
-        for (i = 0; i < n * n; i++) pw[i] = tmp[i];
-    }
-    /* observability matrix rows C Φ^k (C = e1ᵀ): row k = first row of Φ^k */
-    for (i = 0; i < n * n; i++) pw[i] = 0;
-    for (i = 0; i < n; i++) pw[i * n + i] = QA_R(1.0);
-    for (k = 0; k < n; k++) {
-        for (j = 0; j < n; j++) obs[k * n + j] = pw[j];
         mat_mul(n, pw, fi, tmp);
         for (i = 0; i < n * n; i++) pw[i] = tmp[i];
     }
