@@ -1,9 +1,9 @@
 /* Outer ADRC position loop: observers + eqs. (12), (23)–(25) + heading loop. */
 #include "quadadrc/outer_loop.h"
 
-int qa_outer_check(const qa_outer_params *p)
+/* the checks of qa_outer_check, designing the three observers into obs on the way */
+static int outer_design(const qa_outer_params *p, qa_gpio obs[3])
 {
-    qa_gpio tmp;
     int i, st;
     if (!p) return QA_ERR_NULL;
     if (!qa_isfinite(p->period_s) || !qa_isfinite(p->k_psi) || !qa_isfinite(p->yaw_rate_max) ||
@@ -12,21 +12,28 @@ int qa_outer_check(const qa_outer_params *p)
     if (p->period_s <= 0) return QA_ERR_DT;
     if (p->k_psi < 0 || p->yaw_rate_max < 0 || p->g < 0) return QA_ERR_PARAM;
     for (i = 0; i < 3; i++)
-        if ((st = qa_gpio_init(&tmp, p->obs[i].r, p->obs[i].lambda, p->period_s, p->observer_method)) != QA_OK)
+        if ((st = qa_gpio_init(&obs[i], p->obs[i].r, p->obs[i].lambda, p->period_s, p->observer_method)) != QA_OK)
             return st;
     if ((st = qa_adrc_z_check(&p->z)) != QA_OK) return st;
     return qa_adrc_xy_check(&p->xy);
 }
 
+int qa_outer_check(const qa_outer_params *p)
+{
+    qa_gpio tmp[3];
+    return outer_design(p, tmp);
+}
+
 int qa_outer_init(qa_outer *c, const qa_outer_params *p, const qa_real pos[3], const qa_real vel[3])
 {
+    qa_gpio obs[3];
     int i, st;
     if (!c || !p) return QA_ERR_NULL;
-    if ((st = qa_outer_check(p)) != QA_OK) return st;
+    if ((st = outer_design(p, obs)) != QA_OK) return st; /* each observer designed once */
     c->p = *p;
     for (i = 0; i < 3; i++) {
         qa_real x[QA_GPIO_MAX_N] = {0};
-        qa_gpio_init(&c->obs[i], p->obs[i].r, p->obs[i].lambda, p->period_s, p->observer_method);
+        c->obs[i] = obs[i];
         x[0] = pos ? pos[i] : QA_R(0.0);
         x[1] = vel ? vel[i] : QA_R(0.0);
         if (i == 2) x[2] = -p->g;
