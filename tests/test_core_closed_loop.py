@@ -112,3 +112,10 @@ def test_divergence_is_reported_not_raised():
     res = simulate(_with(paper_sim_config(duration_s=2.0), plant={"mass_kg": 100.0}, z={"thrust_max_n": 20.0}))
     assert res.summary["steps"] == 2000 and np.all(np.isfinite(res["z_m"]))
     assert res["z_m"][-1] < -10  # it fell: the numbers say so rather than hiding it
+
+
+@pytest.mark.parametrize("duration_s", [3e6, 1e30])
+def test_absurdly_long_runs_are_refused_without_overflow(duration_s):
+    from quadadrc.core import CoreError
+    with pytest.raises(CoreError, match="out of its allowed range"):
+        simulate(paper_sim_config(duration_s=duration_s), log=False)

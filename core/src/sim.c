@@ -27,11 +27,15 @@ const char *qa_signal_name(int sig)
     return signal_names[sig];
 }
 
-/* n = round(a / b) when a is an integer multiple of b (to 1e-6 relative), else -1 */
+/* n = round(a / b) when a is an integer multiple of b (to 1e-6 relative), else -1;
+ * QA_SIM_TOO_MANY when the ratio exceeds what a 32-bit long holds (no overflowing cast) */
+#define QA_SIM_TOO_MANY 2100000000L
 static long multiple_of(qa_real a, qa_real b)
 {
     qa_real q = a / b;
-    long n = (long)(q + QA_R(0.5));
+    long n;
+    if (!(q < (qa_real)QA_SIM_TOO_MANY)) return (q == q) ? QA_SIM_TOO_MANY : -1;
+    n = (long)(q + QA_R(0.5));
     if (n < 1 || QA_FABS(q - (qa_real)n) > QA_R(1e-6) * (q > 1 ? q : QA_R(1.0))) return -1;
     return n;
 }
