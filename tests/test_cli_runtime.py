@@ -2,23 +2,14 @@
 import pytest
 
 from quadadrc.cli import main
-from test_runtime_loop import VClock, build
+from test_runtime_loop import fly_virtual
 
 
 @pytest.fixture(scope="module")
 def flight_log(tmp_path_factory):
     """A short virtual-time flight (take off, hover, land, disarm) against the fake FC."""
     tmp = tmp_path_factory.mktemp("flight")
-    clk = VClock()
-    holder = {}
-
-    def sleep(dt):
-        clk.t += dt
-        holder["fc"].service()
-
-    loop, fc, _, _ = build(tmp, clk, fc_thread=False, sleep=sleep)
-    holder["fc"] = fc
-    result = loop.run(duration_s=3.0, max_s=20.0, handle_signals=False)
+    _, _, result = fly_virtual(tmp, 3.0)
     assert result.exit_code == 0, result.reason
     return tmp / "flight.qalog"
 

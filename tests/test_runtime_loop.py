@@ -114,10 +114,9 @@ def test_takeoff_hover_then_ctrl_c_disarms_real_time(tmp_path):
     assert [e["to_state"] for e in events if e["kind"] == "transition"][-1] == "killed"
 
 
-def test_virtual_time_flight_lands_and_replay_reproduces_the_setpoints(tmp_path):
-    """Virtual time (deterministic, faster than real time): take off, hover, land on
-    duration_s, disarm; then `replay` re-runs the controller on the logged poses and
-    reproduces every logged setpoint."""
+def fly_virtual(tmp_path, duration_s):
+    """A flight in virtual time against the fake FC (serviced at every sleep), logged to
+    ``tmp_path / "flight.qalog"``; returns (loop, fc, result)."""
     clk = VClock()
     holder = {}
 
@@ -125,10 +124,18 @@ def test_virtual_time_flight_lands_and_replay_reproduces_the_setpoints(tmp_path)
         clk.t += dt
         holder["fc"].service()
 
-    loop, fc, sim, _ = build(tmp_path, clk, fc_thread=False, sleep=sleep)
+    loop, fc, _, _ = build(tmp_path, clk, fc_thread=False, sleep=sleep)
     holder["fc"] = fc
-    result = loop.run(duration_s=4.0, max_s=20.0, handle_signals=False)
+    result = loop.run(duration_s=duration_s, max_s=20.0, handle_signals=False)
     fc.service()                            # read the final disarm frames
+    return loop, fc, result
+
+
+def test_virtual_time_flight_lands_and_replay_reproduces_the_setpoints(tmp_path):
+    """Virtual time (deterministic, faster than real time): take off, hover, land on
+    duration_s, disarm; then `replay` re-runs the controller on the logged poses and
+    reproduces every logged setpoint."""
+    loop, fc, result = fly_virtual(tmp_path, 4.0)
     assert result.exit_code == EXIT_OK, result.reason
     assert result.final_state is FlightState.DISARMED and "landed" in result.reason
     assert not fc.armed
