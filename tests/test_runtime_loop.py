@@ -9,7 +9,6 @@ import threading
 import time
 
 import numpy as np
-import pytest
 
 from quadadrc.core import Reference
 from quadadrc.msp import commands as msp
