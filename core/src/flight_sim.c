@@ -34,17 +34,11 @@ const char *qa_flight_signal_name(int sig)
     return fs_names[sig];
 }
 
-/* n = round(a / b) when a is an integer multiple of b (to 1e-6 relative), else -1 */
+/* qa_multiple_of, with runs beyond 2e9 steps refused as not a multiple (QA_ERR_DT) */
 static long fs_multiple(qa_real a, qa_real b)
 {
-    qa_real q;
-    long n;
-    if (!(b > 0) || !qa_isfinite(a) || !qa_isfinite(b)) return -1;
-    q = a / b;
-    if (!(q < QA_R(2.0e9))) return -1;
-    n = (long)(q + QA_R(0.5));
-    if (n < 1 || QA_FABS(q - (qa_real)n) > QA_R(1e-6) * (q > 1 ? q : QA_R(1.0))) return -1;
-    return n;
+    long n = qa_multiple_of(a, b);
+    return (n > 2000000000L) ? -1 : n;
 }
 
 int qa_flight_thrust_map_from_plant(const qa_rigid_params *body, const qa_bf_params *bf,

@@ -33,3 +33,15 @@ qa_real qa_wrap_pi(qa_real a)
     while (a <= -QA_PI) a += QA_R(2.0) * QA_PI;
     return a;
 }
+
+long qa_multiple_of(qa_real a, qa_real b)
+{
+    qa_real q;
+    long n;
+    if (!(b > 0) || !qa_isfinite(a) || !qa_isfinite(b)) return -1;
+    q = a / b;
+    if (!(q < (qa_real)QA_MULTIPLE_TOO_MANY)) return QA_MULTIPLE_TOO_MANY;
+    n = (long)(q + QA_R(0.5));
+    if (n < 1 || QA_FABS(q - (qa_real)n) > QA_R(1e-6) * (q > 1 ? q : QA_R(1.0))) return -1;
+    return n;
+}

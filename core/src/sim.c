@@ -27,19 +27,6 @@ const char *qa_signal_name(int sig)
     return signal_names[sig];
 }
 
-/* n = round(a / b) when a is an integer multiple of b (to 1e-6 relative), else -1;
- * QA_SIM_TOO_MANY when the ratio exceeds what a 32-bit long holds (no overflowing cast) */
-#define QA_SIM_TOO_MANY 2100000000L
-static long multiple_of(qa_real a, qa_real b)
-{
-    qa_real q = a / b;
-    long n;
-    if (!(q < (qa_real)QA_SIM_TOO_MANY)) return (q == q) ? QA_SIM_TOO_MANY : -1;
-    n = (long)(q + QA_R(0.5));
-    if (n < 1 || QA_FABS(q - (qa_real)n) > QA_R(1e-6) * (q > 1 ? q : QA_R(1.0))) return -1;
-    return n;
-}
-
 int qa_sim_check(const qa_sim_config *c)
 {
     int i, st;
@@ -50,8 +37,8 @@ int qa_sim_check(const qa_sim_config *c)
         !qa_isfinite(c->duration_s) || !qa_isfinite(c->transient_s))
         return QA_ERR_NONFINITE;
     if (c->dt_s <= 0 || c->ts_s <= 0 || c->dt_s > c->ts_s * (1 + QA_R(1e-9))) return QA_ERR_DT;
-    if (multiple_of(c->ts_s, c->dt_s) < 1 || multiple_of(c->duration_s, c->ts_s) < 1) return QA_ERR_DT;
-    if (multiple_of(c->duration_s, c->ts_s) > 2000000000L) return QA_ERR_PARAM;
+    if (qa_multiple_of(c->ts_s, c->dt_s) < 1 || qa_multiple_of(c->duration_s, c->ts_s) < 1) return QA_ERR_DT;
+    if (qa_multiple_of(c->duration_s, c->ts_s) > 2000000000L) return QA_ERR_PARAM;
     if (c->integrator != QA_INT_EULER && c->integrator != QA_INT_RK4) return QA_ERR_METHOD;
     if (c->log_every < 1) return QA_ERR_PARAM;
     if ((st = qa_adrc_z_check(&c->z)) != QA_OK) return st;
@@ -91,7 +78,7 @@ int qa_sim_rows(const qa_sim_config *c)
 {
     long n;
     if (!c || c->ts_s <= 0 || c->log_every < 1) return 0;
-    n = multiple_of(c->duration_s, c->ts_s);
+    n = qa_multiple_of(c->duration_s, c->ts_s);
     if (n < 1) return 0;
     return (int)(n / c->log_every + 1); /* samples k = 0, log_every, ..., <= n */
 }
@@ -276,8 +263,8 @@ int qa_sim_run(const qa_sim_config *c, qa_real *out, int capacity, qa_sim_summar
     sum->status = st;
     if (st != QA_OK) return st;
     if (out && capacity < qa_sim_rows(c)) { sum->status = QA_ERR_CAPACITY; return QA_ERR_CAPACITY; }
-    n_steps = multiple_of(c->duration_s, c->ts_s);
-    n_sub = multiple_of(c->ts_s, c->dt_s);
+    n_steps = qa_multiple_of(c->duration_s, c->ts_s);
+    n_sub = qa_multiple_of(c->ts_s, c->dt_s);
     for (i = 0; i < QA_STATE_N; i++) s[i] = c->x0[i];
     init_memory(c, &m);
     for (k = 0; k <= n_steps; k++) {

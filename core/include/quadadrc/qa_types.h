@@ -107,6 +107,11 @@ static inline qa_real qa_interp_table(const qa_real *xs, const qa_real *ys, int 
 }
 #endif
 /* Helpers defined in qa_util.c. */
+/* n = round(a / b) when a is an integer multiple of b (to 1e-6 relative) and b > 0;
+ * -1 when it is not (or a value is non-finite); QA_MULTIPLE_TOO_MANY when a / b is beyond
+ * what a 32-bit long holds (no overflowing cast). Used for step counts. */
+#define QA_MULTIPLE_TOO_MANY 2100000000
+long qa_multiple_of(qa_real a, qa_real b);
 /* ⌈a⌋^p = |a|^p sign(a) (EQUATIONS.md notation) */
 qa_real qa_spow(qa_real a, qa_real p);
 /* wrap an angle to (-pi, pi] */
