@@ -16,7 +16,8 @@ from quadadrc.msp.fake_fc import FakeFlightController
 from quadadrc.msp.transport import FdTransport
 from quadadrc.runtime.flightlog import FlightLogWriter, read_flight_log
 from quadadrc.runtime.loop import (EXIT_ERROR, EXIT_KILLED, EXIT_OK, RUNTIME_FIELDS, FlyLoop,
-                                   default_outer_params, run_replay)
+                                   default_outer_params)
+from quadadrc.runtime.replay import run_replay
 from quadadrc.runtime.pose import SimPoseSource, sim_stick_map
 from quadadrc.runtime.safety import STATE_CODES, SafetyLimits, SafetySupervisor
 from quadadrc.runtime.scheduler import PeriodicScheduler

@@ -109,7 +109,7 @@ def run_replay_cmd(args: argparse.Namespace) -> int:
     if not Path(args.log).is_file():
         sys.stderr.write(f"no such flight log: {args.log}\n")
         return EXIT_USAGE
-    from quadadrc.runtime.loop import run_replay
+    from quadadrc.runtime.replay import run_replay
 
     return run_replay(args.log, out_path=args.out, quiet=args.quiet)
 
