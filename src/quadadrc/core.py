@@ -18,6 +18,7 @@ __all__ = [
     "xy_accel_from_angles", "AttitudeAdrc", "ContinuousTwisting", "RobustExactDifferentiator",
     "Pid", "OuterLoop", "OuterOutput", "PaperPlant", "Reference", "smooth_step", "SIGNALS", "SimResult", "simulate",
     "simulate_batch", "run_stepper", "new_sim_config", "fill_struct", "struct_to_dict",
+    "MEMORY_BUDGET_GIB", "MAX_STEPS", "BudgetError", "log_bytes", "check_budget",
 ]
 
 
@@ -425,21 +426,24 @@ def smooth_step(s: float) -> np.ndarray:
 def fill_struct(cdata: Any, values: Mapping[str, Any], path: str = "") -> None:
     """Copy a nested mapping into a cffi struct, field by field.
 
-    Unknown keys, wrong shapes and non-numeric values raise :class:`ConfigError`
+    Unknown keys, wrong shapes, non-numeric values and numbers the C type cannot hold
+    (an integer beyond ``int``, a float beyond ``double``) raise :class:`ConfigError`
     naming the full dotted path, so configuration mistakes never reach the core silently.
     """
     ctype = ffi.typeof(cdata)
     if ctype.kind == "pointer":
         ctype = ctype.item
     fields = dict(ctype.fields)
+    if not isinstance(values, Mapping):
+        raise ConfigError(f"{path or 'configuration'} must be a table of fields, got {_short(values)}")
     for key, val in values.items():
-        where = f"{path}.{key}" if path else key
+        where = f"{path}.{key}" if path else str(key)
         if key not in fields:
             raise ConfigError(f"unknown field {where!r}; allowed: {', '.join(sorted(fields))}")
         ftype = fields[key].type
         if ftype.kind == "struct":
             if not isinstance(val, Mapping):
-                raise ConfigError(f"{where} must be a table of fields, got {val!r}")
+                raise ConfigError(f"{where} must be a table of fields, got {_short(val)}")
             fill_struct(getattr(cdata, key), val, where)
         elif ftype.kind == "array":
             _fill_array(getattr(cdata, key), ftype, val, where)
@@ -450,7 +454,7 @@ def fill_struct(cdata: Any, values: Mapping[str, Any], path: str = "") -> None:
 def _fill_array(arr: Any, ftype: Any, val: Any, where: str) -> None:
     """Copy a (possibly nested) list into a cffi array of numbers or structs."""
     if not isinstance(val, (Sequence, np.ndarray)) or isinstance(val, (str, bytes)):
-        raise ConfigError(f"{where} must be a list of {ftype.length}, got {val!r}")
+        raise ConfigError(f"{where} must be a list of at most {ftype.length}, got {_short(val)}")
     if len(val) > ftype.length:
         raise ConfigError(f"{where} has {len(val)} entries; at most {ftype.length} allowed")
     for i, item in enumerate(val):
@@ -462,14 +466,39 @@ def _fill_array(arr: Any, ftype: Any, val: Any, where: str) -> None:
             arr[i] = _number(item, f"{where}[{i}]", ftype.item)
 
 
+_FLOAT_TYPES = ("float", "double", "long double")
+
+
+def _short(val: Any) -> str:
+    """A value for a one-line message (:func:`quadadrc.validation.format_value`)."""
+    from quadadrc.validation import format_value
+
+    return format_value(val)
+
+
+def _int_limits(ftype: Any) -> tuple[int, int]:
+    """(least, greatest) value of an integer (or enum) C type."""
+    bits = 8 * ffi.sizeof(ftype)
+    if ftype.kind == "primitive" and (ftype.cname.startswith(("unsigned", "uint")) or ftype.cname == "_Bool"):
+        return 0, 1 if ftype.cname == "_Bool" else (1 << bits) - 1
+    return -(1 << (bits - 1)), (1 << (bits - 1)) - 1
+
+
 def _number(val: Any, where: str, ftype: Any):
+    """``val`` as the Python number a C field of type ``ftype`` takes, or ConfigError."""
     if isinstance(val, bool) or not isinstance(val, (int, float, np.integer, np.floating)):
-        raise ConfigError(f"{where} must be a number, got {val!r}")
-    if ftype.kind == "primitive" and ftype.cname == "int" or ftype.kind == "enum":
-        if float(val) != int(val):
-            raise ConfigError(f"{where} must be an integer, got {val!r}")
+        raise ConfigError(f"{where} must be a number, got {_short(val)}")
+    if ftype.kind == "enum" or ftype.kind == "primitive" and ftype.cname not in _FLOAT_TYPES:
+        if isinstance(val, (float, np.floating)) and not (np.isfinite(val) and float(val) == int(val)):
+            raise ConfigError(f"{where} must be an integer, got {_short(val)}")
+        lo, hi = _int_limits(ftype)
+        if not lo <= int(val) <= hi:
+            raise ConfigError(f"{where} = {_short(val)}: out of range of the C {ftype.cname} ({lo} … {hi})")
         return int(val)
-    return float(val)
+    try:
+        return float(val)
+    except OverflowError:
+        raise ConfigError(f"{where} = {_short(val)}: too large for a C {ftype.cname}") from None
 
 
 def struct_to_dict(cdata: Any) -> dict:
@@ -642,7 +671,37 @@ def _summary_dict(s: Any) -> dict:
     return d
 
 
-def simulate(config: Mapping[str, Any] | Any, log: bool = True) -> SimResult:
+#: Default budget (GiB) for the logged signals of a run; a scenario sets ``run.memory_budget_gib``.
+#: 4 GiB holds 40 s of the paper model at 1 ms for about 900 controllers, or one run of 2.5 h.
+MEMORY_BUDGET_GIB = 4.0
+#: The most steps the core runs in one call: ``qa_sim_check`` refuses more controller steps and
+#: ``qa_flight_check`` more inner-loop steps (sim.c, flight_sim.c; a 32-bit long holds them).
+MAX_STEPS = 2_000_000_000
+
+
+class BudgetError(ConfigError):
+    """The logged signals of a run would need more memory than its budget (nothing is allocated)."""
+
+
+def log_bytes(rows: int, n_signals: int, runs: int = 1) -> int:
+    """Bytes of ``runs`` signal-major float64 buffers of ``n_signals`` × ``rows``."""
+    return int(rows) * int(n_signals) * 8 * int(runs)
+
+
+def check_budget(nbytes: float, budget_gib: float, what: str) -> None:
+    """Raise :class:`BudgetError` when ``nbytes`` exceeds ``budget_gib`` GiB.
+
+    The message gives the size needed and names ``duration_s`` and ``log_every``, the
+    two fields that set the number of logged rows.
+    """
+    if not nbytes <= budget_gib * 2**30:  # also refuses a NaN estimate
+        raise BudgetError(f"{what} would need {nbytes / 2**30:.3g} GiB for its logged signals, over the "
+                          f"memory budget of {budget_gib:g} GiB: shorten duration_s or raise log_every "
+                          f"(or raise memory_budget_gib)")
+
+
+def simulate(config: Mapping[str, Any] | Any, log: bool = True,
+             memory_budget_gib: float = MEMORY_BUDGET_GIB) -> SimResult:
     """Run one scenario through the C core.
 
     Parameters
@@ -651,6 +710,8 @@ def simulate(config: Mapping[str, Any] | Any, log: bool = True) -> SimResult:
         See :func:`new_sim_config`.
     log : bool
         Keep every signal (otherwise only the summary is computed).
+    memory_budget_gib : float
+        Refuse (before allocating) a log buffer larger than this.
 
     Returns
     -------
@@ -660,15 +721,18 @@ def simulate(config: Mapping[str, Any] | Any, log: bool = True) -> SimResult:
     ------
     ConfigError, CoreError
         On an invalid configuration (nothing is run).
+    BudgetError
+        The log buffer would exceed ``memory_budget_gib`` (nothing is allocated or run).
     """
     cfg = config if isinstance(config, ffi.CData) else new_sim_config(config)
     signals, summary = run_stepper(cfg, lib.qa_sim_check, lib.qa_sim_rows, lib.qa_sim_run, "qa_sim_summary *",
-                                   SIGNALS, "simulate", log)
+                                   SIGNALS, "simulate", log, memory_budget_gib)
     return SimResult(signals, _summary_dict(summary))
 
 
 def run_stepper(cfg: Any, check_fn: Any, rows_fn: Any, run_fn: Any, summary_ctype: str,
-                names: Sequence[str], what: str, log: bool = True) -> tuple[dict, Any]:
+                names: Sequence[str], what: str, log: bool = True,
+                memory_budget_gib: float = MEMORY_BUDGET_GIB) -> tuple[dict, Any]:
     """Check and run one of the core's whole-scenario steppers into a signal-major buffer.
 
     Parameters
@@ -685,24 +749,28 @@ def run_stepper(cfg: Any, check_fn: Any, rows_fn: Any, run_fn: Any, summary_ctyp
         Name used in error messages.
     log : bool
         Keep every signal; otherwise only the summary is filled.
+    memory_budget_gib : float
+        Largest log buffer allocated (GiB); a larger one raises :class:`BudgetError`.
 
     Returns
     -------
     (dict, cffi pointer)
         Signals by name (views into one buffer) and the summary.
     """
-    check(check_fn(cfg), f"{what}: configuration")
+    check(check_fn(cfg), f"{what}: configuration")  # refuses step counts beyond MAX_STEPS
     summary = ffi.new(summary_ctype)
     if not log:
         check(run_fn(cfg, ffi.NULL, 0, summary), what)
         return {}, summary
     rows = rows_fn(cfg)
+    check_budget(log_bytes(rows, len(names)), memory_budget_gib, what)
     buf = np.empty((len(names), rows), dtype=np.float64)
     check(run_fn(cfg, ffi.cast("qa_real *", buf.ctypes.data), rows, summary), what)
     return {name: buf[i, :summary.samples] for i, name in enumerate(names)}, summary
 
 
-def simulate_batch(configs: Sequence[Mapping[str, Any] | Any], log: bool = False) -> list[SimResult]:
+def simulate_batch(configs: Sequence[Mapping[str, Any] | Any], log: bool = False,
+                   memory_budget_gib: float = MEMORY_BUDGET_GIB) -> list[SimResult]:
     """Run many scenarios in one core call (one vehicle each).
 
     Parameters
@@ -711,10 +779,17 @@ def simulate_batch(configs: Sequence[Mapping[str, Any] | Any], log: bool = False
         One configuration per vehicle.
     log : bool
         Keep every signal of every vehicle (memory: 58 signals × rows × 8 bytes each).
+    memory_budget_gib : float
+        Refuse (before allocating) a batch log buffer larger than this.
 
     Returns
     -------
     list of SimResult
+
+    Raises
+    ------
+    BudgetError
+        With ``log``, the buffer of every vehicle together would exceed the budget.
     """
     n = len(configs)
     arr = ffi.new("qa_sim_config[]", n)
@@ -725,6 +800,7 @@ def simulate_batch(configs: Sequence[Mapping[str, Any] | Any], log: bool = False
     sums = ffi.new("qa_sim_summary[]", n)
     rows = max((lib.qa_sim_rows(ffi.addressof(arr, i)) for i in range(n)), default=0)
     if log:
+        check_budget(log_bytes(rows, lib.QA_SIG_COUNT, n), memory_budget_gib, "simulate_batch")
         buf = np.empty((n, lib.QA_SIG_COUNT, rows), dtype=np.float64)
         check(lib.qa_sim_run_batch(arr, n, ffi.cast("qa_real *", buf.ctypes.data), rows, sums), "simulate_batch")
     else:

@@ -30,8 +30,8 @@ from pydantic_core import PydanticCustomError
 
 from quadadrc import CONTROLLERS, core
 from quadadrc._core import lib
-from quadadrc.validation import (ProblemsError, Strict, format_value, read_toml_file, strictly_increasing,
-                                 validation_problems)
+from quadadrc.validation import (MAX_NESTING, ProblemsError, Strict, TomlSyntaxError, format_value, nesting_depth,
+                                 parse_toml_text, read_toml_file, strictly_increasing, validation_problems)
 
 __all__ = [
     "CONTROLLERS", "ScenarioError", "Scenario", "FlightScenario", "load_scenario", "parse_overrides",
@@ -42,6 +42,16 @@ __all__ = [
 
 #: Relative tolerance when checking that durations are integer multiples of steps.
 _MULTIPLE_TOL = 1e-9
+
+#: Most steps a run may take: the core counts them in a C ``long``, 32 bits on the
+#: Cortex-M4 (``qa_sim_check`` / ``qa_flight_check`` refuse more than 2·10⁹).
+MAX_STEPS = 2_000_000_000
+
+#: Largest ``log_every`` (a C ``int``).
+MAX_LOG_EVERY = 2**31 - 1
+
+#: Longest chain of ``extends`` files.
+MAX_EXTENDS = 16
 
 
 class ScenarioError(ProblemsError):
@@ -465,8 +475,11 @@ class RunSettings(_Strict):
     duration_s: PositiveFloat
     integrator: Literal["euler", "rk4"] = "euler"
     transient_s: NonNegativeFloat = 0.0
-    log_every: Annotated[int, Field(ge=1)] = 1
+    log_every: Annotated[int, Field(ge=1, le=MAX_LOG_EVERY)] = 1
     controllers: Annotated[list[ControllerName], Field(min_length=1)]
+    # GiB the logged signals of all runs may take; `simulate` refuses a longer run before
+    # allocating (rows = duration_s / controller_period_s / log_every + 1, 58 signals × 8 B)
+    memory_budget_gib: PositiveFloat = core.MEMORY_BUDGET_GIB
 
     @model_validator(mode="after")
     def _steps(self) -> "RunSettings":
@@ -486,6 +499,11 @@ class RunSettings(_Strict):
             raise PydanticCustomError(
                 "duration_multiple", "not an integer multiple of controller_period_s = {ts}",
                 {"field": "duration_s", "value": self.duration_s, "ts": self.controller_period_s})
+        if self.duration_s / self.controller_period_s > MAX_STEPS:
+            raise PydanticCustomError(
+                "too_long", "is more than {n} controller periods of {ts} s; the core counts steps in 32 bits",
+                {"field": "duration_s", "value": self.duration_s, "n": f"{MAX_STEPS:.0e}",
+                 "ts": self.controller_period_s})
         if self.transient_s >= self.duration_s:
             raise PydanticCustomError(
                 "transient", "must be below duration_s = {d}",
@@ -801,7 +819,7 @@ class FlightRun(_Strict):
 
     duration_s: PositiveFloat
     transient_s: NonNegativeFloat = 0.0
-    log_every: Annotated[int, Field(ge=1)] = 1
+    log_every: Annotated[int, Field(ge=1, le=MAX_LOG_EVERY)] = 1
     compare_without_wind: bool = False
 
 
@@ -834,6 +852,10 @@ class FlightScenario(_Strict):
             raise PydanticCustomError(
                 "duration_multiple", "not an integer multiple of outer_loop.period_s = {ts}",
                 {"field": "run.duration_s", "value": run.duration_s, "ts": ts})
+        if run.duration_s / dt > MAX_STEPS:
+            raise PydanticCustomError(
+                "too_long", "is more than {n} inner-loop steps of {dt:g} s; the core counts steps in 32 bits",
+                {"field": "run.duration_s", "value": run.duration_s, "n": f"{MAX_STEPS:.0e}", "dt": dt})
         if run.transient_s >= run.duration_s:
             raise PydanticCustomError(
                 "transient", "must be below duration_s = {d}",
@@ -885,17 +907,36 @@ def parse_overrides(items: Sequence[str]) -> list[tuple[list[str], Any]]:
     for item in items:
         key, sep, raw = item.partition("=")
         key = key.strip()
+        shown = format_value(item)
         if not sep or not key or any(not p for p in key.split(".")):
-            problems.append(f"--set {item!r}: expected KEY=VALUE with a dotted key, e.g. run.duration_s=3")
+            problems.append(f"--set {shown}: expected KEY=VALUE with a dotted key, e.g. run.duration_s=3")
+            continue
+        if any(c in raw for c in "\n\r"):
+            problems.append(f"--set {shown}: the value must be on one line")
             continue
         try:
-            value = tomllib.loads(f"v = {raw.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
+            value = parse_toml_text(f"v = {raw.strip()}")["v"]
+        except TomlSyntaxError:
             value = raw.strip()
-        out.append((key.split("."), value))
+        except ValueError as exc:  # nested too deeply, an integer beyond 4300 digits
+            problems.append(f"--set {key[:80]}: {exc}")
+            continue
+        path = key.split(".")
+        if len(path) + nesting_depth(value) > MAX_NESTING:
+            problems.append(f"--set {key[:60]}: nested too deeply (more than {MAX_NESTING} levels of keys, "
+                            f"tables and arrays)")
+            continue
+        out.append((path, value))
     if problems:
         raise ScenarioError(problems, "overrides")
     return out
+
+
+def _index(part: str, n: int) -> int | None:
+    """``part`` as an index into a list of ``n`` entries, or None."""
+    if part.isascii() and part.isdigit() and len(part) <= 9 and int(part) < n:
+        return int(part)
+    return None
 
 
 def apply_overrides(data: dict, overrides: Sequence[tuple[list[str], Any]]) -> dict:
@@ -915,7 +956,7 @@ def apply_overrides(data: dict, overrides: Sequence[tuple[list[str], Any]]) -> d
         for i, part in enumerate(path[:-1]):
             where = ".".join(path[:i + 1])
             if isinstance(node, list):
-                if not part.isdigit() or int(part) >= len(node):
+                if _index(part, len(node)) is None:
                     problems.append(f"--set {'.'.join(path)}: {where} must index the list of "
                                     f"{len(node)} entries (0 … {len(node) - 1})")
                     ok = False
@@ -931,7 +972,7 @@ def apply_overrides(data: dict, overrides: Sequence[tuple[list[str], Any]]) -> d
             continue
         last = path[-1]
         if isinstance(node, list):
-            if not last.isdigit() or int(last) >= len(node):
+            if _index(last, len(node)) is None:
                 problems.append(f"--set {'.'.join(path)}: index must be 0 … {len(node) - 1}")
                 continue
             node[int(last)] = value
@@ -962,7 +1003,10 @@ def _read_toml(path: Path, seen: tuple[Path, ...] = ()) -> dict:
         raise ScenarioError([f"extends = {_fmt_value(parent)}: must be a file name (string)"], str(path))
     ppath = (path.parent / parent).resolve()
     if ppath in seen:
-        raise ScenarioError([f"extends = {parent!r}: circular extension"], str(path))
+        raise ScenarioError([f"extends = {_fmt_value(parent)}: circular extension"], str(path))
+    if len(seen) >= MAX_EXTENDS:
+        raise ScenarioError([f"extends = {_fmt_value(parent)}: more than {MAX_EXTENDS} files extend each other"],
+                            str(path))
     return _deep_merge(_read_toml(ppath, seen + (path.resolve(),)), data)
 
 

@@ -6,6 +6,8 @@ as a :class:`ProblemsError` subclass that the CLI turns into exit code 2.
 """
 from __future__ import annotations
 
+import os
+import stat
 import tomllib
 import types
 import typing
@@ -14,10 +16,25 @@ from typing import Annotated, Any, Iterable, Mapping, Sequence, Union
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-__all__ = ["ProblemsError", "Strict", "format_value", "read_toml_file", "strictly_increasing", "validation_problems"]
+__all__ = ["ProblemsError", "Strict", "format_value", "parse_toml_text", "read_toml_file", "TomlSyntaxError", "strictly_increasing",
+           "validation_problems", "nesting_depth", "MAX_FILE_BYTES", "MAX_NESTING"]
 
 #: Discriminator keys of the tagged unions in our files.
 TAGS = ("model", "kind", "tuning", "source")
+
+#: Largest configuration file read (bytes). The paper's scenarios are 5–10 kB and a
+#: LAB.toml about 4 kB; 1 MiB leaves room for long comments and measured tables while
+#: refusing a log or an image given by mistake before it is parsed.
+MAX_FILE_BYTES = 1 << 20
+
+#: Deepest nesting of tables and arrays accepted. Our schemas nest at most 6 levels
+#: (``inner_loop.sticks.rates.roll.rc_rate``); 32 refuses pathological files long before
+#: Python's recursion limit, in the parser or in the validator.
+MAX_NESTING = 32
+
+_FILE_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+               (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+               (stat.S_ISSOCK, "a socket"))
 
 
 class ProblemsError(Exception):
@@ -52,22 +69,134 @@ def strictly_increasing(xs: Sequence[float]) -> bool:
     return all(b > a for a, b in zip(xs, xs[1:]))
 
 
-def read_toml_file(path: Path, error: type[ProblemsError]) -> dict:
-    """Read and parse a TOML file; an unreadable file or a syntax error raises ``error``
-    with one line saying which."""
+def _not_regular(mode: int) -> str:
+    for test, what in _FILE_KINDS:
+        if test(mode):
+            return what
+    return "not a regular file"
+
+
+def _read_bytes(path: Path, limit: int) -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes, never blocking on open.
+
+    The path is checked with ``stat`` first; the file is opened ``O_NONBLOCK`` (a FIFO
+    swapped in after the check cannot hang the open) and checked again on the open
+    descriptor; at most ``limit + 1`` bytes are read.
+
+    Raises
+    ------
+    OSError
+        The file cannot be read.
+    ValueError
+        Not a regular file, or larger than ``limit``; the message says which.
+    """
+    st = os.stat(path)
+    if not stat.S_ISREG(st.st_mode):
+        raise ValueError(f"is {_not_regular(st.st_mode)}, not a regular file")
+    if st.st_size > limit:
+        raise ValueError(f"is {st.st_size} bytes; a configuration file may have at most {limit} bytes")
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError(f"is {_not_regular(st.st_mode)}, not a regular file")
+        chunks, size = [], 0
+        while size <= limit:
+            chunk = os.read(fd, limit + 1 - size)
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+    finally:
+        os.close(fd)
+    if size > limit:
+        raise ValueError(f"grew beyond {limit} bytes while being read")
+    return b"".join(chunks)
+
+
+def nesting_depth(value: Any) -> int:
+    """Nesting depth of tables and arrays (a scalar: 0), without recursion."""
+    deepest, stack = 0, [(value, 0)]
+    while stack:
+        node, depth = stack.pop()
+        if isinstance(node, Mapping):
+            children = node.values()
+        elif isinstance(node, list):
+            children = node
+        else:
+            continue
+        depth += 1
+        deepest = max(deepest, depth)
+        if depth <= MAX_NESTING:
+            stack.extend((c, depth) for c in children)
+    return deepest
+
+
+class TomlSyntaxError(ValueError):
+    """The text is not TOML (as opposed to TOML that is refused for its size or depth)."""
+
+
+def parse_toml_text(text: str) -> dict:
+    """Parse TOML text, refusing what :mod:`tomllib` would turn into a traceback.
+
+    Raises
+    ------
+    ValueError
+        One line: the syntax error (line and column), a nesting deeper than
+        :data:`MAX_NESTING`, or an integer too long to convert.
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise TomlSyntaxError(f"TOML syntax error: {exc}") from None
+    except RecursionError:
+        raise ValueError(f"TOML nested too deeply (more than {MAX_NESTING} levels of tables or arrays)") from None
+    except ValueError as exc:  # an integer literal beyond Python's int-string limit (4300 digits)
+        raise ValueError(f"TOML value refused: {exc}".split(";")[0]) from None
+    if nesting_depth(data) > MAX_NESTING:
+        raise ValueError(f"TOML nested too deeply (more than {MAX_NESTING} levels of tables or arrays)")
+    return data
+
+
+def _decode(raw: bytes) -> str:
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        col = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise ValueError(f"not UTF-8 text: byte 0x{raw[exc.start]:02x} at offset {exc.start} "
+                         f"(line {line}, column {col}); TOML files must be UTF-8") from None
+
+
+def read_toml_file(path: Path, error: type[ProblemsError], max_bytes: int = MAX_FILE_BYTES) -> dict:
+    """Read and parse a TOML file; every failure raises ``error`` with one line saying which.
+
+    Refused without blocking or a traceback: a missing or unreadable path; a directory,
+    FIFO, device or socket; a file over ``max_bytes``; bytes that are not UTF-8 (the
+    offset is given); a TOML syntax error; nesting deeper than :data:`MAX_NESTING`.
+    """
+    try:
+        raw = _read_bytes(Path(path), max_bytes)
+        return parse_toml_text(_decode(raw))
     except OSError as exc:
         raise error([f"cannot read {path}: {exc.strerror or exc}"], str(path)) from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise error([f"TOML syntax error: {exc}"], str(path)) from None
+    except ValueError as exc:
+        text = str(exc)
+        prefix = "" if text.startswith(("TOML", "not UTF-8")) else f"{path} "
+        raise error([prefix + text], str(path)) from None
 
 
 def format_value(v: Any) -> str:
-    """``repr`` of a value, shortened to 60 characters for one-line messages."""
-    s = repr(v)
+    """``repr`` of a value, shortened to 60 characters for one-line messages (an integer of
+    over 57 digits by its length, a long list by its first 20 entries)."""
+    if isinstance(v, int) and not isinstance(v, bool) and v.bit_length() > 190:
+        return f"an integer of about {int(v.bit_length() * 0.30103) + 1} digits"
+    if isinstance(v, (list, tuple, dict)) and len(v) > 20:  # repr of a huge container is slow
+        v = type(v)(list(v.items())[:20]) if isinstance(v, dict) else type(v)(list(v)[:20])
+    try:
+        s = repr(v)
+    except (ValueError, RecursionError):  # an int beyond the int-string limit, a deep nest
+        return f"(a {type(v).__name__})"
     return s if len(s) <= 60 else s[:57] + "..."
 
 
@@ -80,7 +209,7 @@ def _strip_tags(loc: tuple, data: Any) -> tuple:
     out, node = [], data
     for part in loc:
         if isinstance(node, Mapping) and isinstance(part, str) and part not in node and \
-                part in {node.get(k) for k in TAGS}:
+                part in {node.get(k) for k in TAGS if isinstance(node.get(k), str)}:
             continue
         out.append(part)
         if isinstance(node, Mapping):
