@@ -8,23 +8,29 @@ File layout (little-endian, one file)::
     chunks     repeated:  4-byte tag, u32 payload length, u32 CRC-32 of payload, payload
                tag b"QAD1": payload = n records × record_size bytes (float64 fields in
                             header order; field 0 is always ``seq``, the record counter)
-               tag b"QAE1": payload = one event as JSON (t_s, kind, message, data)
+               tag b"QAE1": payload = one event as a JSON object (t_s, kind, message, seq, data)
 
 Records are batched in memory and written with one ``os.write`` per batch, at least
 every ``flush_interval_s`` (default 50 ms, at most 100 ms) of loop time, and before every
 event; the kernel keeps written bytes when the process is killed (``kill -9``), so a kill
 at any moment loses at most the unflushed batch. There is no ``fsync`` per batch (a power
-cut may lose more; :meth:`FlightLogWriter.close` fsyncs).
+cut may lose more; :meth:`FlightLogWriter.close` fsyncs). Once open, the writer never
+raises into the loop: bad values, unserialisable events and I/O errors are counted
+(:attr:`FlightLogWriter.stats`) and warned about at most once a second.
 
-:func:`read_flight_log` stops at the first chunk that is incomplete or fails its CRC
-(a truncated tail), and reports the discarded byte count in ``header["reader"]``.
+:func:`read_flight_log` raises :class:`FlightLogError` only when the file has no usable
+header; past the header it skips damaged chunks to the next valid one and lists every
+truncation, CRC failure and gap in ``header["reader"]["problems"]``.
 """
 from __future__ import annotations
 
 import collections
+import errno
 import json
+import logging
 import math
 import os
+import stat
 import struct
 import threading
 import time
@@ -38,6 +44,7 @@ import numpy as np
 __all__ = [
     "MAGIC", "FLIGHT_FIELDS", "SIM_COLUMNS", "FlightLogWriter", "FlightLog", "read_flight_log",
     "flight_log_signals", "flight_log_table", "write_flight_log_tables", "field_names",
+    "MAX_FIELDS", "MAX_CHUNK_BYTES", "MAX_EVENT_BYTES",
 ]
 
 MAGIC = b"QAFLOG\x00\x01"
@@ -48,6 +55,11 @@ _TAG_EVENT = b"QAE1"
 _CHUNK = struct.Struct("<4sII")
 _HEADER_PREFIX = struct.Struct("<II")
 MAX_FLUSH_INTERVAL_S = 0.1
+MAX_FIELDS = 4096                #: most record fields a header may declare
+MAX_CHUNK_BYTES = 1 << 20        #: largest chunk payload written or accepted (1 MiB)
+MAX_EVENT_BYTES = 64 * 1024      #: larger events are written shortened
+
+_log = logging.getLogger(__name__)
 
 
 def _f(name: str, unit: str, doc: str) -> dict:
@@ -152,19 +164,87 @@ def _dumps(obj: Any) -> bytes:
             return [clean(x) for x in v]
         return v
     return json.dumps(clean(json.loads(json.dumps(obj, default=_json_default))),
-                      ensure_ascii=False, allow_nan=False).encode("utf-8")
+                      ensure_ascii=False, allow_nan=False).encode("utf-8", "backslashreplace")
+
+
+class _RateLimitedWarning:
+    """``logging`` warnings at most once per ``interval_s`` per key, with the count suppressed."""
+
+    def __init__(self, interval_s: float = 1.0):
+        self.interval_s = interval_s
+        self._last: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+
+    def __call__(self, key: str, msg: str, *args: Any) -> None:
+        now = time.monotonic()
+        last = self._last.get(key)
+        if last is not None and now - last < self.interval_s:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return
+        self._last[key] = now
+        more = self._suppressed.pop(key, 0)
+        try:
+            _log.warning(msg + (f" ({more} similar since the last report)" if more else ""), *args)
+        except Exception:  # noqa: BLE001 - a broken logging handler must not reach the loop
+            pass
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "directory"), (stat.S_ISFIFO, "FIFO"), (stat.S_ISCHR, "character device"),
+                       (stat.S_ISBLK, "block device"), (stat.S_ISSOCK, "socket")):
+        if test(mode):
+            return name
+    return "non-regular file"
+
+
+def _safe_text(value: Any, limit: int = 10_000) -> str:
+    try:
+        text = value if isinstance(value, str) else repr(value)
+    except Exception:  # noqa: BLE001 - an object whose repr raises
+        text = f"<unprintable {type(value).__name__}>"
+    return text[:limit]
+
+
+def _open_log_file(path: Path, overwrite: bool) -> int:
+    """Open ``path`` to append a new log: a regular file only (never blocks on a FIFO)."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        st = None
+    except (OSError, ValueError) as exc:
+        raise OSError(getattr(exc, "errno", None) or errno.EINVAL, f"cannot create flight log {path}: {exc}") from None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise OSError(errno.EINVAL, f"cannot create flight log {path}: it is a {_kind(st.st_mode)}, "
+                                    "not a regular file")
+    if st is not None and not overwrite:
+        raise FileExistsError(errno.EEXIST, f"flight log {path} exists (pass overwrite=True to replace it)")
+    flags = (os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NONBLOCK | os.O_NOCTTY | os.O_CLOEXEC
+             | (os.O_TRUNC if overwrite else os.O_EXCL))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, flags, 0o644)
+    except OSError as exc:
+        raise type(exc)(exc.errno, f"cannot create flight log {path}: {exc.strerror or exc}") from None
+    mode = os.fstat(fd).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(fd)
+        raise OSError(errno.EINVAL, f"cannot create flight log {path}: it is a {_kind(mode)}, not a regular file")
+    os.set_blocking(fd, True)
+    return fd
 
 
 class FlightLogWriter:
-    """Append-only, crash-safe flight log.
+    """Append-only, crash-safe flight log that never raises into the loop once open.
 
     Parameters
     ----------
     path : path-like
-        File to create (an existing file is an error unless ``overwrite``).
+        File to create (an existing file is an error unless ``overwrite``); missing parent
+        directories are created. A directory, FIFO, device or unwritable location raises
+        :class:`OSError` with a one-line message here, before flight.
     fields : sequence, optional
         Schema: field dicts (name, unit, doc), (name, unit) pairs or names; default
-        :data:`FLIGHT_FIELDS`. ``seq`` is prepended.
+        :data:`FLIGHT_FIELDS`. ``seq`` is prepended. At most :data:`MAX_FIELDS`.
     config : mapping, optional
         The run's configuration, echoed in the header.
     flush_interval_s : float
@@ -172,47 +252,65 @@ class FlightLogWriter:
     clock : callable
         Monotonic clock for the flush decision (default :func:`time.monotonic`).
     max_batch : int
-        Records kept in memory before a flush regardless of time.
+        Records kept in memory before a flush regardless of time (one chunk of at most
+        :data:`MAX_CHUNK_BYTES`).
     overwrite : bool
-        Replace an existing file.
+        Replace an existing regular file.
     thread : bool
         Hand each batch to a writer thread that does the ``os.write`` (default), so a
-        file-system stall (a few ms are seen on overlay/journalled file systems) never
-        stalls the loop; False writes from the caller's thread.
+        file-system stall never stalls the loop; False writes from the caller's thread.
+    max_queue_bytes : int
+        Bound of the batches waiting for the writer thread. When the disk stalls longer
+        than that holds (8 MiB ≈ 70 s at 200 Hz of :data:`FLIGHT_FIELDS`), the *oldest*
+        waiting batches are dropped and counted in :attr:`rows_dropped` /
+        :attr:`events_dropped`; memory stays below twice this bound (the queue plus the
+        batch being written). The reader reports the gap in the record counter.
+    close_timeout_s : float
+        Longest wait in :meth:`close` for the writer thread; if the disk is still stalled
+        the thread keeps the file and closes it when its write returns.
 
     Notes
     -----
-    :meth:`append` costs one ``struct.pack_into`` and, every ``flush_interval_s``, a copy
-    of the batch handed to the writer (or one ``os.write``). Use it as a context manager
-    or call :meth:`close`.
+    :meth:`append`, :meth:`append_named`, :meth:`event`, :meth:`transition`,
+    :meth:`flush` and :meth:`close` never raise (``KeyboardInterrupt`` aside). A malformed
+    row (wrong length, non-numbers) is logged with NaN where unusable and counted in
+    :attr:`bad_rows`; an event whose data cannot be serialised is logged without it
+    (:attr:`bad_events`), one over :data:`MAX_EVENT_BYTES` is logged shortened
+    (:attr:`events_truncated`). A failed write (ENOSPC, EIO …) is counted in
+    :attr:`write_errors`, its rows in :attr:`rows_lost`, the file is cut back to its
+    last complete chunk, and later batches are tried again. Warnings go to ``logging``
+    at most once a second per kind. :attr:`stats` gathers every counter.
     """
 
     def __init__(self, path: str | os.PathLike, fields: Sequence[Any] = FLIGHT_FIELDS,
                  config: Mapping[str, Any] | None = None, flush_interval_s: float = 0.05,
                  clock: Callable[[], float] = time.monotonic, max_batch: int = 256,
-                 overwrite: bool = False, thread: bool = True):
+                 overwrite: bool = False, thread: bool = True, max_queue_bytes: int = 8 << 20,
+                 close_timeout_s: float = 2.0):
         if not (0 < flush_interval_s <= MAX_FLUSH_INTERVAL_S):
             raise ValueError(f"flush_interval_s = {flush_interval_s!r}: must be in (0, {MAX_FLUSH_INTERVAL_S}] s")
-        if max_batch < 1:
-            raise ValueError("max_batch must be >= 1")
         self.path = Path(path)
         self.fields = _normalise_fields(fields)
+        if len(self.fields) > MAX_FIELDS:
+            raise ValueError(f"{len(self.fields)} fields: at most {MAX_FIELDS}")
         self.names = [f["name"] for f in self.fields]
         self.index = {n: i for i, n in enumerate(self.names)}
         self.n_fields = len(self.fields)
         self._rec = struct.Struct(f"<{self.n_fields}d")
         self.record_size = self._rec.size
+        if not (1 <= max_batch <= MAX_CHUNK_BYTES // self.record_size):
+            raise ValueError(f"max_batch must be in [1, {MAX_CHUNK_BYTES // self.record_size}] for this schema")
         self.flush_interval_s = float(flush_interval_s)
         self.clock = clock
         self.max_batch = int(max_batch)
+        self.max_queue_bytes = int(max_queue_bytes)
+        self.close_timeout_s = float(close_timeout_s)
         self._buf = bytearray(_CHUNK.size + self.max_batch * self.record_size)
         self._n = 0
         self.seq = 0
-        self.records_written = 0
-        self.flushes = 0
-        self.write_errors = 0
-        self.last_error: str | None = None
+        self._init_counters()
         self._nan_row = [math.nan] * self.n_fields
+        self._warn = _RateLimitedWarning()
         header = {
             "format": FORMAT, "version": VERSION, "fields": self.fields, "record_size": self.record_size,
             "flush_interval_s": self.flush_interval_s,
@@ -220,19 +318,85 @@ class FlightLogWriter:
             "config": config if config is not None else {},
         }
         blob = _dumps(header)
-        flags = os.O_WRONLY | os.O_CREAT | os.O_APPEND | (os.O_TRUNC if overwrite else os.O_EXCL)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fd = os.open(self.path, flags, 0o644)
-        self._write(MAGIC + _HEADER_PREFIX.pack(len(blob), zlib.crc32(blob)) + blob)
-        os.fsync(self._fd)
+        self._fd = _open_log_file(self.path, overwrite)
+        self._write_header(MAGIC + _HEADER_PREFIX.pack(len(blob), zlib.crc32(blob)) + blob)
         self._last_flush = self.clock()
         self._queue: collections.deque = collections.deque()
+        self._queue_bytes = 0
         self._cv = threading.Condition()
         self._stop = False
+        self._closed = False
         self._thread = None
         if thread:
             self._thread = threading.Thread(target=self._writer, name=f"flightlog:{self.path.name}", daemon=True)
             self._thread.start()
+
+    def _init_counters(self) -> None:
+        # caller's thread
+        self.bad_rows = 0             # rows with the wrong length or non-numbers (logged, NaN-padded)
+        self.rows_dropped = 0         # rows dropped from a full queue (disk stalled)
+        self.events_dropped = 0
+        self.rows_after_close = 0     # append() after close()
+        self.events_after_close = 0
+        self.bad_events = 0           # event data not serialisable: logged without it
+        self.events_truncated = 0     # event over MAX_EVENT_BYTES: logged shortened
+        self.internal_errors = 0      # anything else caught at the API boundary
+        # writer's thread (the caller's when thread=False)
+        self.records_written = 0
+        self.events_written = 0
+        self.flushes = 0
+        self.write_errors = 0         # failed writes (ENOSPC, EIO …) and a removed file
+        self.rows_lost_io = 0         # rows in failed writes
+        self.events_lost_io = 0
+        self.file_removed = False     # the file was unlinked while open (writes go nowhere)
+        self.close_timed_out = False
+        self.last_error: str | None = None
+        self._good_size = 0
+
+    def _write_header(self, data: bytes) -> None:
+        try:
+            self._write(data)
+            os.fsync(self._fd)
+        except OSError as exc:
+            os.close(self._fd)
+            self._fd = None
+            try:
+                os.unlink(self.path)
+            except OSError:
+                pass
+            raise type(exc)(exc.errno, f"cannot write flight log {self.path}: {exc.strerror or exc}") from None
+        self._good_size = len(data)
+
+    # --- counters
+
+    @property
+    def rows_lost(self) -> int:
+        """Rows given to :meth:`append` that will never reach the file."""
+        return self.rows_lost_io + self.rows_dropped + self.rows_after_close
+
+    @property
+    def events_lost(self) -> int:
+        """Events given to :meth:`event` that will never reach the file."""
+        return self.events_lost_io + self.events_dropped + self.events_after_close
+
+    @property
+    def ok(self) -> bool:
+        """True when everything given was written (malformed rows count as written)."""
+        return (self.write_errors == 0 and self.rows_lost == 0 and self.events_lost == 0
+                and self.internal_errors == 0 and not self.close_timed_out)
+
+    @property
+    def stats(self) -> dict[str, Any]:
+        """Every counter, for the end-of-run report."""
+        keys = ("records_written", "events_written", "rows_lost", "rows_lost_io", "rows_dropped",
+                "rows_after_close", "events_lost", "events_lost_io", "events_dropped", "events_after_close",
+                "bad_rows", "bad_events", "events_truncated", "write_errors", "internal_errors", "flushes",
+                "file_removed", "close_timed_out", "last_error")
+        return {k: getattr(self, k) for k in keys} | {"ok": self.ok}
+
+    def _note_error(self, key: str, exc: BaseException, what: str) -> None:
+        self.last_error = f"{what}: {type(exc).__name__}: {_safe_text(exc, 300)}"
+        self._warn(key, "flight log %s: %s", self.path, self.last_error)
 
     # --- writing
 
@@ -242,90 +406,172 @@ class FlightLogWriter:
             n = os.write(self._fd, view)
             view = view[n:]
 
-    def _submit(self, data: bytes, records: int = 0) -> None:
-        if self._thread is None:
-            try:
-                self._write(data)
-                self.records_written += records
-                self.flushes += 1
-            except OSError as exc:
-                self.write_errors += 1
-                self.last_error = f"{type(exc).__name__}: {exc}"
+    def _write_batch(self, items: list) -> None:
+        """Write queued chunks with one ``os.write``; on failure cut the file back to its
+        last complete chunk and count the loss. Never raises."""
+        rows = sum(n for _, n, _ in items)
+        events = sum(e for _, _, e in items)
+        data = b"".join(d for d, _, _ in items)
+        try:
+            self._write(data)
+        except Exception as exc:  # noqa: BLE001 - OSError mostly; nothing may reach the loop
+            self.write_errors += 1
+            self.rows_lost_io += rows
+            self.events_lost_io += events
+            self._note_error("write", exc, f"write failed, {self.rows_lost_io} rows lost so far")
+            self._rewind()
             return
+        self._good_size += len(data)
+        self.records_written += rows
+        self.events_written += events
+        self.flushes += len(items)
+        self._check_removed()
+
+    def _rewind(self) -> None:
+        try:
+            os.ftruncate(self._fd, self._good_size)
+        except Exception as exc:  # noqa: BLE001
+            self._note_error("truncate", exc, "cannot cut a partial write back (the reader skips it)")
+
+    def _check_removed(self) -> None:
+        if self.file_removed:
+            return
+        try:
+            removed = os.fstat(self._fd).st_nlink == 0
+        except OSError:
+            return
+        if removed:
+            self.file_removed = True
+            self.write_errors += 1
+            self.last_error = "the flight log file was removed while open"
+            self._warn("removed", "flight log %s: %s", self.path, self.last_error)
+
+    def _submit(self, data: bytes, records: int = 0, events: int = 0) -> None:
+        if self._thread is None:
+            self._write_batch([(data, records, events)])
+            return
+        dropped = False
         with self._cv:
-            self._queue.append((data, records))
+            self._queue.append((data, records, events))
+            self._queue_bytes += len(data)
+            while self._queue_bytes > self.max_queue_bytes and len(self._queue) > 1:
+                old, n, e = self._queue.popleft()
+                self._queue_bytes -= len(old)
+                self.rows_dropped += n
+                self.events_dropped += e
+                dropped = True
             self._cv.notify()
+        if dropped:
+            self._warn("queue", "flight log %s: the disk is not keeping up; %d oldest rows dropped so far",
+                       self.path, self.rows_dropped)
 
     def _writer(self) -> None:
-        while True:
-            with self._cv:
-                while not self._queue and not self._stop:
-                    self._cv.wait()
-                if not self._queue:
-                    return
-                items = list(self._queue)
-                self._queue.clear()
-            try:
-                self._write(b"".join(d for d, _ in items))
-                self.records_written += sum(n for _, n in items)
-                self.flushes += len(items)
-            except OSError as exc:
-                self.write_errors += 1
-                self.last_error = f"{type(exc).__name__}: {exc}"
+        try:
+            while True:
+                with self._cv:
+                    while not self._queue and not self._stop:
+                        self._cv.wait()
+                    if not self._queue:
+                        return
+                    items = list(self._queue)
+                    self._queue.clear()
+                    self._queue_bytes = 0
+                self._write_batch(items)
+        finally:
+            self._finish()
+
+    def _finish(self) -> None:
+        fd, self._fd = self._fd, None
+        if fd is None:
+            return
+        try:
+            os.fsync(fd)
+        except OSError:
+            pass
+        try:
+            os.close(fd)
+        except OSError:
+            pass
 
     def append(self, values: Sequence[float]) -> None:
         """Log one iteration: ``values`` in schema order *without* ``seq`` (n_fields − 1 floats).
 
-        Never raises for bad values (non-numbers become NaN); I/O errors are counted in
-        :attr:`write_errors` and kept in :attr:`last_error`.
+        Never raises: a row of the wrong length or with non-numbers is logged with NaN
+        where unusable and counted in :attr:`bad_rows`; NaN and infinities are values.
         """
-        off = _CHUNK.size + self._n * self.record_size
+        if self._closed:
+            self.rows_after_close += 1
+            return
+        try:
+            self._pack(_CHUNK.size + self._n * self.record_size, values)
+            self.seq += 1
+            self._n += 1
+            if self._n >= self.max_batch or self.clock() - self._last_flush >= self.flush_interval_s:
+                self.flush()
+        except Exception as exc:  # noqa: BLE001 - e.g. a clock that raises
+            self.internal_errors += 1
+            self._note_error("append", exc, "append failed")
+
+    def _pack(self, off: int, values: Any) -> None:
         try:
             self._rec.pack_into(self._buf, off, float(self.seq), *values)
-        except (struct.error, TypeError, ValueError):
-            row = [float(self.seq)] + self._coerce(values)
-            self._rec.pack_into(self._buf, off, *row)
-        self.seq += 1
-        self._n += 1
-        if self._n >= self.max_batch or self.clock() - self._last_flush >= self.flush_interval_s:
-            self.flush()
+            return
+        except Exception:  # noqa: BLE001 - wrong length, str, None, objects …
+            pass
+        self.bad_rows += 1
+        self._warn("row", "flight log %s: malformed row %d logged with NaN (%d so far)", self.path, self.seq,
+                   self.bad_rows)
+        self._rec.pack_into(self._buf, off, float(self.seq), *self._coerce(values))
 
     def _coerce(self, values: Any) -> list[float]:
-        out = []
         try:
-            seq = list(values)
-        except TypeError:
-            seq = []
+            items = list(values)
+        except Exception:  # noqa: BLE001
+            items = []
+        out = []
         for i in range(self.n_fields - 1):
             try:
-                out.append(float(seq[i]))
-            except (IndexError, TypeError, ValueError):
+                out.append(float(items[i]))
+            except Exception:  # noqa: BLE001 - IndexError, TypeError, OverflowError, a raising __float__
                 out.append(math.nan)
         return out
 
     def append_named(self, values: Mapping[str, float]) -> None:
         """Log one iteration given by field name; missing fields are NaN, unknown names ignored."""
         row = self._nan_row[1:].copy()
-        idx = self.index
-        for k, v in values.items():
-            i = idx.get(k)
-            if i is not None and i > 0:
-                row[i - 1] = v
+        try:
+            idx = self.index
+            for k, v in values.items():
+                i = idx.get(k) if isinstance(k, str) else None
+                if i is not None and i > 0:
+                    row[i - 1] = v
+        except Exception as exc:  # noqa: BLE001 - not a mapping
+            self.bad_rows += 1
+            self._note_error("row", exc, "append_named given a non-mapping")
         self.append(row)
 
     def flush(self) -> None:
-        """Write the in-memory batch now (one ``os.write``)."""
-        self._last_flush = self.clock()
+        """Hand the in-memory batch to the writer now (one ``os.write``). Never raises."""
+        try:
+            self._last_flush = self.clock()
+        except Exception as exc:  # noqa: BLE001
+            self.internal_errors += 1
+            self._note_error("clock", exc, "clock failed")
         if self._n == 0:
             return
-        size = self._n * self.record_size
-        payload = memoryview(self._buf)[_CHUNK.size:_CHUNK.size + size]
-        _CHUNK.pack_into(self._buf, 0, _TAG_DATA, size, zlib.crc32(payload))
-        self._submit(bytes(memoryview(self._buf)[:_CHUNK.size + size]), self._n)
-        self._n = 0
+        n, self._n = self._n, 0
+        try:
+            size = n * self.record_size
+            payload = memoryview(self._buf)[_CHUNK.size:_CHUNK.size + size]
+            _CHUNK.pack_into(self._buf, 0, _TAG_DATA, size, zlib.crc32(payload))
+            self._submit(bytes(memoryview(self._buf)[:_CHUNK.size + size]), n)
+        except Exception as exc:  # noqa: BLE001 - MemoryError and the like
+            self.internal_errors += 1
+            self.rows_lost_io += n
+            self._note_error("flush", exc, "flush failed")
 
     def event(self, t_s: float, kind: str, message: str, **data: Any) -> None:
-        """Write an event now (after flushing pending records, so order is kept).
+        """Write an event now (after flushing pending records, so order is kept). Never raises.
 
         Parameters
         ----------
@@ -336,38 +582,71 @@ class FlightLogWriter:
         message : str
             Human-readable reason.
         **data
-            Extra JSON-serialisable fields (e.g. ``from_state``, ``to_state``).
+            Extra JSON-serialisable fields (e.g. ``from_state``, ``to_state``); data that
+            cannot be serialised is replaced by ``data_error``, an event over
+            :data:`MAX_EVENT_BYTES` keeps only ``t_s``, ``kind``, the message's start and
+            ``data_truncated_bytes``.
         """
+        if self._closed:
+            self.events_after_close += 1
+            return
         self.flush()
         try:
-            payload = _dumps({"t_s": t_s, "kind": kind, "message": message, "seq": self.seq, **data})
-            self._submit(_CHUNK.pack(_TAG_EVENT, len(payload), zlib.crc32(payload)) + payload)
-        except (TypeError, ValueError) as exc:
-            self.write_errors += 1
-            self.last_error = f"{type(exc).__name__}: {exc}"
+            payload = self._event_payload(t_s, kind, message, data)
+            self._submit(_CHUNK.pack(_TAG_EVENT, len(payload), zlib.crc32(payload)) + payload, 0, 1)
+        except Exception as exc:  # noqa: BLE001
+            self.internal_errors += 1
+            self.events_lost_io += 1
+            self._note_error("event", exc, "event lost")
+
+    def _event_payload(self, t_s: Any, kind: Any, message: Any, data: Mapping[str, Any]) -> bytes:
+        try:
+            t = float(t_s)
+        except Exception:  # noqa: BLE001
+            t = math.nan
+        base = {"t_s": t, "kind": _safe_text(kind, 200), "message": _safe_text(message, 100_000), "seq": self.seq}
+        try:
+            payload = _dumps({**base, **data})
+        except Exception as exc:  # noqa: BLE001 - circular, too deep, a raising model_dump / repr …
+            self.bad_events += 1
+            self._note_error("event-data", exc, f"event {base['kind']!r} logged without its data")
+            payload = _dumps({**base, "data_error": _safe_text(f"{type(exc).__name__}: {exc}", 500)})
+        if len(payload) > MAX_EVENT_BYTES:
+            self.events_truncated += 1
+            self._warn("event-size", "flight log %s: event %r of %d bytes shortened", self.path, base["kind"],
+                       len(payload))
+            payload = _dumps({**base, "message": base["message"][:1000], "data_truncated_bytes": len(payload)})
+        return payload
 
     def transition(self, event: Any) -> None:
         """Log a :class:`quadadrc.runtime.safety.SafetyEvent` as a ``"transition"`` event."""
-        self.event(event.t_s, "transition", event.reason, from_state=event.from_state.value,
-                   to_state=event.to_state.value)
+        try:
+            t_s, reason = event.t_s, event.reason
+            states = {"from_state": event.from_state.value, "to_state": event.to_state.value}
+        except Exception as exc:  # noqa: BLE001 - not a SafetyEvent
+            self.bad_events += 1
+            self._note_error("event-data", exc, "transition is not a SafetyEvent")
+            t_s, reason, states = math.nan, _safe_text(event, 1000), {}
+        self.event(t_s, "transition", reason, **states)
 
     def close(self) -> None:
-        """Flush, fsync and close (idempotent)."""
-        if self._fd is None:
+        """Flush, fsync and close (idempotent). Never raises; waits at most ``close_timeout_s``."""
+        if self._closed:
             return
         self.flush()
-        if self._thread is not None:
-            with self._cv:
-                self._stop = True
-                self._cv.notify()
-            self._thread.join()
-            self._thread = None
-        try:
-            os.fsync(self._fd)
-        except OSError:
-            pass
-        os.close(self._fd)
-        self._fd = None
+        self._closed = True
+        if self._thread is None:
+            self._finish()
+            return
+        with self._cv:
+            self._stop = True
+            self._cv.notify()
+        self._thread.join(self.close_timeout_s)
+        if self._thread.is_alive():
+            self.close_timed_out = True
+            self._warn("close", "flight log %s: the disk did not return within %.1f s; the writer thread "
+                       "closes the file when it does", self.path, self.close_timeout_s)
+        self._thread = None
 
     def __enter__(self) -> "FlightLogWriter":
         return self
@@ -377,7 +656,7 @@ class FlightLogWriter:
 
     def __del__(self):
         try:
-            if getattr(self, "_fd", None) is not None:
+            if not getattr(self, "_closed", True):
                 self.close()
         except Exception:  # noqa: BLE001
             pass
@@ -388,8 +667,12 @@ class FlightLogWriter:
 class FlightLog(NamedTuple):
     """What :func:`read_flight_log` returns (unpacks as ``header, records, events``).
 
-    ``header["reader"]`` holds ``discarded_bytes`` (bytes after the last good chunk),
-    ``records``, ``events``, ``chunks`` and ``problems`` (why reading stopped, if it did).
+    ``header["reader"]`` holds ``problems`` (one line each: truncation, chunks failing
+    their CRC with index and byte offset, gaps in the record counter, skipped chunks;
+    empty for an intact file), ``complete`` (no problems), ``records``, ``events``,
+    ``chunks`` (good ones), ``bad_chunks``, ``discarded_bytes`` (bytes outside good
+    chunks), ``rows_missing`` (gaps in ``seq``), ``rows_skipped`` (rows of CRC-valid
+    chunks that were out of order) and ``file_bytes``.
     """
 
     header: dict
@@ -398,14 +681,116 @@ class FlightLog(NamedTuple):
 
 
 class FlightLogError(ValueError):
-    """The file is not a flight log (bad magic or header)."""
+    """The file cannot be read as a flight log at all (one line: the file and why).
+
+    Raised for: a missing or unreadable path; a directory, FIFO, device or socket; an
+    empty file; bad magic; a header that is truncated, fails its CRC, is not UTF-8 JSON,
+    is not an object, or has a wrong format/version, missing or mistyped fields, more
+    than :data:`MAX_FIELDS` fields, duplicate or non-identifier names, no leading ``seq``
+    or a ``record_size`` that does not match the fields. Everything after a good header
+    is read as far as it can be and its problems listed in ``header["reader"]``.
+    """
 
 
 __all__.append("FlightLogError")
 
 
+def _read_regular_file(path: str | os.PathLike) -> bytes:
+    """The bytes of a regular file, opened without blocking (a FIFO is refused, not opened)."""
+    try:
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):
+            raise FlightLogError(f"{path}: is a {_kind(st.st_mode)}, not a flight log file")
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY | os.O_CLOEXEC)
+    except (OSError, ValueError, TypeError) as exc:
+        if isinstance(exc, FlightLogError):
+            raise
+        raise FlightLogError(f"{path}: cannot read ({getattr(exc, 'strerror', None) or exc})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise FlightLogError(f"{path}: is a {_kind(st.st_mode)}, not a flight log file")
+        parts, remaining = [], st.st_size
+        while remaining > 0:
+            part = os.read(fd, min(remaining, 1 << 24))
+            if not part:
+                break
+            parts.append(part)
+            remaining -= len(part)
+        return b"".join(parts)
+    except OSError as exc:
+        raise FlightLogError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    finally:
+        os.close(fd)
+
+
+def _parse_header(data: bytes, path: Any) -> tuple[dict, int]:
+    if not data:
+        raise FlightLogError(f"{path}: empty file (0 bytes), not a flight log")
+    if data[:len(MAGIC)] != MAGIC:
+        raise FlightLogError(f"{path}: not a quadadrc flight log (starts with {data[:8]!r})")
+    pos = len(MAGIC) + _HEADER_PREFIX.size
+    if len(data) < pos:
+        raise FlightLogError(f"{path}: header truncated ({len(data)} bytes in the file)")
+    hlen, hcrc = _HEADER_PREFIX.unpack_from(data, len(MAGIC))
+    if hlen > len(data) - pos:
+        raise FlightLogError(f"{path}: header truncated ({len(data) - pos} of {hlen} bytes)")
+    blob = data[pos:pos + hlen]
+    if zlib.crc32(blob) != hcrc:
+        raise FlightLogError(f"{path}: header fails its CRC (corrupt)")
+    try:
+        header = json.loads(blob.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise FlightLogError(f"{path}: header is not UTF-8") from None
+    except (ValueError, RecursionError):
+        raise FlightLogError(f"{path}: header is not JSON") from None
+    if not isinstance(header, dict):
+        raise FlightLogError(f"{path}: header is a JSON {type(header).__name__}, not an object")
+    return header, pos + hlen
+
+
+def _header_names(header: dict, path: Any) -> list[str]:
+    """The record field names of a header, after checking every field the reader uses."""
+    def bad(msg: str) -> FlightLogError:
+        return FlightLogError(f"{path}: header {msg}")
+
+    if header.get("format") != FORMAT:
+        raise bad(f"format {_safe_text(header.get('format'), 60)} is not {FORMAT!r}")
+    if type(header.get("version")) is not int or header["version"] != VERSION:
+        raise bad(f"version {_safe_text(header.get('version'), 60)} is not supported (this reader: {VERSION})")
+    fields = header.get("fields")
+    if not isinstance(fields, list) or not fields:
+        raise bad("'fields' is not a non-empty list")
+    if len(fields) > MAX_FIELDS:
+        raise bad(f"lists {len(fields)} fields (at most {MAX_FIELDS})")
+    names = []
+    for i, f in enumerate(fields):
+        if not isinstance(f, dict) or not isinstance(f.get("name"), str) or not f["name"].isidentifier():
+            raise bad(f"field {i} has no identifier 'name' ({_safe_text(f, 60)})")
+        if any(k in f and not isinstance(f[k], str) for k in ("unit", "doc")):
+            raise bad(f"field {f['name']!r} has a non-string unit or doc")
+        names.append(f["name"])
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise bad(f"names field {dup!r} twice")
+    if names[0] != "seq":
+        raise bad(f"first field is {names[0]!r}, not 'seq'")
+    rsize = header.get("record_size")
+    if type(rsize) is not int or rsize != 8 * len(names):
+        raise bad(f"record_size {_safe_text(rsize, 60)} does not match {len(names)} float64 fields")
+    if not isinstance(header.get("config", {}), dict):
+        raise bad("'config' is not an object")
+    return names
+
+
 def read_flight_log(path: str | os.PathLike) -> FlightLog:
-    """Read a flight log written by :class:`FlightLogWriter`, tolerating a truncated tail.
+    """Read a flight log written by :class:`FlightLogWriter`, as far as it can be read.
+
+    A damaged chunk (truncated, failing its CRC, unknown tag, absurd length) is skipped
+    to the next chunk that passes its CRC, so one bad byte costs one chunk, not the rest
+    of the flight; every such skip, a truncated tail and every gap or repeat in the
+    record counter is listed in ``header["reader"]["problems"]``. A FIFO or device is
+    refused without being opened for blocking reads; memory is a few times the file size.
 
     Parameters
     ----------
@@ -414,74 +799,145 @@ def read_flight_log(path: str | os.PathLike) -> FlightLog:
     Returns
     -------
     FlightLog
-        ``(header, records, events)``: the header dict (with ``reader`` statistics),
-        a NumPy structured array with one float64 field per schema field (``seq``
-        first), and the list of event dicts in file order.
+        ``(header, records, events)``: the header dict (with ``reader`` statistics and
+        problems, see :class:`FlightLog`), a NumPy structured array with one float64
+        field per schema field (``seq`` first, strictly increasing), and the list of
+        event dicts in file order.
 
     Raises
     ------
     FlightLogError
-        Bad magic, or a header that is truncated or fails its CRC.
+        Only this, and only when there is no usable header (see :class:`FlightLogError`).
     """
-    data = Path(path).read_bytes()
-    if data[:len(MAGIC)] != MAGIC:
-        raise FlightLogError(f"{path}: not a quadadrc flight log (magic {data[:8]!r})")
-    pos = len(MAGIC)
-    if len(data) < pos + _HEADER_PREFIX.size:
-        raise FlightLogError(f"{path}: header truncated")
-    hlen, hcrc = _HEADER_PREFIX.unpack_from(data, pos)
-    pos += _HEADER_PREFIX.size
-    blob = data[pos:pos + hlen]
-    if len(blob) != hlen or zlib.crc32(blob) != hcrc:
-        raise FlightLogError(f"{path}: header truncated or corrupt")
-    header = json.loads(blob.decode("utf-8"))
-    pos += hlen
-    names = [f["name"] for f in header["fields"]]
-    dtype = np.dtype([(n, "<f8") for n in names])
-    rsize = int(header["record_size"])
-    if dtype.itemsize != rsize:
-        raise FlightLogError(f"{path}: record_size {rsize} does not match {len(names)} float64 fields")
-    pieces, events, problems, chunks = [], [], [], 0
-    expected_seq = 0
-    while pos < len(data):
-        if len(data) - pos < _CHUNK.size:
-            problems.append(f"partial chunk header at byte {pos}")
-            break
-        tag, n, crc = _CHUNK.unpack_from(data, pos)
-        body = data[pos + _CHUNK.size:pos + _CHUNK.size + n]
+    data = _read_regular_file(path)
+    header, pos = _parse_header(data, path)
+    names = _header_names(header, path)
+    scan = _ChunkScan(data, np.dtype([(n, "<f8") for n in names]))
+    scan.run(pos)
+    header["reader"] = scan.report()
+    return FlightLog(header, scan.records(), scan.events)
+
+
+class _ChunkScan:
+    """The chunk loop of :func:`read_flight_log`: validates, resynchronises, reports."""
+
+    def __init__(self, data: bytes, dtype: np.dtype):
+        self.data, self.view, self.dtype, self.rsize = data, memoryview(data), dtype, dtype.itemsize
+        self.pieces: list[np.ndarray] = []
+        self.events: list[dict] = []
+        self.problems: list[str] = []
+        self.expected_seq = 0
+        self.good = self.bad = self.discarded = self.rows_missing = self.rows_skipped = 0
+        # resynchronising checks candidate CRCs: bound that work by the file size
+        self.crc_budget = 16 * len(data) + MAX_CHUNK_BYTES
+
+    def run(self, pos: int) -> None:
+        index, end = 0, len(self.data)
+        while pos < end:
+            found = self.chunk_at(pos)
+            if isinstance(found, str):
+                self.bad += 1
+                nxt = self.resync(pos + 1)
+                if nxt is None:
+                    self.discarded += end - pos
+                    what = "truncated" if found.startswith(("partial", "runs past")) else "unreadable"
+                    self.problems.append(f"chunk {index} at byte {pos}: {found}; the last {end - pos} bytes are "
+                                         f"{what} (no valid chunk after it)")
+                    return
+                self.discarded += nxt - pos
+                self.problems.append(f"chunk {index} at byte {pos}: {found}; {nxt - pos} bytes skipped to the "
+                                     f"next valid chunk")
+                pos, index = nxt, index + 1
+                continue
+            tag, n = found
+            body = self.view[pos + _CHUNK.size:pos + _CHUNK.size + n]
+            (self.take_records if tag == _TAG_DATA else self.take_event)(body, index, pos)
+            pos, index = pos + _CHUNK.size + n, index + 1
+
+    def chunk_at(self, pos: int) -> tuple[bytes, int] | str:
+        """``(tag, length)`` of a valid chunk at ``pos``, else why not."""
+        if len(self.data) - pos < _CHUNK.size:
+            return f"partial chunk header ({len(self.data) - pos} of {_CHUNK.size} bytes)"
+        tag, n, crc = _CHUNK.unpack_from(self.data, pos)
         if tag not in (_TAG_DATA, _TAG_EVENT):
-            problems.append(f"unknown chunk tag {tag!r} at byte {pos}")
-            break
-        if len(body) != n:
-            problems.append(f"truncated {tag.decode()} chunk at byte {pos} ({len(body)} of {n} bytes)")
-            break
-        if zlib.crc32(body) != crc:
-            problems.append(f"CRC mismatch in {tag.decode()} chunk at byte {pos}")
-            break
-        if tag == _TAG_DATA:
-            if n % rsize:
-                problems.append(f"data chunk at byte {pos}: {n} bytes is not a multiple of {rsize}")
-                break
-            arr = np.frombuffer(body, dtype=dtype)
-            seq = arr["seq"]
-            if len(seq) and (seq[0] != expected_seq or np.any(np.diff(seq) != 1)):
-                problems.append(f"record counter jumps in data chunk at byte {pos} (expected {expected_seq})")
-                break
-            expected_seq += len(arr)
-            pieces.append(arr)
+            return f"unknown chunk tag {tag!r}"
+        if n > MAX_CHUNK_BYTES:
+            return f"chunk length {n} exceeds {MAX_CHUNK_BYTES}"
+        start = pos + _CHUNK.size
+        if start + n > len(self.data):
+            return f"runs past the end of the file ({len(self.data) - start} of {n} bytes)"
+        if tag == _TAG_DATA and n % self.rsize:
+            return f"data length {n} is not a multiple of the record size {self.rsize}"
+        if tag == _TAG_DATA and n and not _is_counter(struct.unpack_from("<d", self.data, start)[0]):
+            return "data chunk does not start with a record counter"
+        if tag == _TAG_EVENT and n and self.data[start] != ord("{"):
+            return "event chunk does not start with a JSON object"
+        self.crc_budget -= n
+        if zlib.crc32(self.view[start:start + n]) != crc:
+            return f"{tag.decode()} chunk fails its CRC"
+        return tag, n
+
+    def resync(self, pos: int) -> int | None:
+        """Offset of the next valid chunk at or after ``pos`` (None: none, or budget spent)."""
+        while self.crc_budget > 0:
+            hits = [i for i in (self.data.find(_TAG_DATA, pos), self.data.find(_TAG_EVENT, pos)) if i >= 0]
+            if not hits:
+                return None
+            pos = min(hits)
+            if isinstance(self.chunk_at(pos), tuple):
+                return pos
+            pos += 1
+        self.problems.append("gave up searching for valid chunks (too much damage)")
+        return None
+
+    def take_records(self, body: memoryview, index: int, pos: int) -> None:
+        self.good += 1
+        arr = np.frombuffer(body, dtype=self.dtype)
+        if not len(arr):
+            return
+        seq = arr["seq"]
+        first, last = int(seq[0]), seq[-1]
+        where = f"chunk {index} at byte {pos}"
+        if len(arr) > 1 and not np.all(np.diff(seq) == 1):
+            self._skip_rows(len(arr), f"{where}: record counter not consecutive inside the chunk")
+        elif first < self.expected_seq:
+            self._skip_rows(len(arr), f"{where}: records {first}–{int(last)} repeat or precede records already "
+                                      "read (duplicated or reordered chunk)")
         else:
-            try:
-                events.append(json.loads(body.decode("utf-8")))
-            except (UnicodeDecodeError, json.JSONDecodeError):
-                problems.append(f"event chunk at byte {pos} is not JSON")
-                break
-        pos += _CHUNK.size + n
-        chunks += 1
-    records = np.concatenate(pieces) if pieces else np.zeros(0, dtype=dtype)
-    header["reader"] = {"discarded_bytes": len(data) - pos, "records": int(len(records)),
-                        "events": len(events), "chunks": chunks, "problems": problems,
-                        "file_bytes": len(data)}
-    return FlightLog(header, records, events)
+            if first > self.expected_seq:
+                self.rows_missing += first - self.expected_seq
+                self.problems.append(f"records {self.expected_seq}–{first - 1} missing before {where} "
+                                     f"({first - self.expected_seq} rows)")
+            self.pieces.append(arr)
+            self.expected_seq = int(last) + 1
+
+    def _skip_rows(self, n: int, why: str) -> None:
+        self.rows_skipped += n
+        self.problems.append(f"{why}; its {n} rows skipped")
+
+    def take_event(self, body: memoryview, index: int, pos: int) -> None:
+        self.good += 1
+        try:
+            ev = json.loads(bytes(body).decode("utf-8"))
+        except (ValueError, RecursionError):
+            ev = None
+        if not isinstance(ev, dict):
+            self.problems.append(f"event chunk {index} at byte {pos} is not a UTF-8 JSON object; skipped")
+            return
+        self.events.append(ev)
+
+    def records(self) -> np.ndarray:
+        return np.concatenate(self.pieces) if self.pieces else np.zeros(0, dtype=self.dtype)
+
+    def report(self) -> dict:
+        return {"discarded_bytes": self.discarded, "records": int(sum(len(p) for p in self.pieces)),
+                "events": len(self.events), "chunks": self.good, "bad_chunks": self.bad,
+                "rows_missing": self.rows_missing, "rows_skipped": self.rows_skipped,
+                "problems": self.problems, "complete": not self.problems, "file_bytes": len(self.data)}
+
+
+def _is_counter(value: float) -> bool:
+    return math.isfinite(value) and 0 <= value < 2 ** 53 and value == int(value)
 
 
 # --------------------------------------------------------------------------- conversion
