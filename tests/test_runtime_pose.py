@@ -76,8 +76,9 @@ def test_replay_dropout_bursts():
 
 def test_udp_doubles_format():
     import struct
-    p = parse_udp_pose(struct.pack("<7d", 1.0, 1, 2, 3, 0.1, 0.2, 0.3), 5.0)
+    p = parse_udp_pose(struct.pack("<7d", 1.0, 1, 2, 3, 0.1, 0.2, 0.3), 5.0, format="doubles")
     assert p.position_m == (1.0, 2.0, 3.0) and p.euler_rad == (0.1, 0.2, 0.3) and p.source_time_s == 1.0
+    assert p.frame is None                              # doubles carry no frame counter
 
 
 def test_replay_blackout_window_and_newest_only():
@@ -127,8 +128,8 @@ def test_replay_from_flight_log_uses_fresh_rows(tmp_path):
     assert src.poll().position_m[0] == 9
 
 
-def test_udp_source_over_loopback_binary_and_json():
-    src = UdpPoseSource(0)
+def test_udp_source_over_loopback_binary():
+    src = UdpPoseSource(0, format="qap1")
     host, port = src.address
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -146,23 +147,33 @@ def test_udp_source_over_loopback_binary_and_json():
             time.sleep(0.001)
         assert got.position_m == (1.0, 2.0, 5.0) and got.source_time_s == 12.0
         assert got.euler_rad == pytest.approx((0.5, 0.1, -0.2))
+        # the garbage datagram arrives after the binary ones
+        deadline = time.monotonic() + 1.0
+        while src.stats.dropped < 1 and time.monotonic() < deadline:
+            src.poll(); time.sleep(0.001)
+        assert src.stats.dropped == 1 and src.stats.reasons == {"size": 1}
+    finally:
+        tx.close()
+        src.close()
+    with pytest.raises(ValueError):
+        parse_udp_pose(b"{}", 0.0, format="json")
+
+
+def test_udp_source_over_loopback_json():
+    src = UdpPoseSource(0, format="json")
+    host, port = src.address
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
         tx.sendto(json.dumps({"frame": 9, "t": 1.5, "pos": [0, 0, 1], "euler": [0.1, 0, 0]}).encode(),
                   (host, port))
         deadline = time.monotonic() + 2.0
         while (p := src.poll()) is None:
             assert time.monotonic() < deadline
             time.sleep(0.001)
-        assert p.frame == 9 and p.euler_rad == (0.1, 0.0, 0.0)
-        # the garbage datagram arrives before the JSON one
-        deadline = time.monotonic() + 1.0
-        while src.stats.dropped < 1 and time.monotonic() < deadline:
-            src.poll(); time.sleep(0.001)
-        assert src.stats.dropped == 1
+        assert p.frame == 9 and p.euler_rad == (0.1, 0.0, 0.0) and p.source_time_s == 1.5
     finally:
         tx.close()
         src.close()
-    with pytest.raises(ValueError):
-        parse_udp_pose(b"{}", 0.0)
 
 
 def test_motion_capture_source_with_a_fake_module():
@@ -194,7 +205,8 @@ def test_motion_capture_source_with_a_fake_module():
             assert time.monotonic() < deadline, "no mocap frame within 2 s"
             time.sleep(0.002)
         assert p.position_m == (0.5, -0.5, 1.0) and p.euler_rad == pytest.approx((0.2, 0.0, 0.0))
-        assert src.alive
+        assert p.frame is None and p.source_time_s is None   # the bindings expose neither
+        assert src.alive and src.healthy and src.frames_read >= 1
     finally:
         src.close()
 

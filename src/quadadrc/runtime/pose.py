@@ -5,9 +5,15 @@ that arrived since the previous call (older unread samples are skipped — the l
 wants the latest) or ``None`` when nothing new arrived; :meth:`PoseSource.close`
 releases its resources. ``poll() is not None`` is the outer loop's *fresh* flag.
 
+Every source is a boundary: malformed input (a datagram, a mocap frame, a file) becomes a
+rejected sample — counted in :attr:`PoseSource.stats` (``dropped``, and per reason in
+``reasons``) and logged at most once a second — never an exception into the loop. A
+source that stopped working for good (closed socket, dead mocap reader) reports
+``healthy = False``.
+
 * :class:`MotionCaptureSource` — the PyPI ``motioncapture`` package (VICON, OptiTrack,
   Qualisys, VRPN, mock …), read in a background thread so the loop never blocks.
-* :class:`UdpPoseSource` — datagrams from a custom stream (binary or JSON, below).
+* :class:`UdpPoseSource` — datagrams from a custom stream (formats below).
 * :class:`ReplayPoseSource` — recorded poses (our flight logs, CSV, parquet) in real
   time or as fast as the caller's clock moves, with dropouts, latency and jitter
   injected from a seeded RNG.
@@ -16,11 +22,18 @@ releases its resources. ``poll() is not None`` is the outer loop's *fresh* flag.
 
 Conventions (:mod:`quadadrc.runtime.types`): world z up, body FLU, Euler ZYX
 η = (ψ, θ, φ) in radians; quaternions (w, x, y, z) body → world. Quaternion → Euler goes
-through the core (``qa_quat_to_eta``), the one implementation.
+through the core (``qa_quat_to_eta``), the one implementation. ``Pose.frame`` and
+``Pose.source_time_s`` carry the source's own frame counter and timestamp, and are
+``None`` when the source has none.
 
-UDP datagram format
--------------------
-Binary, 72 bytes, little-endian (``struct`` ``"<4sIdddddddd"``)::
+UDP datagram formats
+--------------------
+A :class:`UdpPoseSource` reads one configured format (LAB.toml ``pose.format``); a
+datagram of another form is rejected, never reinterpreted. Every datagram is at most
+:data:`UDP_POSE_MAX_BYTES` bytes.
+
+``"qap1"`` — binary, 72 bytes, little-endian (``struct`` ``"<4sIdddddddd"``), built by
+:func:`pack_udp_pose`::
 
     magic  4s   b"QAP1"
     frame  u32  sender's frame counter
@@ -28,24 +41,43 @@ Binary, 72 bytes, little-endian (``struct`` ``"<4sIdddddddd"``)::
     x y z  3×f64  position (m), world frame z up
     qw qx qy qz  4×f64  attitude quaternion body (FLU) → world
 
-or ``doubles``: 56 bytes, 7 little-endian f64 (t, x, y, z, ψ, θ, φ) (LAB.toml
-``pose.format = "doubles"``), or JSON (UTF-8 object): ``{"frame": 12, "t": 3.25, "pos": [x, y, z],
-"quat": [w, x, y, z]}`` or with ``"euler": [psi, theta, phi]`` instead of ``"quat"``.
-:func:`pack_udp_pose` builds the binary form.
+``"doubles"`` — 56 bytes, 7 little-endian f64 (t, x, y, z, ψ, θ, φ); no frame counter
+(``frame`` is None). It has no magic and no checksum: any 56 bytes whose values are
+finite and within range pass, so prefer ``"qap1"``.
+
+``"json"`` — a UTF-8 object, ``{"frame": 12, "t": 3.25, "pos": [x, y, z], "quat": [w, x,
+y, z]}`` or with ``"euler": [psi, theta, phi]`` instead of ``"quat"``. Schema: ``pos``
+exactly 3 numbers; exactly one of ``quat`` (4 numbers) or ``euler`` (3); optional
+``frame`` (integer 0 … 2³² − 1; None when absent) and ``t`` (number; None when absent);
+no other key, no key twice; booleans are not numbers; ``NaN``/``Infinity`` literals,
+numbers that overflow a double and integers over 20 digits are rejected; at most 8
+``[``/``{`` in the datagram (a pose needs 3).
+
+``"auto"`` — the library's old sniffing, for ad-hoc use only: 72 bytes starting
+``QAP1`` → qap1, else 56 bytes → doubles, else JSON. It is ambiguous (a 56-byte JSON
+text is read as doubles), so a lab configuration should name its format.
+
+Every format: positions and Euler angles within ±:data:`POSE_MAX_ABS` (m, rad), ``t``
+within ±:data:`POSE_MAX_ABS_TIME_S`, all finite; a quaternion's norm within
+:data:`QUAT_NORM_TOLERANCE` of 1 (a float32 sender is ~1e-7 off, a JSON sender printing
+3 decimals ~1e-3; a zero, garbage or Euler-angles-as-quaternion vector is far off), then
+normalised.
 """
 from __future__ import annotations
 
 import abc
 import collections
 import csv
+import errno
 import json
 import logging
 import math
 import socket
+import stat
 import struct
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -58,15 +90,39 @@ from quadadrc.runtime.types import Pose
 __all__ = [
     "PoseSource", "PoseSourceStats", "MotionCaptureSource", "UdpPoseSource", "ReplayPoseSource",
     "SimPoseSource", "SimTruth", "sim_stick_map", "pack_udp_pose", "parse_udp_pose", "quat_to_euler", "euler_to_quat",
-    "UDP_POSE_MAGIC", "UDP_POSE_FORMAT",
+    "PoseParseError", "UDP_POSE_MAGIC", "UDP_POSE_FORMAT", "UDP_POSE_FORMATS", "UDP_POSE_MAX_BYTES",
+    "REJECT_REASONS", "POSE_MAX_ABS", "POSE_MAX_ABS_TIME_S", "QUAT_NORM_TOLERANCE",
 ]
 
 log = logging.getLogger(__name__)
 
 UDP_POSE_MAGIC = b"QAP1"
 UDP_POSE_FORMAT = "<4sIdddddddd"
+UDP_POSE_FORMATS = ("qap1", "doubles", "json", "auto")
+UDP_POSE_MAX_BYTES = 2048        # a JSON pose is ~150 bytes; the binary ones 56 and 72
+POSE_MAX_ABS = 1e6               # m, rad: no lab produces more; keeps products of poses finite
+POSE_MAX_ABS_TIME_S = 1e12       # s: any epoch in seconds (Unix time is ~1.8e9)
+QUAT_NORM_TOLERANCE = 0.01
+REJECT_REASONS = (
+    "type",          # not bytes
+    "size",          # wrong length for the format, or over UDP_POSE_MAX_BYTES
+    "magic",         # qap1 without b"QAP1"
+    "encoding",      # JSON not UTF-8
+    "json",          # JSON syntax, too deep, NaN/Infinity literal, oversized integer
+    "schema",        # wrong keys, types or lengths
+    "nonfinite",     # a NaN or infinite number
+    "range",         # a number outside its range
+    "quat_norm",     # quaternion norm not within QUAT_NORM_TOLERANCE of 1
+    "missing_body",  # motion capture: the rigid body is not in the frame
+    "frame",         # motion capture: a frame object without the expected attributes
+)
 _UDP_POSE = struct.Struct(UDP_POSE_FORMAT)
 _UDP_DOUBLES = struct.Struct("<7d")
+_RECV_BYTES = 4096               # > UDP_POSE_MAX_BYTES: a longer datagram shows as too long
+_JSON_MAX_CONTAINERS = 8
+_JSON_MAX_INT_DIGITS = 20
+_JSON_KEYS = frozenset(("pos", "quat", "euler", "frame", "t"))
+_U32_MAX = 0xFFFFFFFF
 _NAN3 = (math.nan, math.nan, math.nan)
 
 
@@ -99,19 +155,26 @@ class PoseSourceStats:
     Attributes
     ----------
     received : int
-        Samples that arrived (or were produced).
+        Samples that arrived (or were produced) and were accepted.
     delivered : int
         Samples returned by ``poll``.
     skipped : int
         Samples superseded by a newer one before a ``poll``.
     dropped : int
-        Samples lost (injected dropouts, malformed datagrams, missing body).
+        Samples lost (injected dropouts, rejected datagrams or mocap frames).
+    reasons : collections.Counter
+        Rejected samples per reason (:data:`REJECT_REASONS`); sums to the rejected part of
+        ``dropped`` (a replay's injected dropouts have no reason).
+    errors : int
+        Failures of the transport itself (socket errors, exceptions from the mocap driver).
     """
 
     received: int = 0
     delivered: int = 0
     skipped: int = 0
     dropped: int = 0
+    reasons: collections.Counter = field(default_factory=collections.Counter)
+    errors: int = 0
 
 
 class PoseSource(abc.ABC):
@@ -123,6 +186,11 @@ class PoseSource(abc.ABC):
     def poll(self) -> Pose | None:
         """The newest sample that arrived since the last call, or None; never blocks."""
 
+    @property
+    def healthy(self) -> bool:
+        """The source can still deliver samples (False: closed socket, dead reader thread)."""
+        return True
+
     def close(self) -> None:
         """Release resources (threads, sockets); idempotent."""
 
@@ -131,6 +199,64 @@ class PoseSource(abc.ABC):
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class _RateLimitedLog:
+    """Warnings of one source, at most one line per ``interval_s`` with a suppressed count."""
+
+    def __init__(self, prefix: str, interval_s: float = 1.0, clock: Callable[[], float] = time.monotonic):
+        self.prefix, self.interval_s, self._clock = prefix, float(interval_s), clock
+        self._last: float | None = None
+        self.suppressed = 0
+
+    def warning(self, fmt: str, *args: Any) -> None:
+        now = self._clock()
+        if self._last is not None and now - self._last < self.interval_s:
+            self.suppressed += 1
+            return
+        if self.suppressed:
+            log.warning("%s: " + fmt + " (%d similar suppressed)", self.prefix, *args, self.suppressed)
+        else:
+            log.warning("%s: " + fmt, self.prefix, *args)
+        self._last, self.suppressed = now, 0
+
+
+# ------------------------------------------------------------------- validation
+
+
+class PoseParseError(ValueError):
+    """Input that is not a pose; :attr:`reason` is one of :data:`REJECT_REASONS`."""
+
+    def __init__(self, reason: str, detail: str):
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+def _checked(values: Sequence[float], what: str, limit: float) -> tuple[float, ...]:
+    """``values`` as floats, each finite and within ±limit."""
+    out = tuple(float(v) for v in values)
+    for v in out:
+        if not math.isfinite(v):
+            raise PoseParseError("nonfinite", f"{what} {out} is not finite")
+        if abs(v) > limit:
+            raise PoseParseError("range", f"{what} {out} exceeds ±{limit:g}")
+    return out
+
+
+def _quat_euler(q_wxyz: Sequence[float]) -> tuple[float, float, float]:
+    """ZYX Euler angles of a near-unit quaternion, normalised first; else PoseParseError."""
+    q = _checked(q_wxyz, "quaternion", 2.0)
+    norm = math.sqrt(sum(v * v for v in q))
+    if abs(norm - 1.0) > QUAT_NORM_TOLERANCE:
+        raise PoseParseError("quat_norm", f"quaternion {q} has norm {norm:.6g}, not 1 ± {QUAT_NORM_TOLERANCE}")
+    eta = quat_to_euler([v / norm for v in q])
+    if not all(math.isfinite(v) for v in eta):
+        raise PoseParseError("nonfinite", f"quaternion {q} has no Euler angles")
+    return eta
+
+
+def _pose_time(t: float) -> float:
+    return _checked((t,), "t", POSE_MAX_ABS_TIME_S)[0]
 
 
 # ------------------------------------------------------------------ motion capture
@@ -154,8 +280,8 @@ class _LatestSlot:
     def take(self) -> Pose | None:
         with self._lock:
             pose, self._pose = self._pose, None
-        if pose is not None:
-            self._stats.delivered += 1
+            if pose is not None:
+                self._stats.delivered += 1
         return pose
 
 
@@ -166,6 +292,17 @@ class MotionCaptureSource(PoseSource):
     the body's pose in a one-sample mailbox; :meth:`poll` takes it. The rigid body must
     be defined in the mocap software with its axes FLU (x forward, y left, z up) in a
     z-up world frame.
+
+    A bad frame (body missing, non-finite or out-of-range position, a rotation that is
+    not a unit quaternion, objects without the expected attributes) is a rejected
+    sample; an exception from ``waitForNextFrame`` is counted in ``stats.errors`` and
+    retried after ``retry_delay_s``. Only ``max_consecutive_errors`` driver exceptions in
+    a row stop the reader; then :attr:`alive` and :attr:`healthy` are False and
+    :attr:`error` holds the last exception.
+
+    The ``motioncapture`` bindings (1.1) expose neither a frame number nor a frame time,
+    so ``Pose.frame`` and ``Pose.source_time_s`` are None; :attr:`frames_read` counts the
+    frames the driver returned.
 
     Parameters
     ----------
@@ -183,6 +320,10 @@ class MotionCaptureSource(PoseSource):
         Monotonic clock stamped on each sample (``Pose.t_s``).
     module : module, optional
         The ``motioncapture`` module (injectable for tests; imported lazily otherwise).
+    max_consecutive_errors : int, optional
+        Driver exceptions in a row that stop the reader.
+    retry_delay_s : float, optional
+        Pause after a driver exception.
 
     Raises
     ------
@@ -192,7 +333,7 @@ class MotionCaptureSource(PoseSource):
 
     def __init__(self, system: str, body: str, hostname: str = "localhost", *,
                  options: Mapping[str, Any] | None = None, clock: Callable[[], float] = time.monotonic,
-                 module: Any = None):
+                 module: Any = None, max_consecutive_errors: int = 20, retry_delay_s: float = 0.01):
         if module is None:
             try:
                 import motioncapture as module  # type: ignore[import-not-found]
@@ -200,133 +341,334 @@ class MotionCaptureSource(PoseSource):
                 raise ImportError(
                     "MotionCaptureSource needs the optional 'motioncapture' package: "
                     "pip install quadadrc[mocap]  (or pip install motioncapture)") from error
+        if int(max_consecutive_errors) < 1 or not retry_delay_s >= 0:
+            raise ValueError("max_consecutive_errors must be >= 1 and retry_delay_s >= 0")
         cfg = {"hostname": str(hostname)}
         cfg.update({str(k): str(v) for k, v in (options or {}).items()})
         self.system, self.body, self.clock = system, body, clock
+        self.max_consecutive_errors, self.retry_delay_s = int(max_consecutive_errors), float(retry_delay_s)
         self.stats = PoseSourceStats()
+        self.frames_read = 0
+        self.error: BaseException | None = None
+        self._warn = _RateLimitedLog(f"motion capture {system} body {body!r}")
         self._slot = _LatestSlot(self.stats)
         self._mc = module.connect(system, cfg)
         self._stop = threading.Event()
-        self._frame = 0
-        self.error: BaseException | None = None
+        self._closed = False
         self._thread = threading.Thread(target=self._run, name=f"mocap-{system}", daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
-        try:
-            while not self._stop.is_set():
+        in_a_row = 0
+        while not self._stop.is_set():
+            try:
                 self._mc.waitForNextFrame()
-                now = self.clock()
-                self._frame += 1
-                bodies = self._mc.rigidBodies
-                rb = bodies.get(self.body) if hasattr(bodies, "get") else None
-                if rb is None:
-                    self.stats.dropped += 1
-                    continue
-                pos = tuple(float(v) for v in rb.position)
-                r = rb.rotation
-                eta = quat_to_euler((r.w, r.x, r.y, r.z))
-                source_time = getattr(self._mc, "time", None)
-                self._slot.put(Pose(now, pos, eta, self._frame,
-                                    float(source_time) if isinstance(source_time, (int, float)) else None))
-        except BaseException as error:  # reported through .error; the loop sees no poses
-            self.error = error
-            log.error("motion capture reader stopped: %r", error)
+            except Exception as error:  # a driver failure: transient until it persists
+                in_a_row += 1
+                self.stats.errors += 1
+                if in_a_row >= self.max_consecutive_errors:
+                    self.error = error
+                    log.error("motion capture reader stopped after %d driver errors in a row: %r", in_a_row, error)
+                    return
+                self._warn.warning("waitForNextFrame failed (%d in a row): %r", in_a_row, error)
+                self._stop.wait(self.retry_delay_s)
+                continue
+            except BaseException as error:  # SystemExit and the like: stop, report through .error
+                self.error = error
+                log.error("motion capture reader stopped: %r", error)
+                return
+            in_a_row = 0
+            self.frames_read += 1
+            try:
+                pose = self._frame_pose()
+            except Exception as error:
+                reason = error.reason if isinstance(error, PoseParseError) else "frame"
+                self.stats.dropped += 1
+                self.stats.reasons[reason] += 1
+                self._warn.warning("frame rejected (%s): %s", reason, error)
+                continue
+            self._slot.put(pose)
+
+    def _frame_pose(self) -> Pose:
+        """The body's pose in the driver's current frame, or PoseParseError."""
+        bodies = self._mc.rigidBodies
+        rb = bodies.get(self.body)
+        if rb is None:
+            raise PoseParseError("missing_body", f"no rigid body {self.body!r} in the frame")
+        pos = np.asarray(rb.position, dtype=float)
+        if pos.shape != (3,):
+            raise PoseParseError("schema", f"position has shape {pos.shape}, not (3,)")
+        r = rb.rotation
+        eta = _quat_euler((r.w, r.x, r.y, r.z))
+        return Pose(self.clock(), _checked(pos, "position", POSE_MAX_ABS), eta, None, None)
 
     @property
     def alive(self) -> bool:
         """The reader thread is running."""
         return self._thread.is_alive()
 
+    @property
+    def healthy(self) -> bool:
+        return not self._closed and self._thread.is_alive() and self.error is None
+
     def poll(self) -> Pose | None:
         return self._slot.take()
 
     def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
         self._stop.set()
         self._thread.join(0.5)
         close = getattr(self._mc, "close", None)
         if callable(close):
-            close()
+            try:
+                close()
+            except Exception as error:  # closing is best effort
+                log.warning("motion capture close failed: %r", error)
 
 
 # ---------------------------------------------------------------------------- UDP
 
 
 def pack_udp_pose(frame: int, t_s: float, pos_m: Sequence[float], quat_wxyz: Sequence[float]) -> bytes:
-    """The binary datagram (module docstring) for one pose."""
+    """The ``"qap1"`` datagram (module docstring) for one pose."""
     return _UDP_POSE.pack(UDP_POSE_MAGIC, int(frame) & 0xFFFFFFFF, float(t_s), *map(float, pos_m),
                           *map(float, quat_wxyz))
 
 
-def parse_udp_pose(data: bytes, t_s: float) -> Pose:
-    """Decode a binary or JSON pose datagram received at ``t_s``.
+def _parse_qap1(data: bytes, t_s: float) -> Pose:
+    if len(data) != _UDP_POSE.size:
+        raise PoseParseError("size", f"{len(data)} bytes, qap1 has {_UDP_POSE.size}")
+    magic, frame, t, x, y, z, qw, qx, qy, qz = _UDP_POSE.unpack(data)
+    if magic != UDP_POSE_MAGIC:
+        raise PoseParseError("magic", f"magic {magic!r}, not {UDP_POSE_MAGIC!r}")
+    return Pose(t_s, _checked((x, y, z), "pos", POSE_MAX_ABS), _quat_euler((qw, qx, qy, qz)), frame, _pose_time(t))
+
+
+def _parse_doubles(data: bytes, t_s: float) -> Pose:
+    if len(data) != _UDP_DOUBLES.size:
+        raise PoseParseError("size", f"{len(data)} bytes, doubles has {_UDP_DOUBLES.size}")
+    t, x, y, z, psi, theta, phi = _UDP_DOUBLES.unpack(data)
+    return Pose(t_s, _checked((x, y, z), "pos", POSE_MAX_ABS), _checked((psi, theta, phi), "euler", POSE_MAX_ABS),
+                None, _pose_time(t))
+
+
+def _json_object(pairs: list[tuple[str, Any]]) -> dict:
+    obj = dict(pairs)
+    if len(obj) != len(pairs):
+        raise PoseParseError("schema", "a key appears twice")
+    return obj
+
+
+def _json_constant(name: str) -> float:
+    raise PoseParseError("nonfinite", f"JSON literal {name}")
+
+
+def _json_int(text: str) -> int:
+    if len(text.lstrip("-")) > _JSON_MAX_INT_DIGITS:
+        raise PoseParseError("json", f"integer of {len(text)} digits")
+    return int(text)
+
+
+def _json_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise PoseParseError("nonfinite", f"number {text[:40]} overflows a double")
+    return value
+
+
+def _json_numbers(obj: dict, key: str, n: int) -> list[float]:
+    values = obj[key]
+    if type(values) is not list or len(values) != n:
+        raise PoseParseError("schema", f"{key!r} must be a list of {n} numbers")
+    if not all(type(v) in (int, float) for v in values):  # bool is not a number here
+        raise PoseParseError("schema", f"{key!r} must hold numbers only")
+    return [float(v) for v in values]
+
+
+def _parse_json(data: bytes, t_s: float) -> Pose:
+    if data.count(b"[") + data.count(b"{") > _JSON_MAX_CONTAINERS:
+        raise PoseParseError("json", f"more than {_JSON_MAX_CONTAINERS} arrays or objects")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise PoseParseError("encoding", f"not UTF-8 ({error.reason} at byte {error.start})") from None
+    try:
+        obj = json.loads(text, object_pairs_hook=_json_object, parse_constant=_json_constant,
+                         parse_int=_json_int, parse_float=_json_float)
+    except PoseParseError:
+        raise
+    except (ValueError, RecursionError, TypeError, OverflowError) as error:
+        raise PoseParseError("json", str(error)[:120]) from None
+    if type(obj) is not dict:
+        raise PoseParseError("schema", f"a JSON {type(obj).__name__}, not an object")
+    unknown = set(obj) - _JSON_KEYS
+    if unknown:
+        raise PoseParseError("schema", f"unknown keys {sorted(unknown)[:4]}")
+    if "pos" not in obj or ("quat" in obj) == ("euler" in obj):
+        raise PoseParseError("schema", "needs 'pos' and exactly one of 'quat' or 'euler'")
+    pos = _checked(_json_numbers(obj, "pos", 3), "pos", POSE_MAX_ABS)
+    if "quat" in obj:
+        eta = _quat_euler(_json_numbers(obj, "quat", 4))
+    else:
+        eta = _checked(_json_numbers(obj, "euler", 3), "euler", POSE_MAX_ABS)
+    frame = obj.get("frame")
+    if frame is not None:
+        if type(frame) is not int:
+            raise PoseParseError("schema", "'frame' must be an integer")
+        if not 0 <= frame <= _U32_MAX:
+            raise PoseParseError("range", f"frame {frame} outside 0 … 2**32 - 1")
+    t = obj.get("t")
+    if t is not None:
+        if type(t) not in (int, float):
+            raise PoseParseError("schema", "'t' must be a number")
+        t = _pose_time(t)
+    return Pose(t_s, pos, eta, frame, t)
+
+
+_PARSERS = {"qap1": _parse_qap1, "doubles": _parse_doubles, "json": _parse_json}
+
+
+def parse_udp_pose(data: bytes, t_s: float, *, format: str = "qap1") -> Pose:
+    """Decode a pose datagram of the given format (module docstring) received at ``t_s``.
+
+    Parameters
+    ----------
+    data : bytes
+        The datagram.
+    t_s : float
+        Receive time, stored as ``Pose.t_s``.
+    format : {"qap1", "doubles", "json", "auto"}, optional
+        The one format accepted (``"auto"``: the ambiguous sniffing, see the module docstring).
 
     Raises
     ------
+    PoseParseError
+        (a ValueError) For any datagram that is not a valid pose of ``format``; its
+        ``reason`` is one of :data:`REJECT_REASONS`. No other exception leaves for any
+        bytes.
     ValueError
-        On a datagram of neither form.
+        An unknown ``format``.
     """
-    if len(data) == _UDP_POSE.size and data[:4] == UDP_POSE_MAGIC:
-        _, frame, t, x, y, z, qw, qx, qy, qz = _UDP_POSE.unpack(data)
-        return Pose(t_s, (x, y, z), quat_to_euler((qw, qx, qy, qz)), frame, t)
-    if len(data) == _UDP_DOUBLES.size:
-        t, x, y, z, psi, theta, phi = _UDP_DOUBLES.unpack(data)
-        return Pose(t_s, (x, y, z), (psi, theta, phi), 0, t)
-    try:
-        obj = json.loads(data.decode("utf-8"))
-        pos = tuple(float(v) for v in obj["pos"])
-        if "quat" in obj:
-            eta = quat_to_euler([float(v) for v in obj["quat"]])
+    parser = _PARSERS.get(format)
+    if parser is None and format != "auto":
+        raise ValueError(f"pose format must be one of {', '.join(UDP_POSE_FORMATS)}, got {format!r}")
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise PoseParseError("type", f"a {type(data).__name__}, not bytes")
+    data = bytes(data)
+    if len(data) > UDP_POSE_MAX_BYTES:
+        raise PoseParseError("size", f"{len(data)} bytes, more than {UDP_POSE_MAX_BYTES}")
+    if parser is None:
+        if len(data) == _UDP_POSE.size and data[:4] == UDP_POSE_MAGIC:
+            parser = _parse_qap1
+        elif len(data) == _UDP_DOUBLES.size:
+            parser = _parse_doubles
         else:
-            eta = tuple(float(v) for v in obj["euler"])
-        if len(pos) != 3 or len(eta) != 3:
-            raise ValueError("pos and euler need 3 values, quat 4")
-        t = obj.get("t")
-        return Pose(t_s, pos, eta, int(obj.get("frame", 0)), None if t is None else float(t))
-    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
-        raise ValueError(f"not a pose datagram ({len(data)} bytes): {error}") from None
+            parser = _parse_json
+    return parser(data, t_s)
 
 
 class UdpPoseSource(PoseSource):
-    """Poses from UDP datagrams (format in the module docstring), non-blocking socket.
+    """Poses from UDP datagrams of one format (module docstring), non-blocking socket.
+
+    A datagram that is not a valid pose of ``format`` (or is longer than
+    :data:`UDP_POSE_MAX_BYTES`) is dropped and counted per reason in
+    ``stats.reasons``; socket errors are counted in ``stats.errors``. Both are logged at
+    most once a second. A socket that failed for good (closed under us, or
+    ``max_consecutive_errors`` receive errors in a row) makes :attr:`healthy` False and
+    :attr:`error` holds the last one. :meth:`poll` never raises.
 
     Parameters
     ----------
     port : int
         Local UDP port (0: any; see :attr:`address`).
     host : str, optional
-        Local address to bind (default ``"127.0.0.1"``; ``""`` for all interfaces).
+        Local address to bind (default ``"127.0.0.1"``; ``""`` for all IPv4 interfaces;
+        an address with ``:`` such as ``"::1"`` or ``"::"`` binds IPv6).
+    format : {"qap1", "doubles", "json", "auto"}, optional
+        The datagram format accepted (LAB.toml ``pose.format``).
     clock : callable, optional
         Monotonic clock stamped on each sample.
+    max_datagrams_per_poll : int, optional
+        Datagrams read in one poll at most (a flood cannot stall the loop; the rest are
+        read by the next poll).
+    max_consecutive_errors : int, optional
+        Receive errors in a row after which the source reports unhealthy.
+
+    Raises
+    ------
+    ValueError
+        An unknown format or a port outside 0 … 65535.
+    OSError
+        The address cannot be bound (in use, not local, unknown family).
     """
 
-    def __init__(self, port: int = 0, host: str = "127.0.0.1", *, clock: Callable[[], float] = time.monotonic):
+    def __init__(self, port: int = 0, host: str = "127.0.0.1", *, format: str = "qap1",
+                 clock: Callable[[], float] = time.monotonic, max_datagrams_per_poll: int = 256,
+                 max_consecutive_errors: int = 10):
+        if format not in UDP_POSE_FORMATS:
+            raise ValueError(f"UdpPoseSource format must be one of {', '.join(UDP_POSE_FORMATS)}, got {format!r}")
+        if type(port) is not int or not 0 <= port <= 65535:
+            raise ValueError(f"UdpPoseSource port must be an integer in 0 … 65535, got {port!r}")
+        self.format = format
         self.clock = clock
+        self.max_datagrams_per_poll = int(max_datagrams_per_poll)
+        self.max_consecutive_errors = int(max_consecutive_errors)
         self.stats = PoseSourceStats()
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self._sock.bind((host, port))
-        self._sock.setblocking(False)
+        self.error: OSError | None = None
+        self._errors_in_a_row = 0
+        self._failed = False
         self._closed = False
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        sock = socket.socket(family, socket.SOCK_DGRAM)
+        try:
+            sock.bind((host, port))
+        except OSError as error:
+            sock.close()
+            raise OSError(error.errno, f"UDP pose source cannot bind {host!r} port {port}: "
+                                       f"{error.strerror or error}") from None
+        sock.setblocking(False)
+        self._sock = sock
+        self._warn = _RateLimitedLog(f"UDP pose source {host}:{self.address[1]}")
 
     @property
     def address(self) -> tuple[str, int]:
         """Bound (host, port)."""
         return self._sock.getsockname()[:2]
 
+    @property
+    def healthy(self) -> bool:
+        return not self._closed and not self._failed and self._errors_in_a_row < self.max_consecutive_errors
+
+    def _socket_error(self, error: OSError) -> None:
+        self.stats.errors += 1
+        self.error = error
+        self._errors_in_a_row += 1
+        if error.errno in (errno.EBADF, errno.ENOTSOCK) or self._sock.fileno() < 0:
+            self._failed = True
+        self._warn.warning("receive failed (%d in a row): %r", self._errors_in_a_row, error)
+
     def poll(self) -> Pose | None:
         newest = None
-        while not self._closed:
+        if self._closed or self._failed:
+            return None
+        for _ in range(self.max_datagrams_per_poll):
             try:
-                data = self._sock.recv(2048)
+                data, sender = self._sock.recvfrom(_RECV_BYTES)
             except (BlockingIOError, InterruptedError):
                 break
-            except OSError:
+            except OSError as error:
+                self._socket_error(error)
                 break
+            self._errors_in_a_row = 0
             try:
-                pose = parse_udp_pose(data, self.clock())
-            except ValueError:
+                pose = parse_udp_pose(data, self.clock(), format=self.format)
+            except ValueError as error:
+                reason = getattr(error, "reason", "schema")
                 self.stats.dropped += 1
+                self.stats.reasons[reason] += 1
+                self._warn.warning("rejected a %d-byte datagram from %s (%s)", len(data), sender, error)
                 continue
             self.stats.received += 1
             if newest is not None:
@@ -354,22 +696,113 @@ _COLUMN_ALIASES = {
     "theta_rad": ("theta_rad", "theta", "pitch", "pitch_rad", "pose_theta_rad"),
     "phi_rad": ("phi_rad", "phi", "roll", "roll_rad", "pose_phi_rad"),
 }
+_FRESH_COLUMN = "pose_fresh"
 
 
-def _pick_columns(columns: Mapping[str, Any], fresh_key: str | None = None) -> np.ndarray:
-    out = []
+def _float_column(values: Any, where: str, name: str) -> np.ndarray:
+    try:
+        col = np.asarray(values, dtype=float)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{where}: column {name!r} is not numeric ({error})") from None
+    if col.ndim != 1:
+        raise ValueError(f"{where}: column {name!r} is not one-dimensional (shape {col.shape})")
+    return col
+
+
+def _check_times(t: np.ndarray, where: str, name: str) -> None:
+    """Finite, strictly increasing sample times, else a ValueError naming the row."""
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise ValueError(f"{where}: column {name!r}, row {bad[0]}: time {t[bad[0]]} is not finite")
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if back.size:
+        i = back[0] + 1
+        raise ValueError(f"{where}: column {name!r}, row {i}: time {t[i]!r} does not increase "
+                         f"(row {i - 1}: {t[i - 1]!r})")
+
+
+def _pick_columns(columns: Mapping[str, Any], where: str, fresh_key: str | None = None,
+                  all_names: Sequence[str] | None = None) -> np.ndarray:
+    """The (n, 7) sample array of a table, its rows filtered by a fresh-pose column
+    (``all_names``: the table's column names, for the message when one is missing)."""
+    out, names = [], []
     for name in _POSE_COLUMNS:
-        for alias in _COLUMN_ALIASES[name]:
-            if alias in columns:
-                out.append(np.asarray(columns[alias], dtype=float))
-                break
-        else:
-            raise ValueError(f"pose table has no column for {name} (tried {', '.join(_COLUMN_ALIASES[name])}); "
-                             f"columns: {', '.join(map(str, columns))}")
+        alias = next((a for a in _COLUMN_ALIASES[name] if a in columns), None)
+        if alias is None:
+            listed = ", ".join(map(str, list(columns if all_names is None else all_names)[:30]))
+            raise ValueError(f"{where}: no column for {name} (tried {', '.join(_COLUMN_ALIASES[name])}); "
+                             f"columns: {listed}")
+        out.append(_float_column(columns[alias], where, alias))
+        names.append(alias)
+    lengths = {len(c) for c in out}
+    if len(lengths) != 1:
+        raise ValueError(f"{where}: pose columns have different lengths "
+                         f"({', '.join(f'{n}: {len(c)}' for n, c in zip(names, out))})")
     arr = np.column_stack(out)
     if fresh_key and fresh_key in columns:
-        arr = arr[np.asarray(columns[fresh_key], dtype=bool)]
+        fresh = _float_column(columns[fresh_key], where, fresh_key)
+        if len(fresh) != arr.shape[0]:
+            raise ValueError(f"{where}: column {fresh_key!r} has {len(fresh)} rows, the pose columns {arr.shape[0]}")
+        arr = arr[np.nan_to_num(fresh, nan=0.0) != 0.0]
+    if arr.shape[0] == 0:
+        raise ValueError(f"{where}: no pose rows")
+    _check_times(arr[:, 0], where, names[0])
     return arr
+
+
+def _regular_file(path: str | Path) -> Path:
+    """``path`` if it names a regular file (not a FIFO, device or directory), else ValueError."""
+    p = Path(path)
+    try:
+        mode = p.stat().st_mode
+    except OSError as error:
+        raise ValueError(f"{path}: cannot read ({error.strerror or error})") from None
+    if not stat.S_ISREG(mode):
+        raise ValueError(f"{path}: not a regular file")
+    return p
+
+
+def _first_line(error: BaseException) -> str:
+    text = str(error).strip().splitlines()
+    return f"{type(error).__name__}: {text[0] if text else ''}"[:200]
+
+
+def _read_csv_columns(path: str | Path) -> tuple[dict[str, np.ndarray], list[str]]:
+    """The pose (and fresh) columns of a CSV file with a header row, as floats, and the
+    header's names."""
+    p = _regular_file(path)
+    try:
+        with open(p, newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            header = next(reader, None)
+            rows = [(reader.line_num, row) for row in reader if row]
+    except (OSError, UnicodeDecodeError, csv.Error) as error:
+        raise ValueError(f"{path}: not a readable CSV file ({_first_line(error)})") from None
+    if header is None:
+        raise ValueError(f"{path}: empty file (no header row)")
+    if not rows:
+        raise ValueError(f"{path}: no data rows")
+    index: dict[str, int] = {}
+    for i, name in enumerate(h.strip() for h in header):
+        if name in index:
+            raise ValueError(f"{path}: column {name!r} appears twice in the header")
+        index[name] = i
+    wanted = [next((a for a in _COLUMN_ALIASES[name] if a in index), None) for name in _POSE_COLUMNS]
+    wanted = [a for a in wanted if a is not None] + ([_FRESH_COLUMN] if _FRESH_COLUMN in index else [])
+    cols = {}
+    for name in wanted:
+        i = index[name]
+        values = np.empty(len(rows))
+        for k, (line, row) in enumerate(rows):
+            if i >= len(row):
+                raise ValueError(f"{path}: line {line}: {len(row)} cells, no value for column {name!r}")
+            cell = row[i].strip()
+            try:
+                values[k] = float(cell) if cell else math.nan
+            except ValueError:
+                raise ValueError(f"{path}: column {name!r}, line {line}: not a number: {cell[:40]!r}") from None
+        cols[name] = values
+    return cols, list(index)
 
 
 class ReplayPoseSource(PoseSource):
@@ -388,10 +821,17 @@ class ReplayPoseSource(PoseSource):
     Real time: the default clock (``time.monotonic``). As fast as possible: pass a clock
     the caller advances (e.g. the replay loop's virtual time).
 
+    Loaders (:meth:`from_csv`, :meth:`from_parquet`, :meth:`from_flight_log`,
+    :meth:`from_table`, :meth:`from_file`) turn any malformed input (missing or
+    non-numeric column, non-finite or non-increasing time, empty table, a path that is
+    not a regular file) into a one-line ValueError naming the file and the column.
+    Non-finite pose values are replayed as recorded (the supervisor rejects them).
+    ``Pose.frame`` is the sample's row index in the (filtered) recording.
+
     Parameters
     ----------
     samples : array-like, shape (n, 7)
-        Rows (t_s, x, y, z, ψ, θ, φ) with increasing t_s.
+        Rows (t_s, x, y, z, ψ, θ, φ) with finite, strictly increasing t_s.
     clock : callable, optional
         The clock arrivals are measured on.
     start_s : float, optional
@@ -418,11 +858,13 @@ class ReplayPoseSource(PoseSource):
                  jitter_s: float = 0.0, dropout_prob: float = 0.0,
                  dropout_burst_s: float = 0.0, blackouts: Sequence[tuple[float, float]] = (),
                  seed: int = 0):
-        arr = np.asarray(samples, dtype=float)
+        try:
+            arr = np.asarray(samples, dtype=float)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"samples must be an (n, 7) array of numbers ({_first_line(error)})") from None
         if arr.ndim != 2 or arr.shape[1] != 7 or arr.shape[0] == 0:
             raise ValueError(f"samples must be an (n, 7) array (t, x, y, z, psi, theta, phi), got {arr.shape}")
-        if np.any(np.diff(arr[:, 0]) < 0):
-            raise ValueError("sample times must be non-decreasing")
+        _check_times(arr[:, 0], "samples", "t")
         if not 0.0 <= dropout_prob < 1.0:
             raise ValueError(f"dropout_prob must be in [0, 1), got {dropout_prob}")
         if latency_s < 0 or jitter_s < 0 or speed <= 0:
@@ -459,30 +901,30 @@ class ReplayPoseSource(PoseSource):
     def from_table(cls, columns: Mapping[str, Any], **kw: Any) -> ReplayPoseSource:
         """From named columns (aliases accepted: ``t``/``time``, ``x``, ``psi``/``yaw`` …).
 
-        If the table has a boolean ``pose_fresh`` column (our flight logs), only the
-        rows with a fresh pose are replayed.
+        If the table has a ``pose_fresh`` column (our flight logs), only the rows where it
+        is non-zero are replayed.
         """
-        return cls(_pick_columns(columns, "pose_fresh"), **kw)
+        return cls(_pick_columns(columns, "pose table", _FRESH_COLUMN), **kw)
 
     @classmethod
     def from_csv(cls, path: str | Path, **kw: Any) -> ReplayPoseSource:
-        """From a CSV file with a header row (columns as in :meth:`from_table`)."""
-        with open(path, newline="") as fh:
-            rows = list(csv.DictReader(fh))
-        if not rows:
-            raise ValueError(f"{path}: no rows")
-        cols = {k: [float(r[k]) if r[k] not in ("", None) else math.nan for r in rows] for k in rows[0]
-                if k is not None and _is_numeric_column(rows, k)}
-        return cls.from_table(cols, **kw)
+        """From a UTF-8 CSV file with a header row (columns as in :meth:`from_table`; other
+        columns may hold anything; an empty pose cell is NaN)."""
+        cols, names = _read_csv_columns(path)
+        return cls(_pick_columns(cols, str(path), _FRESH_COLUMN, names), **kw)
 
     @classmethod
     def from_parquet(cls, path: str | Path, **kw: Any) -> ReplayPoseSource:
         """From a parquet file (pyarrow), columns as in :meth:`from_table`."""
         import pyarrow.parquet as pq
 
-        table = pq.read_table(path)
-        return cls.from_table({name: table.column(name).to_numpy(zero_copy_only=False)
-                               for name in table.column_names}, **kw)
+        p = _regular_file(path)
+        try:
+            table = pq.read_table(p)
+            cols = {name: table.column(name).to_numpy(zero_copy_only=False) for name in table.column_names}
+        except Exception as error:  # pyarrow raises its own types for corrupt files
+            raise ValueError(f"{path}: not a readable parquet file ({_first_line(error)})") from None
+        return cls(_pick_columns(cols, str(path), _FRESH_COLUMN), **kw)
 
     @classmethod
     def from_file(cls, path: str | Path, **kw: Any) -> ReplayPoseSource:
@@ -503,11 +945,16 @@ class ReplayPoseSource(PoseSource):
         """
         from quadadrc.runtime.flightlog import read_flight_log
 
-        rec = read_flight_log(path).records
-        cols = {name: rec[name] for name in rec.dtype.names}
+        p = _regular_file(path)
+        try:
+            rec = read_flight_log(p).records
+            cols = {name: rec[name] for name in rec.dtype.names}
+        except Exception as error:  # a FlightLogError names the file already
+            detail = str(error) if str(path) in str(error) else f"{path}: {_first_line(error)}"
+            raise ValueError(detail.splitlines()[0]) from None
         if "pose_t_s" in cols:
             cols["t_s"] = cols["pose_t_s"]
-        return cls.from_table(cols, **kw)
+        return cls(_pick_columns(cols, str(path), _FRESH_COLUMN), **kw)
 
     # ------------------------------------------------------------------ run
 
@@ -545,14 +992,6 @@ class ReplayPoseSource(PoseSource):
         row = self.samples[newest]
         return Pose(self._start + float(self._rel_arrival[newest]), (row[1], row[2], row[3]),
                     (row[4], row[5], row[6]), newest, self._start + float(self._rel_record[newest]))
-
-
-def _is_numeric_column(rows: list[dict], key: str) -> bool:
-    try:
-        float(rows[0][key])
-        return True
-    except (TypeError, ValueError):
-        return False
 
 
 # ------------------------------------------------------------------- simulator
