@@ -967,23 +967,43 @@ def flight_log_table(log: FlightLog | str | os.PathLike):
     return table
 
 
-def write_flight_log_tables(log: FlightLog | str | os.PathLike, out_dir: str | os.PathLike) -> dict[str, Path]:
+def write_flight_log_tables(log: FlightLog | str | os.PathLike, out_dir: str | os.PathLike,
+                            force: bool = False) -> dict[str, Path]:
     """Write ``timeseries.parquet``, ``timeseries.csv`` (as the simulator does, via
     :func:`quadadrc.outputs.write_timeseries`), ``events.json`` and ``header.json``.
+
+    The directory is checked before the log is read
+    (:func:`quadadrc.runtime.logtools.check_output_dir`: existing files need ``force``);
+    the files are written in a temporary directory inside it, fsynced and renamed into
+    place one by one, so each is the complete old or the complete new one.
 
     Returns
     -------
     dict of str to pathlib.Path
         ``parquet``, ``csv``, ``events``, ``header``.
     """
-    from quadadrc.outputs import json_safe, write_timeseries
+    import shutil
+    import tempfile
 
+    from quadadrc.outputs import json_safe, write_timeseries
+    from quadadrc.runtime.logtools import atomic_output, check_output_dir
+
+    names = {"parquet": "timeseries.parquet", "csv": "timeseries.csv", "events": "events.json",
+             "header": "header.json"}
+    out = check_output_dir(out_dir, names.values(), () if isinstance(log, FlightLog) else (log,), force)
     if not isinstance(log, FlightLog):
         log = read_flight_log(log)
-    out = Path(out_dir)
-    pq_path, csv_path = write_timeseries(flight_log_table(log), out)
-    ev = out / "events.json"
-    ev.write_text(json.dumps(json_safe(log.events), indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
-    hd = out / "header.json"
-    hd.write_text(json.dumps(json_safe(log.header), indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
-    return {"parquet": pq_path, "csv": csv_path, "events": ev, "header": hd}
+    table = flight_log_table(log)
+    texts = {"events": log.events, "header": log.header}
+    staging = Path(tempfile.mkdtemp(prefix=".tables-", dir=out))
+    try:
+        write_timeseries(table, staging)
+        for key in ("events", "header"):
+            (staging / names[key]).write_text(json.dumps(json_safe(texts[key]), indent=2, ensure_ascii=False) + "\n",
+                                              encoding="utf-8", errors="backslashreplace")
+        for name in names.values():
+            with atomic_output(out / name) as tmp:
+                os.replace(staging / name, tmp)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return {key: out / name for key, name in names.items()}

@@ -1,4 +1,14 @@
-"""Offline tools for flight logs: figures like the simulator's, and poses for replay.
+"""Offline tools for flight logs: figures like the simulator's, poses for replay, and the
+output rules every log reader follows.
+
+Output rules (:func:`check_output_file`, :func:`check_output_dir`, :func:`atomic_output`):
+output locations are checked before any work; a reader never writes over its input and
+refuses an existing output unless forced; every file is written to a temporary file in the
+same directory, fsynced and renamed over the target, so a signal at any moment leaves the
+complete old file or the complete new one (never a half-written one, never a stray
+temporary file); symbolic links at a target are replaced, not followed, so nothing is
+written outside the output folder. :func:`signals_raise` turns SIGINT and SIGTERM into
+:class:`Interrupted` for the duration of an offline job.
 
 The figures reuse :mod:`quadadrc.plots` (3-D path, position errors, orientation) on the
 log's columns renamed to the simulator's names (:func:`quadadrc.runtime.flightlog.flight_log_signals`);
@@ -7,10 +17,15 @@ RC µs, timing and state) are drawn here.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import secrets
+import signal
+import stat
+import threading
 from pathlib import Path
-from typing import Mapping
+from typing import Iterable, Iterator, Mapping
 
 import numpy as np
 
@@ -18,7 +33,187 @@ from quadadrc.runtime.flightlog import FlightLog, flight_log_signals, read_fligh
 from quadadrc.runtime.types import Pose
 
 __all__ = ["plot_flight_log", "load_replay_poses", "figure_disturbances", "figure_setpoints",
-           "figure_timing"]
+           "figure_timing", "OutputError", "Interrupted", "check_output_file", "check_output_dir",
+           "atomic_output", "signals_raise", "FIGURE_STEMS"]
+
+#: The figures :func:`plot_flight_log` can write (file stems).
+FIGURE_STEMS = ("trajectory_3d", "position_errors", "orientation", "disturbances", "setpoints", "timing")
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class OutputError(ValueError):
+    """An output location that cannot or must not be written (one line: the path and why)."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM arrived inside :func:`signals_raise`; ``exit_code`` is 128 + signal."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+        self.exit_code = 128 + signum
+
+
+@contextlib.contextmanager
+def signals_raise() -> Iterator[None]:
+    """Raise :class:`Interrupted` on SIGINT/SIGTERM inside the block (main thread only;
+    elsewhere a no-op); the previous handlers come back on exit."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, _frame):
+        raise Interrupted(signum)
+
+    previous = {s: signal.signal(s, handler) for s in _STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Hold SIGINT/SIGTERM back while a rename or a clean-up runs (delivered after)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _same_file(a: Path, b: str | os.PathLike) -> bool:
+    """Same file: one inode (hard link, symbolic link) or, if either is missing, one resolved path."""
+    try:
+        return os.path.samefile(a, b)
+    except (OSError, ValueError):
+        try:
+            return a.resolve() == Path(b).resolve()
+        except (OSError, RuntimeError, ValueError):
+            return False
+
+
+def _check_target(path: Path, inputs: Iterable[str | os.PathLike], force: bool) -> None:
+    for src in inputs:
+        if _same_file(path, src):
+            raise OutputError(f"{path}: is the input {src}; a reader never writes over its input")
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    except (OSError, ValueError) as exc:
+        raise OutputError(f"{path}: cannot be checked ({exc})") from None
+    if not (stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode)):
+        raise OutputError(f"{path}: exists and is a {_kind(st.st_mode)}, not a file")
+    if not force:
+        raise OutputError(f"{path}: exists (pass --force to replace it)")
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "directory"), (stat.S_ISFIFO, "FIFO"), (stat.S_ISCHR, "character device"),
+                       (stat.S_ISBLK, "block device"), (stat.S_ISSOCK, "socket")):
+        if test(mode):
+            return name
+    return "special file"
+
+
+def _check_writable_dir(d: Path, what: str) -> None:
+    if not d.is_dir():
+        raise OutputError(f"{d}: {what} does not exist or is not a directory")
+    if not os.access(d, os.W_OK | os.X_OK):
+        raise OutputError(f"{d}: {what} is not writable")
+
+
+def check_output_file(path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = (),
+                      force: bool = False) -> Path:
+    """Check, before any work, that ``path`` may be written.
+
+    Raises
+    ------
+    OutputError
+        ``path`` is one of ``inputs`` (same inode or same resolved path), is a directory,
+        FIFO or device, exists and ``force`` is false, or its directory is missing or
+        not writable.
+    """
+    out = Path(path)
+    if out.name in ("", ".", ".."):
+        raise OutputError(f"{path}: not a file name")
+    _check_target(out, inputs, force)
+    _check_writable_dir(out.parent, "the output's directory")
+    return out
+
+
+def check_output_dir(path: str | os.PathLike, names: Iterable[str], inputs: Iterable[str | os.PathLike] = (),
+                     force: bool = False) -> Path:
+    """Check, before any work, that the files ``names`` may be written in directory ``path``,
+    and create it (with parents) if missing.
+
+    Raises
+    ------
+    OutputError
+        ``path`` exists and is not a directory, cannot be created or written, a name is
+        not a plain file name, or a target is an input, special, or exists without ``force``.
+    """
+    out = Path(path)
+    if os.path.lexists(out) and not out.is_dir():
+        raise OutputError(f"{out}: exists and is not a directory")
+    for name in names:
+        if Path(name).name != name or name.startswith("."):
+            raise OutputError(f"{name!r}: not a plain file name")
+        if out.is_dir():
+            _check_target(out / name, inputs, force)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot create the output directory ({exc.strerror or exc})") from None
+    _check_writable_dir(out, "the output directory")
+    return out
+
+
+def _fsync_path(path: Path, directory: bool = False) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _unlink_quiet(path: Path) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path beside ``path`` (not yet created); when the block ends
+    normally, fsync it, rename it over ``path`` and fsync the directory; when it raises
+    (an :class:`Interrupted` included), remove it. SIGINT/SIGTERM are held back during
+    the rename and the removal, so either the old file or the new one is at ``path``."""
+    out = Path(path)
+    tmp = out.with_name(f".{out.name[:180]}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    done = False
+    try:
+        yield tmp
+        with _signals_deferred():
+            _fsync_path(tmp)
+            os.replace(tmp, out)
+            done = True
+            _fsync_path(out.parent, directory=True)
+    finally:
+        if not done:
+            with _signals_deferred():
+                _unlink_quiet(tmp)
 
 
 def _log(log) -> FlightLog:
@@ -136,12 +331,15 @@ def figure_timing(s: Mapping[str, np.ndarray]):
 
 
 def plot_flight_log(path: FlightLog | str | os.PathLike, out_dir: str | os.PathLike,
-                    formats: tuple[str, ...] = ("png",), dpi: int = 130, name: str = "flight") -> list[Path]:
+                    formats: tuple[str, ...] = ("png",), dpi: int = 130, name: str = "flight",
+                    force: bool = False) -> list[Path]:
     """Draw a flight log's figures into ``out_dir``.
 
     Figures: ``trajectory_3d``, ``position_errors``, ``orientation`` (by
     :mod:`quadadrc.plots`, the run labelled ``name``), ``disturbances``, ``setpoints``,
-    ``timing``. Rows without a pose yet (NaN) are left out of the path figures.
+    ``timing``. Rows without a pose yet (NaN) are left out of the path figures. The
+    output directory is checked (:func:`check_output_dir`) before the log is read, and
+    each figure is written atomically (:func:`atomic_output`).
 
     Parameters
     ----------
@@ -153,26 +351,51 @@ def plot_flight_log(path: FlightLog | str | os.PathLike, out_dir: str | os.PathL
     dpi : int
     name : str
         Run label (colour and legend).
+    force : bool
+        Replace figures already in ``out_dir`` (else :class:`OutputError`).
 
     Returns
     -------
     list of pathlib.Path
+
+    Raises
+    ------
+    OutputError
+        ``out_dir`` cannot be used (nothing is written).
+    quadadrc.runtime.flightlog.FlightLogError
+        The log cannot be read (nothing is written).
     """
     from quadadrc import plots
 
+    inputs = () if isinstance(path, FlightLog) else (path,)
+    targets = [f"{stem}.{fmt}" for stem in FIGURE_STEMS for fmt in formats]
+    out = check_output_dir(out_dir, targets, inputs, force)
     s = flight_log_signals(_log(path))
     posed = np.isfinite(s.get("x_m", np.zeros(0)))
     sp = {k: v[posed] for k, v in s.items()} if len(posed) else s
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    figures = []
+    builders = []
     if len(sp.get("t_s", ())) >= 2:
-        figures += [("trajectory_3d", plots.figure_paths_3d({name: sp})),
-                    ("position_errors", plots.figure_position_errors({name: sp})),
-                    ("orientation", plots.figure_orientation({name: sp}))]
-    figures += [("disturbances", figure_disturbances(s)), ("setpoints", figure_setpoints(s)),
-                ("timing", figure_timing(s))]
+        builders += [("trajectory_3d", lambda: plots.figure_paths_3d({name: sp})),
+                     ("position_errors", lambda: plots.figure_position_errors({name: sp})),
+                     ("orientation", lambda: plots.figure_orientation({name: sp}))]
+    builders += [("disturbances", lambda: figure_disturbances(s)), ("setpoints", lambda: figure_setpoints(s)),
+                 ("timing", lambda: figure_timing(s))]
     written = []
-    for stem, fig in figures:
-        written += plots.save_figure(fig, out / stem, formats, dpi)
+    for stem, build in builders:
+        written += _save_figure_atomic(build(), out / stem, formats, dpi)
     return written
+
+
+def _save_figure_atomic(fig, path_stem: Path, formats: tuple[str, ...], dpi: int) -> list[Path]:
+    import matplotlib.pyplot as plt
+
+    out = []
+    try:
+        for fmt in formats:
+            path = path_stem.with_name(f"{path_stem.name}.{fmt}")
+            with atomic_output(path) as tmp:
+                fig.savefig(tmp, format=fmt, dpi=dpi)
+            out.append(path)
+    finally:
+        plt.close(fig)
+    return out
