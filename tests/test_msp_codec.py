@@ -235,7 +235,8 @@ def test_jumbo_header_with_a_short_size_is_rejected() -> None:
 
 
 def test_resync_gives_up_on_a_stale_partial_frame() -> None:
-    decoder = Decoder()
+    # Framing rules 1, 2 and 4 only: no per-command bound, no look-ahead.
+    decoder = Decoder(4096, response_max_payload_bytes={}, lookahead=False)
     # A bogus header announcing 1000 bytes, then a complete real reply.
     real = encode_v1(1, b"\x00\x01\x2e", ">")
     assert decoder.feed(b"$X>\x00\x01\x00\xe8\x03" + real) == []

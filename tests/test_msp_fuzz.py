@@ -10,6 +10,11 @@ from quadadrc.msp.codec import Decoder, Frame
 SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
+def framing_decoder(lookahead: bool = True) -> Decoder:
+    """A decoder for generic framing properties: 4096-byte limit, no per-command bounds."""
+    return Decoder(4096, response_max_payload_bytes={}, lookahead=lookahead)
+
+
 @st.composite
 def frames(draw: st.DrawFn, max_payload: int = 600, payload_bytes: st.SearchStrategy | None = None) -> Frame:
     """Any valid frame: v1 (including jumbo) or v2, any direction."""
@@ -47,7 +52,7 @@ def feed_in_chunks(decoder: Decoder, chunks: list[bytes]) -> list[Frame]:
 @SETTINGS
 @given(data=st.binary(max_size=4096), chunking=st.data())
 def test_random_bytes_never_crash(data: bytes, chunking: st.DataObject) -> None:
-    decoder = Decoder()
+    decoder = framing_decoder()
     decoded = feed_in_chunks(decoder, split_points(data, chunking.draw))
     decoded += decoder.resync()
     # Every input byte is accounted for: in a frame, dropped, or pending.
@@ -78,7 +83,8 @@ def test_frames_between_garbage_are_all_recovered_in_order(
     pieces: list[tuple[bytes, Frame]], trailing_garbage: bytes, chunking: st.DataObject
 ) -> None:
     stream = b"".join(garbage + frame.encode() for garbage, frame in pieces) + trailing_garbage
-    decoder = Decoder()
+    # Rule 3 (look-ahead) stays on: frames split across reads must survive it.
+    decoder = framing_decoder()
     decoded = feed_in_chunks(decoder, split_points(stream, chunking.draw))
     assert decoded == [frame for _, frame in pieces]
     assert decoder.stats.frames_ok == len(pieces)
@@ -95,10 +101,11 @@ def test_frames_between_garbage_are_all_recovered_in_order(
     chunking=st.data(),
 )
 def test_splitting_the_stream_anywhere_gives_the_same_frames(data: bytes, chunking: st.DataObject) -> None:
-    # Arbitrary garbage (including '$') mixed with frames: chunking must not matter.
-    whole = Decoder()
+    # Arbitrary garbage (including '$') mixed with frames: chunking must not matter
+    # to the pure framing rules (the look-ahead rule acts on what is buffered).
+    whole = framing_decoder(lookahead=False)
     expected = whole.feed(data)
-    pieces = Decoder()
+    pieces = framing_decoder(lookahead=False)
     assert feed_in_chunks(pieces, split_points(data, chunking.draw)) == expected
     assert pieces.stats == whole.stats
     assert pieces.pending_bytes == whole.pending_bytes
@@ -126,7 +133,7 @@ def test_a_corrupted_payload_byte_loses_only_that_frame(
         wire[index] ^= 0x80
     # No second '$' in the victim, so no false frame can start inside it.
     assume(b"$" not in wire[1:])
-    decoder = Decoder()
+    decoder = framing_decoder()
     decoded = decoder.feed(before.encode() + bytes(wire) + after.encode())
     assert decoded == [before, after]
     assert decoder.stats.crc_errors >= 1
@@ -135,7 +142,7 @@ def test_a_corrupted_payload_byte_loses_only_that_frame(
 @SETTINGS
 @given(payloads=st.lists(st.binary(max_size=64), max_size=8), limit=st.integers(0, 64))
 def test_payloads_over_the_limit_are_rejected(payloads: list[bytes], limit: int) -> None:
-    decoder = Decoder(max_payload_bytes=limit)
+    decoder = Decoder(max_payload_bytes=limit, response_max_payload_bytes={})
     stream = b"".join(Frame(2, ">", 7, 0, p.replace(b"$", b"")).encode() for p in payloads)
     decoded = decoder.feed(stream)
     assert all(len(frame.payload) <= limit for frame in decoded)

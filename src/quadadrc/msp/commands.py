@@ -32,7 +32,8 @@ from __future__ import annotations
 import dataclasses
 import operator
 import struct
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from types import MappingProxyType
 from typing import Final
 
 __all__ = [
@@ -43,6 +44,7 @@ __all__ = [
     "MAX_RC_CHANNELS",
     "RC_US_MAX",
     "RC_US_MIN",
+    "RESPONSE_MAX_PAYLOAD_BYTES",
     "arming_disable_flag_names",
     "command_name",
     "pack_api_version",
@@ -93,6 +95,29 @@ RC_US_MAX: Final = 2000
 """Highest channel value :func:`pack_set_raw_rc` accepts (microseconds)."""
 MAX_RC_CHANNELS: Final = 18
 """Betaflight's ``MAX_SUPPORTED_RC_CHANNEL_COUNT``; more is an error reply."""
+
+RESPONSE_MAX_PAYLOAD_BYTES: Final[Mapping[int, int]] = MappingProxyType({
+    # Largest plausible payload of a *response* (or error response) to each command,
+    # used by :class:`quadadrc.msp.codec.Decoder` to drop a header announcing more at
+    # once. Each bound is the largest payload Betaflight 4.x / 2025.x writes for that
+    # command, with headroom for fields a later release may append; no bound exceeds
+    # Betaflight's reply buffer (``MSP_PORT_OUTBUF_SIZE`` 320, ``msp_serial.h``).
+    MSP_API_VERSION: 16,       # 3 x u8 (protocol, major, minor)
+    MSP_FC_VARIANT: 16,        # 4 ASCII characters
+    MSP_FC_VERSION: 64,        # 3 x u8 in 4.x; calendar releases may append a string
+    MSP_NAME: 64,              # craft name, at most 16 characters (MAX_NAME_LENGTH)
+    MSP_REBOOT: 16,            # u8 reboot type
+    MSP_SET_ARMING_DISABLED: 16,  # empty acknowledgement
+    MSP_STATUS: 64,            # 39 at most: 11 + 2 + 2 + 1 + 15 extra mode bytes + 1 + 4 + 1 + 2
+    MSP_STATUS_EX: 64,         # as MSP_STATUS (u8 + u8 in place of the u16 gyro cycle time)
+    MSP_RC: 64,                # 18 x u16 = 36 (MAX_SUPPORTED_RC_CHANNEL_COUNT)
+    MSP_ATTITUDE: 16,          # 3 x i16 = 6
+    MSP_ANALOG: 32,            # 9 in 4.x (u8 vbat, u16 mAh, u16 rssi, i16 current, u16 voltage)
+    MSP_BOXIDS: 128,           # one u8 per active box: <= 32 per page (4.3+), < 64 boxes in any 4.x
+    MSP_BOXNAMES: 320,         # 307 bytes for page 1 (2021), hence the 320-byte reply buffer
+    MSP_SET_RAW_RC: 16,        # empty acknowledgement
+})
+"""Plausible maximum response payload per command (bytes), see the comments above."""
 
 BOX_PERMANENT_ID_ARM: Final = 0
 BOX_PERMANENT_ID_ANGLE: Final = 1
