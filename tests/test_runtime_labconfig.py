@@ -139,7 +139,7 @@ def test_udp_link_address_checked():
     with pytest.raises(LabConfigError) as exc:
         load_lab_config(SITL, ['fc.address="localhost"'])
     assert exc.value.problems == ["fc.address = 'localhost': must be HOST:PORT with a port in 1…65535, "
-                                  "e.g. '192.168.4.1:8888'"]
+                                  "e.g. '192.168.4.1:8888' or '[::1]:5761'"]
 
 
 def test_several_problems_reported_at_once():

@@ -17,18 +17,24 @@ Examples
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
+import math
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal, Mapping, Sequence, Union
 
-from pydantic import Field, ValidationError, model_validator
+import numpy as np
+from pydantic import Field, PrivateAttr, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
 from quadadrc.runtime.safety import G_MPS2, SafetyLimits
-from quadadrc.validation import ProblemsError, Strict, read_toml_file, strictly_increasing, validation_problems
+from quadadrc.validation import (ProblemsError, Strict, format_value, read_toml_file, strictly_increasing,
+                                 validation_problems)
 
 __all__ = [
     "LabConfigError", "LabConfig", "load_lab_config", "validate_lab_config", "safety_limits",
-    "stick_map", "stick_map_fields", "outer_params", "MOCAP_SYSTEMS", "ReferenceSpec",
+    "stick_map", "stick_map_fields", "outer_params", "MOCAP_SYSTEMS", "ReferenceSpec", "lab_checks",
+    "hold_bias_per_speed", "observer_poles", "HOVER_FRACTION_MAX", "HOVER_FRACTION_WARN",
 ]
 
 #: System names of the PyPI ``motioncapture`` package's ``connect(type, …)``.
@@ -53,6 +59,59 @@ Port = Annotated[int, Field(ge=1, le=65535)]
 NonEmpty = Annotated[str, Field(min_length=1)]
 
 
+# --------------------------------------------------------------------------- addresses
+
+_HOSTNAME = re.compile(r"^(?=.{1,253}$)[A-Za-z0-9_](?:[A-Za-z0-9_.-]*[A-Za-z0-9_])?$")
+
+
+def _host_problem(host: str, ipv6: bool) -> str | None:
+    """Why ``host`` (brackets removed) is not a usable host name or address, or None."""
+    if ipv6:
+        try:
+            ipaddress.IPv6Address(host)
+        except ValueError:
+            return f"[{host}] is not an IPv6 address"
+        return None
+    if re.fullmatch(r"[0-9.]+", host):
+        try:
+            ipaddress.IPv4Address(host)
+        except ValueError:
+            return f"{host} is not an IPv4 address"
+        return None
+    if not _HOSTNAME.match(host):
+        return f"{host!r} is not a host name (letters, digits, '-', '_', '.')"
+    return None
+
+
+def split_host_port(address: str) -> tuple[str, int, bool]:
+    """``HOST:PORT`` or ``[IPv6]:PORT`` → (host without brackets, port, is IPv6).
+
+    Raises
+    ------
+    ValueError
+        One line saying what is wrong and the allowed forms.
+    """
+    forms = "HOST:PORT with a port in 1…65535, e.g. '192.168.4.1:8888' or '[::1]:5761'"
+    if address.startswith("["):
+        host, close, rest = address[1:].partition("]")
+        if not close or not rest.startswith(":"):
+            raise ValueError(f"must be {forms}")
+        port, ipv6 = rest[1:], True
+    else:
+        host, sep, port = address.rpartition(":")
+        if ":" in host:
+            raise ValueError("an IPv6 address needs brackets, e.g. '[::1]:5761'")
+        if not sep:
+            raise ValueError(f"must be {forms}")
+        ipv6 = False
+    if not (host and port.isascii() and port.isdigit() and len(port) <= 5 and 1 <= int(port) <= 65535):
+        raise ValueError(f"must be {forms}")
+    bad = _host_problem(host, ipv6)
+    if bad:
+        raise ValueError(f"{bad}; must be {forms}")
+    return host, int(port), ipv6
+
+
 # --------------------------------------------------------------------------- pose sources
 
 class MocapPose(_Strict):
@@ -65,13 +124,32 @@ class MocapPose(_Strict):
 
 
 class UdpPose(_Strict):
-    """A custom stream on UDP. ``json``: {"t": s, "pos": [x, y, z], "euler": [ψ, θ, φ]};
-    ``doubles``: 7 little-endian float64 (t, x, y, z, ψ, θ, φ)."""
+    """A stream of pose datagrams on UDP (layouts in :mod:`quadadrc.runtime.pose`).
+
+    ``format``: ``json`` {"t": s, "pos": [x, y, z], "euler": [ψ, θ, φ]} (or "quat");
+    ``doubles`` 7 little-endian float64 (t, x, y, z, ψ, θ, φ); ``qap1`` the 72-byte
+    binary datagram (magic b"QAP1", frame, t, position, quaternion) that
+    ``quadadrc.sitl.bridge`` sends. ``bind`` is a local IPv4 address or host name: the
+    UDP pose source opens an IPv4 socket (``AF_INET``).
+    """
 
     kind: Literal["udp"]
     port: Port
     bind: NonEmpty = "127.0.0.1"
-    format: Literal["json", "doubles"] = "json"
+    format: Literal["json", "doubles", "qap1"] = "json"
+
+    @model_validator(mode="after")
+    def _bind(self):
+        host = self.bind[1:-1] if self.bind.startswith("[") and self.bind.endswith("]") else self.bind
+        if ":" in host:
+            raise PydanticCustomError("ipv4_only", "IPv6 is not supported by the UDP pose source (an IPv4 socket); "
+                                      "bind an IPv4 address such as '127.0.0.1' or '0.0.0.0'",
+                                      {"field": "bind", "value": self.bind})
+        bad = _host_problem(host, False)
+        if bad:
+            raise PydanticCustomError("host", "{why}; allowed: an IPv4 address or a host name",
+                                      {"field": "bind", "value": self.bind, "why": bad})
+        return self
 
 
 class ReplayPose(_Strict):
@@ -84,7 +162,7 @@ class ReplayPose(_Strict):
     dropout_burst_s: NonNegativeFloat = 0.0  # each dropout lasts this long (0: one sample)
     latency_s: NonNegativeFloat = 0.0
     jitter_s: NonNegativeFloat = 0.0
-    seed: int = 0
+    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0
 
 
 class SimPose(_Strict):
@@ -101,47 +179,75 @@ PoseSource = Annotated[Union[MocapPose, UdpPose, ReplayPose, SimPose], Field(dis
 BetaflightVersion = Literal["4.3", "4.4", "4.5", "4.6"]
 
 
-class SerialLink(_Strict):
+#: ``fc.max_payload_bytes`` bounds. 64: the largest reply the loop reads (MSP_STATUS_EX,
+#: MSP_RC with 18 channels = 36 bytes) fits with room; 4096: MSP v2's u16 size allows
+#: 65535, but no command we use comes near 4 kB and a bounded decoder buffer keeps a
+#: corrupted size field from holding the link while 64 kB of noise arrive.
+MAX_PAYLOAD_RANGE = (64, 4096)
+
+
+class _Link(_Strict):
+    betaflight_version: BetaflightVersion = "4.5"
+    #: largest MSP payload the link's decoder accepts (MspSetpointSink's max_payload_bytes)
+    max_payload_bytes: Annotated[int, Field(ge=MAX_PAYLOAD_RANGE[0], le=MAX_PAYLOAD_RANGE[1])] = 512
+
+
+class SerialLink(_Link):
     """A serial port (USB VCP, UART, or a Bluetooth-serial ESP32 bridge)."""
 
     kind: Literal["serial"]
     port: NonEmpty
-    baud: Annotated[int, Field(gt=0)] = 115200
-    betaflight_version: BetaflightVersion = "4.5"
+    baud: Annotated[int, Field(gt=0, le=12_000_000)] = 115200
 
 
-class _NetLink(_Strict):
-    address: Annotated[str, Field(min_length=3)]
-    betaflight_version: BetaflightVersion = "4.5"
+class _NetLink(_Link):
+    address: Annotated[str, Field(min_length=3, max_length=300)]
 
     @model_validator(mode="after")
     def _addr(self):
-        host, sep, port = self.address.rpartition(":")
-        if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
-            raise PydanticCustomError("host_port", "must be HOST:PORT with a port in 1…65535, e.g. '192.168.4.1:8888'",
-                                      {"field": "address", "value": self.address})
+        try:
+            split_host_port(self.address)
+        except ValueError as exc:
+            raise PydanticCustomError("host_port", "{why}", {"field": "address", "value": self.address,
+                                                             "why": str(exc)}) from None
         return self
 
     @property
     def host(self) -> str:
-        return self.address.rpartition(":")[0]
+        """The host without IPv6 brackets (what ``getaddrinfo`` takes)."""
+        return split_host_port(self.address)[0]
 
     @property
     def port_number(self) -> int:
-        return int(self.address.rpartition(":")[2])
+        return split_host_port(self.address)[1]
+
+    @property
+    def is_ipv6(self) -> bool:
+        """Whether ``address`` is a bracketed IPv6 literal."""
+        return split_host_port(self.address)[2]
 
 
 class TcpLink(_NetLink):
-    """TCP (Betaflight SITL's UARTs on 5761…, or a TCP bridge)."""
+    """TCP (Betaflight SITL's UARTs on 5761…, or a TCP bridge). IPv6 literals are accepted
+    as ``[::1]:5761``: the TCP transport connects through ``getaddrinfo`` (AF_INET6)."""
 
     kind: Literal["tcp"]
 
 
 class UdpLink(_NetLink):
-    """UDP (an ESP32 Wi-Fi ↔ UART transparent bridge)."""
+    """UDP (an ESP32 Wi-Fi ↔ UART transparent bridge); IPv4 only (the UDP transport opens
+    an ``AF_INET`` socket)."""
 
     kind: Literal["udp"]
     local_port: Annotated[int, Field(ge=0, le=65535)] = 0
+
+    @model_validator(mode="after")
+    def _ipv4(self):
+        if self.is_ipv6:
+            raise PydanticCustomError("ipv4_only", "IPv6 is not supported by the UDP link (an IPv4 socket); "
+                                      "give an IPv4 address or host name, or use kind = 'tcp'",
+                                      {"field": "address", "value": self.address})
+        return self
 
 
 FcLink = Annotated[Union[SerialLink, TcpLink, UdpLink], Field(discriminator="kind")]
@@ -223,16 +329,22 @@ class Limits(_Strict):
     descent_kd: PositiveFloat = _LIMIT_DEFAULTS["descent_kd"]
     max_jump_m: PositiveFloat = _LIMIT_DEFAULTS["max_jump_m"]
     max_jump_rad: PositiveFloat = _LIMIT_DEFAULTS["max_jump_rad"]
-    jump_reanchor_samples: Annotated[int, Field(ge=1)] = _LIMIT_DEFAULTS["jump_reanchor_samples"]
+    jump_reanchor_samples: Annotated[int, Field(ge=1, le=1_000_000)] = _LIMIT_DEFAULTS["jump_reanchor_samples"]
     pose_rate_hz: PositiveFloat = _LIMIT_DEFAULTS["pose_rate_hz"]
+    max_speed_mps: PositiveFloat = _LIMIT_DEFAULTS["max_speed_mps"]
+    max_rate_rad_s: PositiveFloat = _LIMIT_DEFAULTS["max_rate_rad_s"]
+    reacquire_accel_mps2: PositiveFloat = _LIMIT_DEFAULTS["reacquire_accel_mps2"]
+    reacquire_max_m: PositiveFloat = _LIMIT_DEFAULTS["reacquire_max_m"]
+    pose_max_lag_s: PositiveFloat = _LIMIT_DEFAULTS["pose_max_lag_s"]
+    frozen_samples: Annotated[int, Field(ge=1, le=1_000_000)] = _LIMIT_DEFAULTS["frozen_samples"]
     hover_thrust_n: PositiveFloat | None = None
     link_timeout_s: PositiveFloat = _LIMIT_DEFAULTS["link_timeout_s"]
     arm_timeout_s: PositiveFloat = _LIMIT_DEFAULTS["arm_timeout_s"]
-    preflight_samples: Annotated[int, Field(ge=1)] = _LIMIT_DEFAULTS["preflight_samples"]
+    preflight_samples: Annotated[int, Field(ge=1, le=1_000_000)] = _LIMIT_DEFAULTS["preflight_samples"]
     throttle_low_us: Annotated[float, Field(ge=1000, le=1200, allow_inf_nan=False)] = _LIMIT_DEFAULTS["throttle_low_us"]
     breach_action: Literal["descend", "disarm"] = _LIMIT_DEFAULTS["breach_action"]
     resume_on_pose_back: bool = _LIMIT_DEFAULTS["resume_on_pose_back"]
-    pose_back_samples: Annotated[int, Field(ge=1)] = _LIMIT_DEFAULTS["pose_back_samples"]
+    pose_back_samples: Annotated[int, Field(ge=1, le=1_000_000)] = _LIMIT_DEFAULTS["pose_back_samples"]
     fc_status_timeout_s: PositiveFloat = _LIMIT_DEFAULTS["fc_status_timeout_s"]
 
     @model_validator(mode="after")
@@ -462,6 +574,15 @@ class LabConfig(_Strict):
     reference: ReferenceSpec | None = None
     log_dir: NonEmpty = "logs"
 
+    _warnings: list = PrivateAttr(default_factory=list)
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """Plausibility warnings found at load (one line each, dotted field first); the
+        configuration flies, but a user would want to know. Empty when built directly
+        with ``LabConfig.model_validate`` (see :func:`lab_checks`)."""
+        return tuple(self._warnings)
+
     @model_validator(mode="after")
     def _cross(self):
         if self.limits.pose_timeout_s < 1.0 / self.rates.loop_hz:
@@ -483,22 +604,28 @@ class LabConfig(_Strict):
 def validate_lab_config(data: Mapping[str, Any], source: str = "") -> LabConfig:
     """Validate a raw LAB mapping (as read from TOML, after overrides).
 
+    Beyond the schema, everything ``quadadrc fly`` builds before and after arming is
+    built here — the stick map, the outer loop (observers and laws, through the core),
+    the safety limits, the reference — and the plausibility checks of :func:`lab_checks`
+    run; their warnings are kept on :attr:`LabConfig.warnings`.
+
     Raises
     ------
     LabConfigError
         One line per problem.
     """
+    if not isinstance(data, Mapping):
+        raise LabConfigError([f"the LAB.toml must be a table of sections, got {format_value(data)}"], source)
     try:
         cfg = LabConfig.model_validate(data)
     except ValidationError as exc:
         raise LabConfigError(validation_problems(exc, data, LabConfig, "the LAB.toml reference"), source) from None
-    problems = []
-    try:
-        stick_map(cfg)
-    except LabConfigError as exc:
-        problems += exc.problems
+    except RecursionError:
+        raise LabConfigError(["nested too deeply to validate"], source) from None
+    problems, warnings = lab_checks(cfg)
     if problems:
         raise LabConfigError(problems, source)
+    cfg._warnings = warnings
     return cfg
 
 
@@ -540,9 +667,15 @@ def load_lab_config(path: str | Path, overrides: Sequence[str] = (), check_files
         p = Path(getattr(pose, key))
         if not p.is_absolute():
             p = (path.parent / p).resolve()
+        if check_files and not p.exists():
+            raise LabConfigError([f"pose.{key} = {format_value(getattr(pose, key))}: file not found ({p})"],
+                                 str(path))
         if check_files and not p.is_file():
-            raise LabConfigError([f"pose.{key} = {getattr(pose, key)!r}: file not found ({p})"], str(path))
+            raise LabConfigError([f"pose.{key} = {format_value(getattr(pose, key))}: not a regular file ({p})"],
+                                 str(path))
+        warnings = cfg._warnings
         cfg = cfg.model_copy(update={"pose": pose.model_copy(update={key: str(p)})})
+        cfg._warnings = list(warnings)
     return cfg
 
 
@@ -631,3 +764,240 @@ def outer_params(cfg: LabConfig) -> dict:
         "k_psi": g.k_psi, "yaw_rate_max": g.yaw_rate_max_radps, "g": G_MPS2,
     }
 
+
+
+# --------------------------------------------------------------------------- checks at load
+
+#: Hover thrust above this fraction of the stick map's full-throttle thrust is an error:
+#: the controller would keep less than 1/0.8 − 1 = 25 % of hover thrust to climb, brake a
+#: descent and hold height while tilted (F cos θ cos φ), and a battery sagging under load
+#: takes the rest. Lab quadrotors hover at 25–50 % (the SITL plant: 24 %).
+HOVER_FRACTION_MAX = 0.8
+#: Above this fraction (50 % margin) the configuration loads with a warning.
+HOVER_FRACTION_WARN = 0.65
+#: The fastest observer error pole |s| may not exceed the Nyquist rate π/dt: beyond it the
+#: discrete observer cannot realise the designed poles with any discretization.
+OBSERVER_POLE_DT_MAX = math.pi
+#: Real-axis stability limits of |s| dt for the explicit methods (Euler: |1 − x| < 1;
+#: RK4: |1 − x + x²/2 − x³/6 + x⁴/24| < 1 up to x = 2.785); the core refuses beyond them,
+#: and a warning is given above this fraction of the limit (poles visibly distorted).
+STABILITY_LIMIT = {"euler": 2.0, "rk4": 2.785}
+STABILITY_WARN_FRACTION = 0.75
+#: Controller closed-loop poles (roots of s² + k1 s + k0) against the loop period: an
+#: error above |s| dt = 1 (the one-sample hold alone costs half a radian of phase at that
+#: frequency), a warning above 0.2 (sampling below ~30× the closed-loop pole).
+CONTROL_POLE_DT_MAX = 1.0
+CONTROL_POLE_DT_WARN = 0.2
+#: Warn when a held-measurement discretization biases ξ̂ by more than this per unit speed
+#: ((m/s²) per (m/s)); the paper's gains with rk4 at 5 ms give 0.14.
+HOLD_BIAS_WARN = 0.01
+
+
+def observer_poles(cfg: LabConfig) -> np.ndarray:
+    """Magnitudes |s_i| of the designed continuous observer error poles (rad/s), eq. (10)."""
+    from quadadrc import core
+
+    o = cfg.gains.observer
+    lam = [float(v) for v in core.gpio_gains_hurwitz(o.r, o.zeta, o.wn, o.p)]
+    return np.sort(np.abs(np.roots([1.0, *lam[::-1]])))
+
+
+def hold_bias_per_speed(lambdas: Sequence[float], dt: float, method: str) -> float:
+    """Steady bias of the disturbance estimate ξ̂ per unit speed (s⁻¹) of a GPIO
+    discretization tracking a constant-speed ramp with no disturbance.
+
+    The observer is linear: its one-step map x̂⁺ = F x̂ + b y is read from the core (one
+    step from each unit state, one from the unit measurement), and the constant error of
+    the ramp x_k = (k dt, 1, 0, …) solves e = F e + (F x_0 + b dt − x_1). ``sampled``
+    (and ``euler``, which uses the new sample) give ≈ 0; a held measurement (``rk4``,
+    ``zoh``) does not (README, Observer discretizations).
+    """
+    from quadadrc import core
+
+    gpio = core.GPIO(lambdas, dt, method)
+    n = gpio.n
+
+    def step(x, y):
+        gpio.state = x
+        return gpio.step(y, 0.0)
+
+    eye = np.eye(n)
+    b = step(np.zeros(n), 1.0)
+    F = np.column_stack([step(eye[i], 0.0) for i in range(n)])
+    x0 = np.zeros(n)
+    x0[1] = 1.0
+    x1 = x0.copy()
+    x1[0] = dt
+    err = np.linalg.solve(eye - F, F @ x0 + b * dt - x1)
+    return float(err[2])
+
+
+def _core_refusal(exc: Exception) -> str:
+    """The core's reason without the internal call description."""
+    msg = str(exc)
+    if hasattr(exc, "code") and ": " in msg:  # a CoreError: "where: reason (core status n)"
+        msg = re.sub(r" \(core status -?\d+\)$", "", msg.split(": ", 1)[1])
+    return msg
+
+
+def _observer_checks(cfg: LabConfig, problems: list, warnings: list) -> list | None:
+    """Observer design and discretization at the loop rate; returns the gains (or None)."""
+    from quadadrc import core
+
+    o, dt, hz = cfg.gains.observer, 1.0 / cfg.rates.loop_hz, cfg.rates.loop_hz
+    try:
+        lam = [float(v) for v in core.gpio_gains_hurwitz(o.r, o.zeta, o.wn, o.p)]
+    except core.CoreError as exc:
+        problems.append(f"gains.observer = {{zeta = {o.zeta:g}, wn = {o.wn:g}, p = {o.p}}}: the core cannot design "
+                        f"the observer ({_core_refusal(exc)}); use finite zeta, wn, p > 0")
+        return None
+    poles = observer_poles(cfg)
+    fast = float(poles[-1])
+    where = f"gains.observer.wn = {o.wn:g}"
+    if fast * dt > OBSERVER_POLE_DT_MAX:
+        problems.append(f"{where}: the fastest observer pole {fast:.4g} rad/s is beyond the Nyquist rate "
+                        f"π × rates.loop_hz = {math.pi * hz:.4g} rad/s; lower wn (or zeta, p) or raise rates.loop_hz")
+        return None
+    try:
+        core.GPIO(lam, dt, o.method)
+    except core.CoreError as exc:
+        problems.append(f"{where}: the core refuses the observer at rates.loop_hz = {hz:g} with method = "
+                        f"{o.method!r}: {_core_refusal(exc)}; lower wn, raise rates.loop_hz or use "
+                        f"method = 'sampled'")
+        return None
+    limit = STABILITY_LIMIT.get(o.method)
+    if limit is not None and fast * dt > STABILITY_WARN_FRACTION * limit:
+        warnings.append(f"{where}: the fastest observer pole {fast:.4g} rad/s × dt = {fast * dt:.3g} is near the "
+                        f"{o.method} stability limit {limit:g}; the discrete poles differ from the design "
+                        f"(method = 'sampled' places them exactly)")
+    if o.method != "sampled":
+        bias = hold_bias_per_speed(lam, dt, o.method)
+        if abs(bias) > HOLD_BIAS_WARN:
+            speed = _reference_speed(cfg)
+            at = f" ({abs(bias) * speed:.3g} m/s² at the reference's {speed:.3g} m/s)" if speed > 0 else ""
+            warnings.append(f"gains.observer.method = {o.method!r}: at rates.loop_hz = {hz:g} the held measurement "
+                            f"biases the disturbance estimate by {abs(bias):.3g} m/s² per m/s of speed{at}; "
+                            f"method = 'sampled' has no such bias")
+    return lam
+
+
+def _reference_speed(cfg: LabConfig) -> float:
+    """Largest speed of the configured reference's circle (m/s), 0 without one."""
+    spec = cfg.reference
+    if spec is None or spec.circle_radius_m <= 0:
+        return 0.0
+    return 2.0 * math.pi * spec.circle_radius_m / spec.circle_period_s
+
+
+def _controller_checks(cfg: LabConfig, slowest_observer: float | None, problems: list, warnings: list) -> None:
+    g, dt = cfg.gains, 1.0 / cfg.rates.loop_hz
+    for axis, k1, k0 in (("z", g.k1z, g.k0z), ("xy", g.k1xy, g.k0xy)):
+        fast = float(np.max(np.abs(np.roots([1.0, k1, k0]))))
+        where = f"gains.k1{axis} = {k1:g}, gains.k0{axis} = {k0:g}"
+        if fast * dt > CONTROL_POLE_DT_MAX:
+            problems.append(f"{where}: the closed-loop pole {fast:.4g} rad/s × dt = {fast * dt:.3g} exceeds "
+                            f"{CONTROL_POLE_DT_MAX:g} at rates.loop_hz = {cfg.rates.loop_hz:g}; lower the gains or "
+                            f"raise rates.loop_hz")
+        elif fast * dt > CONTROL_POLE_DT_WARN:
+            warnings.append(f"{where}: the closed-loop pole {fast:.4g} rad/s is fast for rates.loop_hz = "
+                            f"{cfg.rates.loop_hz:g} (|s| dt = {fast * dt:.3g} > {CONTROL_POLE_DT_WARN:g})")
+        if slowest_observer is not None and fast > slowest_observer:
+            warnings.append(f"{where}: the closed-loop pole {fast:.4g} rad/s is faster than the slowest observer "
+                            f"pole {slowest_observer:.4g} rad/s (gains.observer); the estimates lag the loop they "
+                            f"feed — raise gains.observer.wn or lower the gains")
+
+
+def _thrust_checks(cfg: LabConfig, m: Any, problems: list, warnings: list) -> None:
+    """Hover thrust and the controller's saturation against what the stick map can send."""
+    from quadadrc._core import ffi, lib
+
+    full = lib.qa_stick_us_to_thrust(m, m.us_max, ffi.NULL)
+    idle = lib.qa_stick_us_to_thrust(m, m.min_check_us, ffi.NULL)
+    hover = cfg.hover_thrust_n
+    if cfg.limits.hover_thrust_n is not None:
+        where = f"limits.hover_thrust_n = {hover:g}"
+    else:
+        where = f"gains.mass_kg = {cfg.gains.mass_kg:g}"
+    fix = "check gains.mass_kg and the stick map's thrust (thrust_max_n, thrust_hover, thrust_table)"
+    if not full > 0:
+        problems.append(f"stick_map: full throttle ({m.us_max:g} µs) gives {full:.4g} N; the thrust map must "
+                        f"deliver thrust")
+        return
+    if hover > HOVER_FRACTION_MAX * full:
+        problems.append(f"{where}: hover thrust {hover:.4g} N is {100 * hover / full:.0f} % of the stick map's "
+                        f"full-throttle {full:.4g} N; allowed: at most {100 * HOVER_FRACTION_MAX:.0f} % so the "
+                        f"controller keeps authority; {fix}")
+    elif hover > HOVER_FRACTION_WARN * full:
+        warnings.append(f"{where}: hover thrust {hover:.4g} N is {100 * hover / full:.0f} % of the stick map's "
+                        f"full-throttle {full:.4g} N (above {100 * HOVER_FRACTION_WARN:.0f} %): little margin to "
+                        f"climb or reject gusts")
+    if hover <= idle:
+        problems.append(f"{where}: hover thrust {hover:.4g} N is at or below the thrust at min_check_us "
+                        f"({idle:.4g} N): the drone could not descend; {fix}")
+    tmax = cfg.gains.thrust_max_n
+    if tmax is not None and tmax > full * (1 + 1e-6):
+        problems.append(f"gains.thrust_max_n = {tmax:g}: beyond what the stick map can send; allowed: "
+                        f"<= {full:.6g} N (thrust at full throttle)")
+    elif tmax is None and 2.0 * cfg.gains.mass_kg * G_MPS2 > full * (1 + 1e-6):
+        warnings.append(f"gains.thrust_max_n: the default 2 m g = {2.0 * cfg.gains.mass_kg * G_MPS2:.4g} N exceeds "
+                        f"the stick map's full-throttle {full:.4g} N; the stick map clamps — set "
+                        f"gains.thrust_max_n <= {full:.4g}")
+
+
+def _limits_problems(cfg: LabConfig) -> list[str]:
+    try:
+        safety_limits(cfg)
+    except (ValueError, TypeError) as exc:
+        text = str(exc).removeprefix("invalid SafetyLimits: ")
+        return [f"limits.{part.strip()}" for part in text.split("; ")]
+    return []
+
+
+def lab_checks(cfg: LabConfig) -> tuple[list[str], list[str]]:
+    """Everything ``quadadrc fly`` would refuse, and what a user would want to be told.
+
+    Builds what :func:`quadadrc.runtime.loop.build_fly_loop` builds — the stick map
+    (:class:`quadadrc.sticks.StickMap`), the :class:`quadadrc.core.OuterLoop` (built only
+    on entering FLYING, after arming), the :class:`SafetyLimits`, the reference — and
+    checks plausibility against the thresholds of this module: hover thrust inside the
+    stick map with margin, the controller's thrust limit, observer poles against the
+    Nyquist rate and the method's stability limit, controller poles against the loop
+    period and the observer, and the measurement-hold bias.
+
+    Returns
+    -------
+    (problems, warnings) : (list of str, list of str)
+        One line each, naming the LAB.toml field. Problems make the file unusable.
+    """
+    from quadadrc import core
+    from quadadrc.sticks import StickMap as CoreStickMap
+
+    problems: list[str] = []
+    warnings: list[str] = []
+    try:
+        m = stick_map(cfg)
+        CoreStickMap(m)
+    except LabConfigError as exc:
+        problems += exc.problems
+        m = None
+    except (core.CoreError, core.ConfigError) as exc:
+        problems.append(f"stick_map: the core refuses the map ({_core_refusal(exc)})")
+        m = None
+    if m is not None:
+        _thrust_checks(cfg, m, problems, warnings)
+    lam = _observer_checks(cfg, problems, warnings)
+    _controller_checks(cfg, None if lam is None else float(observer_poles(cfg)[0]), problems, warnings)
+    if lam is not None:
+        try:
+            core.OuterLoop(outer_params(cfg))
+        except (core.CoreError, core.ConfigError) as exc:
+            problems.append(f"gains: the core refuses the outer loop ({_core_refusal(exc)}); check the gains, "
+                            f"thrust_max_n, angle_max_rad and tilt_cos_min")
+    problems += _limits_problems(cfg)
+    spec = cfg.reference
+    try:
+        core.Reference(spec.segments((0.0, 0.0, 0.0)) if spec is not None else
+                       [{"kind": "hold", "p0": [0.0, 0.0, 1.0]}])
+    except (core.CoreError, core.ConfigError) as exc:
+        problems.append(f"reference: the core refuses the reference ({_core_refusal(exc)})")
+    return problems, warnings
