@@ -33,11 +33,12 @@ import tty
 from collections.abc import Callable
 from typing import Any
 
-from quadadrc.msp.codec import Decoder, Frame, encode_v1, encode_v2
+from quadadrc.msp.codec import DEFAULT_MAX_PAYLOAD_BYTES, Decoder, Frame, encode_v1, encode_v2
 from quadadrc.msp.commands import command_name
 
 __all__ = [
     "DEFAULT_MAX_QUEUED_BYTES",
+    "DEFAULT_STALE_PARTIAL_FRAME_S",
     "FdTransport",
     "MspClient",
     "MspErrorResponse",
@@ -51,6 +52,9 @@ __all__ = [
 
 DEFAULT_MAX_QUEUED_BYTES = 1024
 """Default bound of the outgoing queue (about 40 eight-channel setpoints)."""
+
+DEFAULT_STALE_PARTIAL_FRAME_S = 0.05
+"""Default age at which :class:`MspClient` gives up a partial frame (seconds)."""
 
 _READ_CHUNK_BYTES = 65536
 
@@ -573,13 +577,19 @@ class MspClient:
     transport : Transport
         The link.
     decoder : Decoder, optional
-        Decoder to use (default: a new one with a 4096-byte payload limit).
+        Decoder to use (default: a new one with ``max_payload_bytes``).
     clock : callable, optional
-        Monotonic clock in seconds (injectable for tests).
+        Monotonic clock in seconds (injectable for tests); each read is
+        stamped with it.
     stale_partial_frame_s : float, optional
-        If a partial frame has been pending this long with no new input, the
-        decoder is resynchronised past it (a corrupt header could otherwise
-        hold back the replies on a request/response link).
+        A partial frame pending this long since its own first byte arrived is
+        given up and the bytes after it rescanned, even while later bytes keep
+        arriving (:meth:`Decoder.expire`). The default 0.05 s is over the
+        29 ms a 329-byte frame takes at 115200 Bd.
+    max_payload_bytes : int, optional
+        Payload limit of the default decoder (default
+        :data:`~quadadrc.msp.codec.DEFAULT_MAX_PAYLOAD_BYTES`, 320); not
+        allowed together with ``decoder``.
     """
 
     def __init__(
@@ -587,14 +597,23 @@ class MspClient:
         transport: Transport,
         decoder: Decoder | None = None,
         clock: Callable[[], float] = time.monotonic,
-        stale_partial_frame_s: float = 0.1,
+        stale_partial_frame_s: float = DEFAULT_STALE_PARTIAL_FRAME_S,
+        *,
+        max_payload_bytes: int | None = None,
     ) -> None:
+        if decoder is not None and max_payload_bytes is not None:
+            raise ValueError("give MspClient either a decoder or max_payload_bytes, not both")
+        if decoder is None:
+            decoder = Decoder(
+                DEFAULT_MAX_PAYLOAD_BYTES if max_payload_bytes is None else max_payload_bytes
+            )
+        if not stale_partial_frame_s > 0:
+            raise ValueError(f"stale_partial_frame_s must be > 0, got {stale_partial_frame_s!r}")
         self.transport = transport
-        self.decoder = decoder if decoder is not None else Decoder()
+        self.decoder = decoder
         self.clock = clock
-        self.stale_partial_frame_s = stale_partial_frame_s
+        self.stale_partial_frame_s = float(stale_partial_frame_s)
         self._backlog: list[Frame] = []
-        self._last_input_s = clock()
 
     def send(
         self,
@@ -637,16 +656,8 @@ class MspClient:
     def _read_frames(self) -> list[Frame]:
         data = self.transport.read_available()
         now = self.clock()
-        if data:
-            self._last_input_s = now
-        frames = self.decoder.feed(data)
-        if (
-            not data
-            and self.decoder.pending_bytes
-            and now - self._last_input_s > self.stale_partial_frame_s
-        ):
-            frames.extend(self.decoder.resync())
-            self._last_input_s = now
+        frames = self.decoder.feed(data, now)
+        frames.extend(self.decoder.expire(now, self.stale_partial_frame_s))
         return frames
 
     def request(

@@ -35,7 +35,7 @@ from quadadrc.msp.codec import Frame
 from quadadrc.msp.transport import MspClient, Transport
 from quadadrc.runtime.types import AttitudeSetpoint, RcFrame
 
-__all__ = ["MspSetpointSink", "SinkTelemetry", "SinkStats", "BOX_PERMANENT_ID_MSP_OVERRIDE"]
+__all__ = ["MspSetpointSink", "RateLimitedLog", "SinkTelemetry", "SinkStats", "BOX_PERMANENT_ID_MSP_OVERRIDE"]
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +61,14 @@ class SinkStats:
         MSP error frames received.
     bad_payloads : int
         Replies whose payload did not decode.
+    write_errors : int
+        Writes (setpoints, telemetry requests, disarm frames) that raised ``OSError``
+        (a closed transport included); the frame is lost, the loop goes on.
+    read_errors : int
+        Reads / decodes that raised ``OSError`` or ``ValueError``.
+    encode_errors : int
+        Frames that could not be built (``ValueError`` from the stick map or packer);
+        nothing is sent for them.
     """
 
     setpoints_sent: int = 0
@@ -68,6 +76,46 @@ class SinkStats:
     replies: int = 0
     error_replies: int = 0
     bad_payloads: int = 0
+    write_errors: int = 0
+    read_errors: int = 0
+    encode_errors: int = 0
+
+
+class RateLimitedLog:
+    """At most one log line per ``interval_s`` for each kind of message.
+
+    The next line of a kind after a quiet interval says how many were suppressed.
+
+    Parameters
+    ----------
+    logger : logging.Logger
+    clock : callable
+        Monotonic clock (seconds).
+    interval_s : float, optional
+        Shortest spacing of two lines of one kind (default 1 s).
+    """
+
+    def __init__(self, logger: logging.Logger, clock: Callable[[], float], interval_s: float = 1.0):
+        self.logger, self.clock, self.interval_s = logger, clock, float(interval_s)
+        self._last: dict[str, tuple[float, int]] = {}
+        #: Lines suppressed so far, all kinds together.
+        self.suppressed = 0
+
+    def log(self, level: int, kind: str, message: str, *args: Any) -> bool:
+        """Log ``message % args`` unless a line of ``kind`` went out less than ``interval_s``
+        ago; returns whether it was logged."""
+        now = self.clock()
+        last = self._last.get(kind)
+        if last is not None and now - last[0] < self.interval_s:
+            self._last[kind] = (last[0], last[1] + 1)
+            self.suppressed += 1
+            return False
+        if last is not None and last[1]:
+            message += " (%d similar suppressed)"
+            args = (*args, last[1])
+        self.logger.log(level, message, *args)
+        self._last[kind] = (now, 0)
+        return True
 
 
 @dataclass
@@ -127,9 +175,21 @@ class MspSetpointSink:
         Rate of telemetry requests (one command per request, round-robin STATUS,
         ATTITUDE, RC; 0 disables).
     link_timeout_s : float, optional
-        Reply age beyond which :meth:`link_ok` is False.
+        Reply age beyond which :meth:`link_ok` is False; also how long an I/O error
+        keeps it False.
     clock : callable, optional
         Monotonic clock (injectable).
+    max_payload_bytes : int, optional
+        Largest reply payload the MSP decoder waits for (LAB.toml ``fc.max_payload_bytes``;
+        default :data:`quadadrc.msp.codec.DEFAULT_MAX_PAYLOAD_BYTES`, 320). With an
+        :class:`MspClient` given, it is applied to the client's decoder.
+
+    Notes
+    -----
+    :meth:`send`, :meth:`service`, :meth:`poll` and :meth:`send_disarm` never raise
+    ``OSError`` (a closed transport included) or ``ValueError``: each is counted in
+    :attr:`stats` (``write_errors``, ``read_errors``, ``encode_errors``), logged at most
+    once a second per kind, and makes :meth:`link_ok` False for ``link_timeout_s``.
     """
 
     def __init__(self, client: MspClient | Transport, stick_map: Any, *,
@@ -137,7 +197,8 @@ class MspSetpointSink:
                  arm_us: int = 2000, disarm_us: int = 1000, angle_us: int = 2000, aux_low_us: int = 1000,
                  arm_channel: int = 4, angle_channel: int = 5, override_angle: bool = False,
                  telemetry_rate_hz: float = 30.0,
-                 link_timeout_s: float = 0.2, clock: Callable[[], float] = time.monotonic):
+                 link_timeout_s: float = 0.2, clock: Callable[[], float] = time.monotonic,
+                 max_payload_bytes: int | None = None):
         if mode not in ("rx_msp", "msp_override"):
             raise ValueError(f"mode must be 'rx_msp' or 'msp_override', got {mode!r}")
         if mode == "rx_msp" and not 6 <= channel_count <= msp.MAX_RC_CHANNELS:
@@ -148,7 +209,12 @@ class MspSetpointSink:
                              f"AUX channels (index 4..{msp.MAX_RC_CHANNELS - 1})")
         if mode == "rx_msp" and max(arm_channel, angle_channel) >= channel_count:
             raise ValueError(f"channel_count {channel_count} does not reach the ARM/ANGLE channels")
-        self.client = client if isinstance(client, MspClient) else MspClient(client, clock=clock)
+        if isinstance(client, MspClient):
+            if max_payload_bytes is not None:
+                client.decoder.max_payload_bytes = max_payload_bytes
+            self.client = client
+        else:
+            self.client = MspClient(client, clock=clock, max_payload_bytes=max_payload_bytes)
         self.sticks = stick_map
         self.mode = mode
         self.channel_count = int(channel_count)
@@ -167,6 +233,14 @@ class MspSetpointSink:
         self.last_frame: RcFrame | None = None
         self.last_sent_t_s: float | None = None
         self._opened_t_s = clock()
+        self._last_io_error_t_s: float | None = None
+        #: Rate-limited logger of link and payload errors (one line per second per kind).
+        self.log = RateLimitedLog(log, clock)
+        for arm in (False, True):  # the fixed channels must be sendable: fail here, not in flight
+            try:
+                msp.pack_set_raw_rc(self.channels_for(None, arm))
+            except ValueError as error:
+                raise ValueError(f"MspSetpointSink: ARM/ANGLE/AUX values cannot be sent: {error}") from None
 
     # ------------------------------------------------------------------ setup
 
@@ -242,16 +316,36 @@ class MspSetpointSink:
         Returns
         -------
         RcFrame
-            The channels sent.
+            The channels sent (or, if the write failed, meant to be sent). A setpoint
+            the stick map or packer rejects (``ValueError``) sends nothing and returns
+            the idle frame's channels.
         """
-        channels = self.channels_for(setpoint, arm)
-        self.client.send(msp.MSP_SET_RAW_RC, msp.pack_set_raw_rc(channels))
         now = self.clock() if now_s is None else now_s
-        self.stats.setpoints_sent += 1
+        try:
+            channels = self.channels_for(setpoint, arm)
+            payload = msp.pack_set_raw_rc(channels)
+        except ValueError as error:
+            self.stats.encode_errors += 1
+            self.log.log(logging.ERROR, "encode", "MSP_SET_RAW_RC not sent, bad setpoint %r: %s", setpoint, error)
+            self.service(now, poll=poll)
+            return RcFrame(self.channels_for(None, False))
         frame = RcFrame(channels)
-        self.last_frame, self.last_sent_t_s = frame, now
+        if self._write(msp.MSP_SET_RAW_RC, payload, now):
+            self.stats.setpoints_sent += 1
+            self.last_frame, self.last_sent_t_s = frame, now
         self.service(now, poll=poll)
         return frame
+
+    def _write(self, cmd: int, payload: bytes, now: float) -> bool:
+        """Send one request; an ``OSError``/``ValueError`` is counted, logged and returns False."""
+        try:
+            self.client.send(cmd, payload)
+        except (OSError, ValueError) as error:
+            self.stats.write_errors += 1
+            self._last_io_error_t_s = now
+            self.log.log(logging.WARNING, "write", "MSP write of %s failed: %r", msp.command_name(cmd), error)
+            return False
+        return True
 
     def service(self, now_s: float | None = None, *, poll: bool = True) -> int:
         """Parse replies that arrived (unless ``poll`` is False) and send a telemetry
@@ -264,8 +358,8 @@ class MspSetpointSink:
         if now >= self._next_request_s and self.telemetry_period_s != float("inf"):
             cmd = _TELEMETRY_CMDS[self._rr % len(_TELEMETRY_CMDS)]
             self._rr += 1
-            self.client.send(cmd)
-            self.stats.requests_sent += 1
+            if self._write(cmd, b"", now):
+                self.stats.requests_sent += 1
             if self._next_request_s == -float("inf"):
                 self._next_request_s = now
             self._next_request_s += self.telemetry_period_s
@@ -278,8 +372,10 @@ class MspSetpointSink:
         now = self.clock() if now_s is None else now_s
         try:
             frames = self.client.poll()
-        except OSError as error:
-            log.warning("MSP read failed: %r", error)
+        except (OSError, ValueError) as error:
+            self.stats.read_errors += 1
+            self._last_io_error_t_s = now
+            self.log.log(logging.WARNING, "read", "MSP read failed: %r", error)
             return 0
         for f in frames:
             self._handle(f, now)
@@ -310,7 +406,7 @@ class MspSetpointSink:
                 tel.rc_us, tel.rc_t_s = ch, now
         except ValueError as error:
             self.stats.bad_payloads += 1
-            log.debug("bad %s payload: %s", msp.command_name(f.cmd), error)
+            self.log.log(logging.WARNING, "payload", "bad %s payload: %s", msp.command_name(f.cmd), error)
 
     def send_disarm(self, repeats: int = 3, flush_timeout_s: float = 0.05) -> None:
         """Disarm now: ARM off + minimum throttle frames, then ``MSP_SET_ARMING_DISABLED``.
@@ -323,18 +419,24 @@ class MspSetpointSink:
         channels = self.channels_for(None, False)
         payload = msp.pack_set_raw_rc(channels)
         transport = self.client.transport
-        try:
-            for _ in range(max(1, repeats)):
-                self.client.send(msp.MSP_SET_RAW_RC, payload)
+        now = self.clock()
+        sent = 0
+        for _ in range(max(1, repeats)):
+            if self._write(msp.MSP_SET_RAW_RC, payload, now):
                 self.stats.setpoints_sent += 1
-            self.client.send(msp.MSP_SET_ARMING_DISABLED, msp.pack_set_arming_disabled(True))
-            self.last_frame, self.last_sent_t_s = RcFrame(channels), self.clock()
-            deadline = time.monotonic() + flush_timeout_s
-            while transport.queued_bytes and time.monotonic() < deadline:
+                sent += 1
+        self._write(msp.MSP_SET_ARMING_DISABLED, msp.pack_set_arming_disabled(True), now)
+        if sent:
+            self.last_frame, self.last_sent_t_s = RcFrame(channels), now
+        deadline = time.monotonic() + flush_timeout_s
+        try:
+            while transport.queued_bytes and not transport.closed and time.monotonic() < deadline:
                 transport.flush()
                 time.sleep(0.0005)
-        except OSError as error:  # the link is gone: nothing more we can do from here
-            log.error("could not send disarm frames: %r", error)
+        except (OSError, ValueError) as error:  # the link is gone: nothing more we can do from here
+            self.stats.write_errors += 1
+            self._last_io_error_t_s = now
+            self.log.log(logging.ERROR, "disarm", "could not flush disarm frames: %r", error)
 
     # -------------------------------------------------------------- telemetry
 
@@ -345,9 +447,14 @@ class MspSetpointSink:
         return now - (self._opened_t_s if last is None else last)
 
     def link_ok(self, now_s: float | None = None) -> bool:
-        """Reply age below ``link_timeout_s`` and the transport open."""
+        """Reply age below ``link_timeout_s``, the transport open, and no I/O error in the
+        last ``link_timeout_s``."""
+        now = self.clock() if now_s is None else now_s
         t = self.client.transport
-        return not t.closed and not t.peer_closed and self.reply_age_s(now_s) <= self.link_timeout_s
+        if t.closed or t.peer_closed or self.reply_age_s(now) > self.link_timeout_s:
+            return False
+        error_t = self._last_io_error_t_s
+        return error_t is None or now - error_t > self.link_timeout_s
 
     @property
     def fc_armed(self) -> bool | None:
