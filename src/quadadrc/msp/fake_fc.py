@@ -18,6 +18,17 @@ sending ``MSP_SET_RAW_RC`` with ``feature RX_MSP``:
 Everything received is recorded with a receive timestamp, so tests can
 measure setpoint rates. Run it stepped (call :meth:`FakeFlightController.service`)
 or in a background thread (:meth:`FakeFlightController.start` / ``stop``).
+
+Its own input is parsed like Betaflight's: a request announcing more than
+``MSP_PORT_INBUF_SIZE`` (192) payload bytes is dropped at its header, and a
+partial request pending longer than ``stale_request_s`` is given up, so
+noise on the host side cannot make it withhold the setpoints behind it.
+
+Fault injection (FC to host direction), for tests of the host side:
+:meth:`FakeFlightController.inject_bytes` puts raw bytes (line noise, a bogus
+header, a truncated frame) on the wire at the next :meth:`service`, before
+that call's replies; ``reply_filter`` rewrites (corrupts, truncates, drops)
+each encoded reply.
 """
 
 from __future__ import annotations
@@ -31,7 +42,10 @@ from quadadrc.msp import commands as msp
 from quadadrc.msp.codec import Decoder, Frame, encode_v1, encode_v2
 from quadadrc.msp.transport import Transport
 
-__all__ = ["FakeFlightController", "ReceivedFrame"]
+__all__ = ["FakeFlightController", "MSP_PORT_INBUF_SIZE", "ReceivedFrame"]
+
+MSP_PORT_INBUF_SIZE = 192
+"""Betaflight's request buffer (``msp_serial.h``): longer requests are dropped."""
 
 _DEFAULT_CHANNELS_US = (1500, 1500, 1000, 1500, 1000, 1000, 1000, 1000)
 
@@ -88,6 +102,18 @@ class FakeFlightController:
         ``(protocol, major, minor)`` for ``MSP_API_VERSION``.
     fc_version : tuple of int, optional
         ``(major, minor, patch)`` for ``MSP_FC_VERSION``.
+    stale_request_s : float, optional
+        A partial request pending this long (by ``clock``) is given up.
+    reply_filter : callable, optional
+        ``reply_filter(request, wire_bytes) -> bytes`` rewrites every encoded reply
+        before it is written (return ``b""`` to drop it); settable attribute.
+
+    Attributes
+    ----------
+    bytes_injected : int
+        Bytes written by :meth:`inject_bytes` so far.
+    service_errors : int
+        Transport errors survived by the background thread.
     """
 
     #: Permanent box ids reported by MSP_BOXIDS: ARM first (bit 0), then ANGLE.
@@ -107,6 +133,8 @@ class FakeFlightController:
         rx_timeout_s: float = 0.2,
         api_version: tuple[int, int, int] = (0, 1, 46),
         fc_version: tuple[int, int, int] = (4, 5, 1),
+        stale_request_s: float = 0.1,
+        reply_filter: Callable[[Frame, bytes], bytes] | None = None,
     ) -> None:
         self.transport = transport
         self.clock = clock
@@ -118,7 +146,12 @@ class FakeFlightController:
         self.rx_timeout_s = rx_timeout_s
         self.api_version = api_version
         self.fc_version = fc_version
-        self.decoder = Decoder()
+        self.decoder = Decoder(MSP_PORT_INBUF_SIZE)
+        self.stale_request_s = stale_request_s
+        self.reply_filter = reply_filter
+        self.bytes_injected = 0
+        self.service_errors = 0
+        self._injections: list[bytes] = []
         self.received: list[ReceivedFrame] = []
         self._lock = threading.RLock()
         self._thread: threading.Thread | None = None
@@ -161,6 +194,19 @@ class FakeFlightController:
             self._update_arming(now)
             return self._compute_disable_flags(now)
 
+    def inject_bytes(self, data: bytes) -> None:
+        """Write ``data`` raw into the FC-to-host stream at the next :meth:`service`.
+
+        The bytes go out in one write before that call's replies, unframed and
+        never dropped by the transport queue: line noise, a bogus header
+        (``b"$X>\\x00\\x01\\x00\\xff\\xff"``), a truncated frame
+        (``encode_v1(...)[:-2]``). Several calls before one service are written in
+        order. Thread-safe.
+        """
+        data = bytes(data)
+        with self._lock:
+            self._injections.append(data)
+
     def received_frames(self, cmd: int | None = None) -> list[ReceivedFrame]:
         """Copy of the receive log, optionally only frames of command ``cmd``."""
         with self._lock:
@@ -181,8 +227,11 @@ class FakeFlightController:
             Number of frames received in this call.
         """
         with self._lock:
+            self._write_injections()
             data = self.transport.read_available()
-            frames = self.decoder.feed(data)
+            now = self.clock()
+            frames = self.decoder.feed(data, now)
+            frames += self.decoder.expire(now, self.stale_request_s)
             for frame in frames:
                 now = self.clock()
                 self.received.append(ReceivedFrame(now, frame))
@@ -202,9 +251,9 @@ class FakeFlightController:
                 try:
                     self.service()
                 except (OSError, ValueError):
-                    if self.transport.closed:
+                    if self.transport.closed or self.transport.peer_closed:
                         return
-                    raise
+                    self.service_errors += 1  # like firmware: survive, try again
                 self.transport.wait_readable(poll_interval_s)
 
         self._thread = threading.Thread(target=run, name="fake-fc", daemon=True)
@@ -226,13 +275,24 @@ class FakeFlightController:
 
     # ------------------------------------------------------------- internals
 
+    def _write_injections(self) -> None:
+        injections, self._injections = self._injections, []
+        for data in injections:
+            if data and not self.transport.closed:
+                self.transport.write(data, droppable=False)
+                self.bytes_injected += len(data)
+
     def _reply(self, request: Frame, payload: bytes = b"", error: bool = False) -> None:
         direction = "!" if error else ">"
         if request.version == 2:
             data = encode_v2(request.cmd, payload, request.flags, direction)
         else:
             data = encode_v1(request.cmd, payload, direction)
-        self.transport.write(data, droppable=False)
+        if self.reply_filter is not None:
+            data = bytes(self.reply_filter(request, data))
+        # Droppable, like Betaflight, which skips a reply its TX buffer cannot take
+        # (msp_serial.c): a host that stops reading cannot grow this queue.
+        self.transport.write(data, droppable=True)
         self.frames_answered += 1
 
     def _answer(self, request: Frame, now: float) -> None:
