@@ -6,10 +6,11 @@ only when run, so ``quadadrc --help`` stays fast.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from pathlib import Path
 
-EXIT_OK, EXIT_USAGE = 0, 2
+EXIT_OK, EXIT_WRITE_FAILED, EXIT_USAGE = 0, 1, 2
 
 _FLY_EPILOG = """\
 examples:
@@ -25,14 +26,32 @@ _REPLAY_EPILOG = """\
 examples:
   quadadrc replay flights/today.qlog                   # same controller: must reproduce the setpoints
   quadadrc replay flights/today.qlog --out replayed.qlog
+  quadadrc replay flights/today.qlog --out replayed.qlog --force   # replace an earlier replay
 
-Exit codes: 0 the replay reproduces the logged setpoints, 3 it differs, 2 unusable log.
+--out is never the input log (same path, symbolic or hard link) and an existing file
+is replaced only with --force; it is written to a temporary file, fsynced and renamed,
+so after any signal it is either complete or absent.
+
+Exit codes: 0 every airborne iteration was checked and reproduces the logged setpoints,
+3 a checked iteration differs, 4 nothing differs but part of the flight could not be
+checked (the log is truncated, fails a CRC or has gaps; or nothing was airborne; the
+report says which parts), 2 unusable log or output location (nothing written),
+1 the output could not be written, 130/143 interrupted by SIGINT/SIGTERM.
 """
 
 _PLOT_EPILOG = """\
 examples:
   quadadrc plot flights/today.qlog                     # figures into flights/today-figures/
   quadadrc plot flights/today.qlog --out figs --pdf
+  quadadrc plot flights/today.qlog --out figs --force  # replace figures already there
+
+The output directory is checked before the log is read; existing figures are replaced
+only with --force, each figure is written to a temporary file and renamed (complete or
+absent after any signal), and nothing is written outside DIR. Problems the reader found
+in the log (truncation, CRC failures, gaps) are printed as warnings.
+
+Exit codes: 0 figures written, 2 unusable log or output directory (nothing written),
+1 a figure could not be written, 130/143 interrupted by SIGINT/SIGTERM.
 """
 
 _BF_EPILOG = """\
@@ -100,18 +119,16 @@ def add_replay(subparsers: argparse._SubParsersAction) -> None:
         epilog=_REPLAY_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("log", metavar="LOG", help="a flight log written by `quadadrc fly`")
     p.add_argument("--out", type=Path, default=None, metavar="FILE", help="write the replayed commands as a new log")
+    p.add_argument("--force", action="store_true", help="replace an existing --out file (never the input)")
     p.add_argument("--quiet", "-q", action="store_true", help="no report")
     p.set_defaults(func=run_replay_cmd)
 
 
 def run_replay_cmd(args: argparse.Namespace) -> int:
     """Handler of ``quadadrc replay``."""
-    if not Path(args.log).is_file():
-        sys.stderr.write(f"no such flight log: {args.log}\n")
-        return EXIT_USAGE
     from quadadrc.runtime.replay import run_replay
 
-    return run_replay(args.log, out_path=args.out, quiet=args.quiet)
+    return run_replay(args.log, out_path=args.out, quiet=args.quiet, force=args.force)
 
 
 def add_plot(subparsers: argparse._SubParsersAction) -> None:
@@ -124,23 +141,41 @@ def add_plot(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("log", metavar="LOG", help="a flight log written by `quadadrc fly`")
     p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output directory (default: LOG-figures/)")
     p.add_argument("--pdf", action="store_true", help="also write PDF")
+    p.add_argument("--force", action="store_true", help="replace figures already in DIR")
     p.set_defaults(func=run_plot_cmd)
+
+
+def _default_figure_dir(log_path: Path) -> Path:
+    """``LOG-figures`` beside the log, the stem reduced to letters, digits, ``._-``."""
+    stem = re.sub(r"[^A-Za-z0-9._-]", "_", log_path.stem).lstrip(".") or "flight"
+    return log_path.with_name(f"{stem}-figures")
 
 
 def run_plot_cmd(args: argparse.Namespace) -> int:
     """Handler of ``quadadrc plot``."""
-    log_path = Path(args.log)
-    if not log_path.is_file():
-        sys.stderr.write(f"no such flight log: {args.log}\n")
-        return EXIT_USAGE
-    from quadadrc.runtime.logtools import plot_flight_log
+    from quadadrc.runtime.flightlog import FlightLogError, read_flight_log
+    from quadadrc.runtime.logtools import (FIGURE_STEMS, Interrupted, OutputError, check_output_dir,
+                                           plot_flight_log, signals_raise)
 
-    out = args.out or log_path.with_name(log_path.stem + "-figures")
+    log_path = Path(args.log)
+    formats = ("png", "pdf") if args.pdf else ("png",)
+    out = args.out or _default_figure_dir(log_path)
     try:
-        paths = plot_flight_log(log_path, out, formats=("png", "pdf") if args.pdf else ("png",))
-    except (OSError, ValueError) as exc:
+        with signals_raise():
+            check_output_dir(out, [f"{s}.{f}" for s in FIGURE_STEMS for f in formats], (log_path,), args.force)
+            log = read_flight_log(log_path)
+            for problem in log.header["reader"]["problems"]:
+                sys.stderr.write(f"warning: {log_path}: {problem}\n")
+            paths = plot_flight_log(log, out, formats=formats, force=True)
+    except (OutputError, FlightLogError) as exc:
         sys.stderr.write(f"cannot plot {args.log}: {exc}\n")
         return EXIT_USAGE
+    except Interrupted as exc:
+        sys.stderr.write(f"plot interrupted by {exc}\n")
+        return exc.exit_code
+    except (OSError, ValueError) as exc:
+        sys.stderr.write(f"cannot plot {args.log}: {exc}\n")
+        return EXIT_WRITE_FAILED
     for p in paths:
         print(p)
     return EXIT_OK
