@@ -185,7 +185,10 @@ def test_pose_loss_goes_to_hold_then_descends_and_disarms(tmp_path):
     assert sim.truth.position_m[2] < 0.3     # came down rather than fell from 1 m at once
 
 
-def test_an_exception_disarms_and_keeps_the_log(tmp_path):
+def test_a_pose_source_exception_is_a_missing_sample_and_the_flight_goes_on(tmp_path):
+    """The mocap driver raises once mid-hover: counted, logged with its traceback, the
+    flight continues, lands on duration_s and disarms on the ground; exit code 1 says a
+    component failed."""
     clk = VClock()
     holder = {}
 
@@ -208,14 +211,17 @@ def test_an_exception_disarms_and_keeps_the_log(tmp_path):
 
     loop, fc, sim, _ = build(tmp_path, clk, fc_thread=False, sleep=sleep, pose_wrapper=Boom)
     holder["fc"] = fc
-    result = loop.run(max_s=10.0, handle_signals=False)
+    result = loop.run(duration_s=4.0, max_s=20.0, handle_signals=False)
     fc.service()
-    assert result.exit_code == EXIT_ERROR and "mocap driver crashed" in result.reason
-    assert not fc.armed
-    assert fc.received_frames(msp.MSP_SET_ARMING_DISABLED)
+    assert result.exit_code == EXIT_ERROR and "landed" in result.reason and "pose source ×1" in result.reason
+    assert [e.to_state for e in result.events] == [FlightState.ARMING, FlightState.FLYING, FlightState.DESCEND,
+                                                   FlightState.DISARMED]
+    assert not fc.armed and sim.truth.position_m[2] < 0.1
     header, rec, events = read_flight_log(tmp_path / "flight.qalog")
-    assert len(rec) == 599 and header["reader"]["problems"] == []
-    assert any(e["kind"] == "error" and "mocap driver crashed" in e["message"] for e in events)
+    assert header["reader"]["problems"] == []
+    faults = [e for e in events if e["kind"] == "fault"]
+    assert len(faults) == 1 and "mocap driver crashed" in faults[0]["message"] and "mocap driver crashed" in faults[0]["traceback"]
+    assert rec["fault_count"][-1] == 1
 
 
 def test_run_fly_from_a_lab_config_over_loopback_tcp(tmp_path):

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from quadadrc.runtime.safety import (IDLE_SETPOINT, STATE_CODES, FcStatus, OperatorCommand, SafetyLimits,
-                                     SafetySupervisor, state_from_code)
+from quadadrc.runtime.safety import (IDLE_SETPOINT, STATE_CODES, FcStatus, OperatorCommand, PoseStatus,
+                                     SafetyLimits, SafetySupervisor, state_from_code)
 from quadadrc.runtime.types import FlightState, Pose
 
 S = FlightState
@@ -29,10 +29,13 @@ class Rig:
         self.armed = False
         self.auto_arm = True
         self.decisions = []
+        self.k = 0
 
     def pose(self, **kw):
-        p = list(self.pos)
-        e = list(self.euler)
+        # motion-capture noise (0.2 mm, 0.1 mrad): a real stream is never bit-identical
+        self.k += 1
+        p = [v + 2e-4 * math.sin(1.7 * self.k + i) for i, v in enumerate(self.pos)]
+        e = [v + 1e-4 * math.cos(2.3 * self.k + i) for i, v in enumerate(self.euler)]
         for i, a in enumerate("xyz"):
             p[i] = kw.get(a, p[i])
         e[1] = kw.get("theta", e[1])
@@ -90,6 +93,7 @@ def bring_to(state: FlightState, **limits) -> Rig:
     for z in [0.02 + 0.01 * k for k in range(1, 99)]:
         r.pos[2] = z
         r.step()
+    r.run(0.2)        # settle: the velocity the supervisor predicts with decays to zero
     assert r.state is S.FLYING, r.sup.events
     if state is S.FLYING:
         return r
@@ -202,7 +206,7 @@ def test_bad_samples_are_rejected_and_logged(event):
     kind, msg = r.sup.notes[-1][1:]
     assert kind == "pose" and "rejected" in msg
     assert ("non-finite" in msg) if event == "nan_pose" else ("jump" in msg)
-    assert r.sup.last_pose.position_m[0] == 0.0   # the bad sample was not used
+    assert abs(r.sup.last_pose.position_m[0]) < 1e-3   # the bad sample was not used
 
 
 # ----------------------------------------------------------------- timing and outputs
@@ -299,7 +303,7 @@ def test_arming_asserts_arm_with_idle_throttle():
 def test_preflight_report_lists_each_check():
     r = Rig()
     names = [c.name for c in r.sup.preflight_report(0.0)]
-    assert names == ["pose_stream", "pose_plausible", "fc_answering", "fc_disarmed", "throttle_low"]
+    assert names == ["pose_stream", "pose_plausible", "fc_answering", "fc_disarmed", "controller", "throttle_low"]
     assert not any(c.ok for c in r.sup.preflight_report(0.0)[:4])
     r.run(0.2)
     assert all(c.ok for c in r.sup.preflight_report()), r.sup.preflight_report()
@@ -348,23 +352,106 @@ def test_kill_from_signal_handler_is_immediate():
     assert d.state is S.KILLED and not d.arm and r.sup.events[-1].reason == "SIGINT"
 
 
-def test_jump_reanchors_after_consistent_samples():
-    r = bring_to(S.FLYING, jump_reanchor_samples=5)
+def test_jump_reanchors_after_consistent_samples_on_the_ground():
+    r = bring_to(S.PREFLIGHT, jump_reanchor_samples=5)
     r.pos[0] = 1.5                       # the mocap re-identified the body 1.5 m away
     for _ in range(4):
         r.step()
-    assert r.sup.last_pose.position_m[0] == 0.0
+    assert abs(r.sup.last_pose.position_m[0]) < 1e-3
     r.step()
-    assert r.sup.last_pose.position_m[0] == 1.5
-    assert any("re-anchored" in n[2] for n in r.sup.notes)
+    assert abs(r.sup.last_pose.position_m[0] - 1.5) < 1e-3
+    assert any("re-anchored on the ground" in n[2] for n in r.sup.notes)
 
 
-def test_jump_threshold_scales_with_the_gap():
-    r = bring_to(S.FLYING)
-    r.run(0.12, pose=None)               # 24 periods: 2.4 m allowed
-    r.pos[0] = 1.0
+def test_a_jump_is_never_re_anchored_in_the_air():
+    """Consistent samples 1.5 m away: rejected however many arrive; the supervisor loses
+    the pose (HOLD) instead of flying the drone to the new position."""
+    r = bring_to(S.FLYING, jump_reanchor_samples=5, hold_duration_s=5.0)
+    r.pos[0] = 1.5
+    r.run(0.5)
+    assert abs(r.sup.last_pose.position_m[0]) < 1e-3 and r.state is S.HOLD
+    assert r.sup.rejected_by_status[PoseStatus.JUMP] >= 20
+    assert r.sup.rejected_by_status[PoseStatus.UNPREDICTED] >= 50
+    assert any("not re-anchored in the air" in n[2] for n in r.sup.notes)
+
+
+@pytest.mark.parametrize("gap_s, move_m, accepted", [
+    (0.12, 0.05, True), (0.12, 1.0, False),      # gate 0.1 + ½·3·0.12² = 0.122 m
+    (0.5, 0.40, True), (0.5, 0.6, False),        # gate 0.475 m
+    (5.0, 0.45, True), (5.0, 0.6, False),        # capped at reacquire_max_m = 0.5 m
+])
+def test_the_reacquisition_gate_is_bounded_however_long_the_gap(gap_s, move_m, accepted):
+    r = bring_to(S.FLYING, hold_duration_s=10.0)
+    r.run(gap_s, pose=None)
+    r.pos[0] = move_m
     r.run(0.03)
-    assert r.state is S.FLYING and r.sup.last_pose.position_m[0] == 1.0
+    got = abs(r.sup.last_pose.position_m[0] - move_m) < 1e-3
+    assert got is accepted, list(r.sup.notes)[-1]
+    assert r.state is (S.FLYING if accepted else S.HOLD)
+
+
+def test_reacquisition_follows_the_predicted_drift():
+    """Drifting at 1 m/s when the pose is lost for 0.4 s (gate 0.34 m): samples back on
+    the extrapolated track are accepted, samples back at the loss point are not."""
+    for back_at, accepted in ((0.4, True), (0.0, False)):
+        r = bring_to(S.FLYING, hold_duration_s=10.0)
+        for _ in range(40):
+            r.pos[0] += 1.0 * DT
+            r.step()
+        x_lost = r.pos[0]
+        r.run(0.4, pose=None)
+        r.pos[0] = x_lost + back_at
+        r.run(0.03)
+        assert (r.state is S.FLYING) is accepted, list(r.sup.notes)[-1]
+
+
+def test_stale_repeated_and_frozen_samples_count_as_loss():
+    r = bring_to(S.FLYING, hold_duration_s=10.0)
+    base = r.pose()
+    # the same frame counter again, and an older one
+    r.t += DT
+    r.sup.update(r.t, Pose(r.t, base.position_m, base.euler_rad, frame=10, source_time_s=1.0))
+    for frame, src in ((10, 1.005), (9, 1.010), (11, 1.0)):
+        r.t += DT
+        r.sup.update(r.t, Pose(r.t, r.pose().position_m, base.euler_rad, frame=frame, source_time_s=src))
+        assert r.sup.pose_status is PoseStatus.REPEATED
+    # a stream that falls 80 ms behind its own latency floor
+    for k in range(12, 20):
+        r.t += DT
+        r.sup.update(r.t, Pose(r.t, r.pose().position_m, base.euler_rad, frame=k, source_time_s=1.0 + k * DT))
+        assert r.sup.pose_status is PoseStatus.ACCEPTED
+    r.t += DT + 0.08                     # the next sample arrives 80 ms late
+    r.sup.update(r.t, Pose(r.t, r.pose().position_m, base.euler_rad, frame=20, source_time_s=1.0 + 20 * DT))
+    assert r.sup.pose_status is PoseStatus.STALE and "latency floor" in r.sup.notes[-1][2]
+    # a sample received long before it is used
+    r.t += DT
+    r.sup.update(r.t, Pose(r.t - 0.3, r.pose().position_m, base.euler_rad))
+    assert r.sup.pose_status is PoseStatus.STALE
+    # bit-identical values: the fifth in a row is frozen, and so on until they move
+    frozen = Pose(r.t, r.pose().position_m, base.euler_rad)
+    statuses = []
+    for _ in range(30):
+        r.t += DT
+        r.sup.update(r.t, Pose(r.t, frozen.position_m, frozen.euler_rad))
+        statuses.append(r.sup.pose_status)
+    assert statuses[:4] == [PoseStatus.ACCEPTED] * 4 and set(statuses[4:]) == {PoseStatus.FROZEN}
+    assert r.state is S.HOLD and "pose lost" in r.sup.events[-1].reason
+    r.run(0.03)
+    assert r.state is S.FLYING
+
+
+def test_a_controller_fault_holds_then_descends_and_never_resumes():
+    r = bring_to(S.FLYING, hold_duration_s=0.5)
+    d = r.sup.controller_fault(r.t, "OuterLoop.step raised RuntimeError")
+    assert d.state is S.HOLD and not d.use_controller and d.override.thrust_n == pytest.approx(HOVER)
+    r.run(0.45)
+    assert r.state is S.HOLD                     # good poses, yet no resume
+    r.run(0.1)
+    assert r.state is S.DESCEND and "controller out of command" in r.sup.events[-1].reason
+    while r.state is S.DESCEND and r.pos[2] > 0:
+        r.pos[2] = max(0.0, r.pos[2] - 0.3 * DT)
+        r.step()
+    assert r.state is S.DISARMED and "landed" in r.sup.events[-1].reason
 
 
 @pytest.mark.parametrize("bad", [

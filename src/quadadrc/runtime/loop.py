@@ -15,9 +15,21 @@ supervisor enters FLYING, so observers never integrate inputs that were not appl
 the ground. Operator commands: ``arm`` is issued automatically once the supervisor's
 preflight checks pass (``auto_arm``); ``land`` after ``duration_s`` of flight; SIGINT
 (Ctrl-C) or SIGTERM → ``kill``: the supervisor goes KILLED and disarm frames are sent at
-once (within one period), before the loop exits. Any exception also disarms, and the log
-is closed (flushed, fsynced) on every path; a ``kill -9`` loses at most the writer's
-flush interval (≤ 100 ms).
+once (within one period), before the loop exits. The log is closed (flushed, fsynced) on
+every path; a ``kill -9`` loses at most the writer's flush interval (≤ 100 ms).
+
+Faults never disarm in the air. Every component call is guarded: a pose source that
+raises is a missing sample; a sink, telemetry or log call that raises is counted and
+skipped; an outer loop (or reference) that raises or gives a non-finite setpoint is taken
+out of command (:meth:`SafetySupervisor.controller_fault`: level hold at hover thrust,
+then the supervisor's own descent, then disarm on the ground). An error anywhere else in
+an iteration runs a minimal failsafe iteration built only from the supervisor and the
+sink. Each fault is counted (``FlyLoop.fault_counts``) and logged as a ``fault`` event
+(the first with its traceback, then at most one per component per second with the count
+of the ones not logged); the supervisor's notes (rejected samples and why) are logged
+the same way. Only the operator's kill, a landing, the FC link lost for longer than
+``link_timeout_s`` (the FC's own failsafe is then in charge), or the failsafe iteration
+itself failing for longer than hold + the longest descent ends a flight in the air.
 """
 from __future__ import annotations
 
@@ -33,7 +45,7 @@ from typing import Any, Callable, Mapping
 
 from quadadrc.core import OuterLoop, Reference
 from quadadrc.runtime.flightlog import FLIGHT_FIELDS, FlightLogWriter
-from quadadrc.runtime.safety import STATE_CODES, FcStatus, OperatorCommand, SafetySupervisor
+from quadadrc.runtime.safety import IDLE_SETPOINT, STATE_CODES, FcStatus, OperatorCommand, SafetySupervisor
 from quadadrc.runtime.scheduler import PeriodicScheduler, TimingStats
 from quadadrc.runtime.types import AttitudeSetpoint, FlightState, Pose
 
@@ -46,7 +58,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 EXIT_OK = 0        # flew (or stayed disarmed) and ended DISARMED
-EXIT_ERROR = 1     # an exception ended the run (disarm frames were sent)
+EXIT_ERROR = 1     # a component failed during the run (the failsafe took over; see the log's faults)
 EXIT_CONFIG = 2    # the configuration could not be used (nothing was sent)
 EXIT_KILLED = 130  # Ctrl-C / kill: ended KILLED
 
@@ -59,7 +71,13 @@ RUNTIME_FIELDS: tuple = (*FLIGHT_FIELDS,
     {"name": "pose_accepted", "unit": "1", "doc": "1: this iteration's sample passed the supervisor"},
     {"name": "link_age_s", "unit": "s", "doc": "age of the newest MSP reply"},
     {"name": "fc_armed", "unit": "1", "doc": "FC armed flag from MSP_STATUS (NaN: unknown)"},
+    {"name": "pose_status", "unit": "1", "doc": "the supervisor's verdict on this iteration's sample "
+     "(PoseStatus: 0 none, 1 accepted, 2 malformed, 3 jump, 4 stale, 5 repeated, 6 frozen, 7 unpredicted)"},
+    {"name": "fault_count", "unit": "1", "doc": "component faults so far in the run (FlyLoop.fault_counts)"},
 )
+
+#: Least interval between two logged events of one kind (faults, supervisor notes).
+EVENT_INTERVAL_S = 1.0
 
 _TERMINAL = (FlightState.DISARMED, FlightState.KILLED)
 _AIRBORNE = (FlightState.FLYING, FlightState.HOLD, FlightState.DESCEND)
@@ -193,6 +211,12 @@ class FlyLoop:
             if missing:
                 self._row.append(_NAN)
         self._polled_early = False
+        self.fault_counts: dict[str, int] = {}
+        self._limiter = _RateLimiter(EVENT_INTERVAL_S)
+        self._notes_seen = 0
+        self._failsafe_failing_since: float | None = None
+        lim = supervisor.limits
+        self._failsafe_budget_s = lim.pose_timeout_s + lim.hold_duration_s + lim.max_descent_s
 
     # -------------------------------------------------------------- commands
 
@@ -236,39 +260,50 @@ class FlyLoop:
                 now = tick.wake_s
                 if max_s is not None and now - t_start > max_s and self._kill_reason is None:
                     self.request_kill(f"run exceeded max_s = {max_s:g} s")
-                state = self._iterate(tick, now, duration_s)
+                state = self._iterate_safely(tick, now, duration_s)
                 sched.end_iteration()
                 if self._kill_reason is not None or state is FlightState.KILLED:
-                    self.sink.send_disarm()
+                    self._guard("sink", self.sink.send_disarm, now=now)
                     reason = self._kill_reason or "supervisor: KILLED"
                     code = EXIT_KILLED
                     break
                 if state is FlightState.DISARMED:
-                    self.sink.send_disarm()
+                    self._guard("sink", self.sink.send_disarm, now=now)
                     ev = self.supervisor.events
                     reason = ev[-1].reason if ev else "disarmed"
-                    self._confirm_disarm()
+                    self._guard("sink", self._confirm_disarm, now=now)
+                    if self.fault_counts:
+                        code = EXIT_ERROR
+                        reason += " (after faults: " + ", ".join(f"{k} ×{n}" for k, n in self.fault_counts.items()) + ")"
                     break
-        except BaseException as exc:  # noqa: BLE001 - disarm first, then report
+                since = self._failsafe_failing_since
+                if since is not None and now - since > self._failsafe_budget_s:
+                    self._guard("sink", self.sink.send_disarm, now=now)
+                    reason = (f"the loop's own failsafe failed for {now - since:.2f} s "
+                              f"(> hold + longest descent {self._failsafe_budget_s:.2f} s): disarmed")
+                    code = EXIT_ERROR
+                    break
+        except BaseException as exc:  # noqa: BLE001 - outside an iteration, or the operator's interrupt
             try:
                 self.sink.send_disarm()
             except Exception:  # noqa: BLE001
                 pass
             reason = f"{type(exc).__name__}: {exc}"
-            code = EXIT_ERROR
-            log.error("fly loop stopped by an exception; disarm frames sent: %s", reason)
-            if self.log is not None:
-                self.log.event(self.clock(), "error", reason, traceback=traceback.format_exc())
+            code = EXIT_KILLED if isinstance(exc, KeyboardInterrupt) else EXIT_ERROR
+            log.error("fly loop stopped by %s; disarm frames sent: %s", type(exc).__name__, reason)
+            self._log_event(self.clock(), "error", reason, traceback=traceback.format_exc())
             if not isinstance(exc, Exception):
                 raise
         finally:
             for sig, prev in installed:
                 signal.signal(sig, prev)
-            self._log_new_events()
+            self._guard("log", self._log_new_events, now=None)
             timing = sched.stats()
+            self._log_event(self.clock(), "end", reason, exit_code=code, timing=timing.__dict__,
+                            faults=dict(self.fault_counts), pose_rejected={
+                                k.name.lower(): n for k, n in self.supervisor.rejected_by_status.items()})
             if self.log is not None:
-                self.log.event(self.clock(), "end", reason, exit_code=code, timing=timing.__dict__)
-                self.log.close()
+                self._guard("log", self.log.close, now=None)
         lat = sorted(self.latencies)
         p50 = lat[len(lat) // 2] if lat else _NAN
         p99 = lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else _NAN
@@ -311,72 +346,188 @@ class FlyLoop:
     # ------------------------------------------------------------ iteration
 
     def _pre_deadline(self) -> None:
-        self.sink.poll()
+        self._guard("sink", self.sink.poll, now=None)
         self._polled_early = True
 
     def _reference(self, t: float) -> Mapping[str, Any]:
         ref = self.reference
         return ref.sample(t) if isinstance(ref, Reference) else ref(t)
 
-    def _iterate(self, tick: Any, now: float, duration_s: float | None) -> FlightState:
+    # ---------------------------------------------------------------- faults
+
+    def _guard(self, component: str, fn: Callable[..., Any], *args: Any, now: float | None,
+               default: Any = None) -> Any:
+        """``fn(*args)``, or ``default`` after counting and logging what it raised."""
+        try:
+            return fn(*args)
+        except Exception as exc:  # noqa: BLE001 - no component may end the flight
+            self._fault(component, exc, now)
+            return default
+
+    def _fault(self, component: str, exc: BaseException | str, now: float | None) -> None:
+        """Count a fault; log it (the first with its traceback, then rate-limited)."""
+        n = self.fault_counts.get(component, 0) + 1
+        self.fault_counts[component] = n
+        what = exc if isinstance(exc, str) else f"{type(exc).__name__}: {exc}"
+        t = self.clock() if now is None else now
+        allowed, suppressed = self._limiter.allow(("fault", component), t)
+        if not allowed:
+            return
+        more = f" ({suppressed} more since the last report)" if suppressed else ""
+        log.warning("%s fault #%d: %s%s", component, n, what, more)
+        extra = {"traceback": traceback.format_exc()} if n == 1 and not isinstance(exc, str) else {}
+        self._log_event(t, "fault", f"{component}: {what}{more}", component=component, count=n,
+                        suppressed=suppressed, **extra)
+
+    def _log_event(self, t: float, kind: str, message: str, **data: Any) -> None:
+        if self.log is not None:
+            try:
+                self.log.event(t, kind, message, **data)
+            except Exception:  # noqa: BLE001 - a log that fails must not end the flight
+                self.fault_counts["log"] = self.fault_counts.get("log", 0) + 1
+
+    def _log_notes(self, now: float) -> None:
+        """The supervisor's new notes as ``note`` events, at most one per kind of note per second."""
         sup = self.supervisor
-        pose = self.pose_source.poll()
-        sink = self.sink
-        if not self._polled_early:
-            sink.poll(now)
-        self._polled_early = False
-        tel = sink.telemetry
-        fc = None
-        if tel.status is not None and tel.status_t_s != self._status_seen_t:
-            self._status_seen_t = tel.status_t_s
-            fc = FcStatus.from_msp(tel.status, tel.status_t_s, tel.rc_us)
-        state = sup.state
+        new = sup.note_count - self._notes_seen
+        self._notes_seen = sup.note_count
+        if new <= 0:
+            return
+        for t, kind, msg in list(sup.notes)[-min(new, len(sup.notes)):]:
+            key = ("note", kind, msg.split(":", 1)[0])
+            allowed, suppressed = self._limiter.allow(key, now)
+            if allowed:
+                more = f" ({suppressed} similar since the last report)" if suppressed else ""
+                self._log_event(t, "note", msg + more, note_kind=kind, suppressed=suppressed)
+
+    def _iterate_safely(self, tick: Any, now: float, duration_s: float | None) -> FlightState:
+        """One iteration; on an unexpected error, the failsafe iteration instead."""
+        try:
+            state = self._iterate(tick, now, duration_s)
+            self._failsafe_failing_since = None
+            return state
+        except Exception as exc:  # noqa: BLE001
+            self._fault("loop", exc, now)
+        try:
+            state = self._failsafe_iteration(now)
+            self._failsafe_failing_since = None
+            return state
+        except Exception as exc:  # noqa: BLE001
+            self._fault("failsafe", exc, now)
+            if self._failsafe_failing_since is None:
+                self._failsafe_failing_since = now
+            return self.supervisor.state
+
+    def _failsafe_iteration(self, now: float) -> FlightState:
+        """Supervisor and sink only: the outer loop out of command, the override sent."""
+        sup = self.supervisor
+        sup.controller_fault(now, "the fly loop's iteration failed")
+        link_ok = self._guard("sink", self.sink.link_ok, now, now=now, default=False)
+        cmd = OperatorCommand.KILL if self._kill_reason is not None else None
+        decision = sup.update(now, None, None, link_ok is True, cmd)
+        self.sink.send(decision.override or IDLE_SETPOINT, decision.arm, now, poll=False)
+        self._guard("log", self._log_new_events, now=now)
+        self._log_notes(now)
+        return decision.state
+
+    def _operator_command(self, now: float, state: FlightState, duration_s: float | None) -> Any:
         cmd = None
         if self.operator is not None:
-            cmd = self.operator(now, state)
+            cmd = self._guard("operator", self.operator, now, state, now=now)
         if cmd is None:
             if self._kill_reason is not None:
                 cmd = OperatorCommand.KILL
             elif state is FlightState.PREFLIGHT and self.auto_arm and \
-                    now - self.scheduler.anchor_s >= self.arm_delay_s and sup.preflight_ok(now):
+                    now - self.scheduler.anchor_s >= self.arm_delay_s and self.supervisor.preflight_ok(now):
                 cmd = OperatorCommand.ARM
             elif state in (FlightState.FLYING, FlightState.HOLD) and (
                     self._land_requested or (duration_s is not None and self.t_takeoff_s is not None
                                              and now - self.t_takeoff_s >= duration_s)):
                 cmd = OperatorCommand.LAND
+        return cmd
+
+    def _fc_status(self) -> FcStatus | None:
+        tel = self.sink.telemetry
+        if tel.status is not None and tel.status_t_s != self._status_seen_t:
+            self._status_seen_t = tel.status_t_s
+            return FcStatus.from_msp(tel.status, tel.status_t_s, tel.rc_us)
+        return None
+
+    def _take_off(self, held: Pose, now: float) -> None:
+        """Entering FLYING: a fresh outer loop at the measured pose (and the reference)."""
+        self.outer = OuterLoop(self.outer_params, pos=held.position_m)
+        if self.t_takeoff_s is None:
+            self.t_takeoff_s = now
+            if self.reference_factory is not None:
+                self.reference = self.reference_factory(held)
+
+    def _control(self, held: Pose, accepted: bool, now: float) -> tuple:
+        """Reference and outer-loop step: (ref, out); raises on a non-finite setpoint."""
+        ref = self._reference(now - self.t_takeoff_s)
+        p, e = held.position_m, held.euler_rad
+        out = self.outer.step((p[0], p[1], p[2], e[0], e[1], e[2]), ref, fresh=accepted)
+        sp = (out.phi_ref, out.theta_ref, out.yaw_rate_cmd, out.thrust_n)
+        if not all(math.isfinite(v) for v in sp):
+            raise FloatingPointError(f"non-finite setpoint (roll, pitch, yaw rate, thrust) = {sp}")
+        return ref, out
+
+    def _iterate(self, tick: Any, now: float, duration_s: float | None) -> FlightState:
+        sup = self.supervisor
+        sink = self.sink
+        pose = self._guard("pose source", self.pose_source.poll, now=now)
+        if not self._polled_early:
+            self._guard("sink", sink.poll, now, now=now)
+        self._polled_early = False
+        fc = self._guard("telemetry", self._fc_status, now=now)
+        state = sup.state
+        cmd = self._operator_command(now, state, duration_s)
         before = sup.last_pose
-        link_ok = sink.link_ok(now)
-        decision = sup.update(now, pose, fc, link_ok, cmd)
+        link_ok = self._guard("sink", sink.link_ok, now, now=now, default=False)
+        decision = sup.update(now, pose, fc, link_ok is True, cmd)
         held = sup.last_pose
         accepted = pose is not None and held is not before
         st = decision.state
         if st is FlightState.FLYING and state is not FlightState.FLYING and held is not None:
-            self.outer = OuterLoop(self.outer_params, pos=held.position_m)
-            if self.t_takeoff_s is None:
-                self.t_takeoff_s = now
-                if self.reference_factory is not None:
-                    self.reference = self.reference_factory(held)
+            try:
+                self._take_off(held, now)
+            except Exception as exc:  # noqa: BLE001
+                self._fault("controller", exc, now)
+                self.outer = None
+                decision = sup.controller_fault(now, f"outer loop could not start: {type(exc).__name__}: {exc}")
+                st = decision.state
         out = None
         ref = None
-        if self.outer is not None and held is not None and st in _AIRBORNE:
-            t_ref = now - self.t_takeoff_s
-            ref = self._reference(t_ref)
-            p, e = held.position_m, held.euler_rad
-            out = self.outer.step((p[0], p[1], p[2], e[0], e[1], e[2]), ref, fresh=accepted)
-            self.last_output = out
-        if decision.use_controller and out is not None:
+        if self.outer is not None and held is not None and st in _AIRBORNE and sup.controller_failed is None:
+            try:
+                ref, out = self._control(held, accepted, now)
+                self.last_output = out
+            except Exception as exc:  # noqa: BLE001
+                self._fault("controller", exc, now)
+                decision = sup.controller_fault(now, f"{type(exc).__name__}: {exc}")
+                st, ref, out = decision.state, None, None
+        if decision.use_controller and out is None:
+            decision = sup.controller_fault(now, "no outer-loop output in FLYING")
+            st = decision.state
+        if decision.use_controller:
             setpoint = AttitudeSetpoint(out.phi_ref, out.theta_ref, out.yaw_rate_cmd, out.thrust_n)
         else:
-            setpoint = decision.override
-        frame = sink.send(setpoint, decision.arm, now, poll=False)
+            setpoint = decision.override or IDLE_SETPOINT
+        frame = self._guard("sink", lambda: sink.send(setpoint, decision.arm, now, poll=False), now=now)
+        if frame is None and decision.use_controller:
+            # the controller's setpoint could not be sent (stick map refused it?): the
+            # supervisor's own setpoint goes instead from now on
+            decision = sup.controller_fault(now, "its setpoint could not be sent")
+            st, setpoint = decision.state, decision.override or IDLE_SETPOINT
+            frame = self._guard("sink", lambda: sink.send(setpoint, decision.arm, now, poll=False), now=now)
         t_sent = self.clock()
         self.last_setpoint = setpoint
         latency = t_sent - held.t_s if held is not None else _NAN
         if accepted:
             self.latencies.append(latency)
         if self.log is not None:
-            self._log_row(tick, now, t_sent, held, accepted, pose is not None, ref, out, setpoint, frame,
-                          latency, decision)
+            self._guard("log", self._log_row, tick, now, t_sent, held, accepted, pose is not None, ref, out,
+                        setpoint, frame, latency, decision, now=now)
+            self._log_notes(now)
         return st
 
     def _log_row(self, tick, now, t_sent, held, accepted, fresh, ref, out, sp, frame, latency, decision) -> None:
@@ -389,7 +540,8 @@ class FlyLoop:
             row[ix["pose_t_s"]] = held.t_s
             row[ix["pose_x_m"]], row[ix["pose_y_m"]], row[ix["pose_z_m"]] = p
             row[ix["pose_psi_rad"]], row[ix["pose_theta_rad"]], row[ix["pose_phi_rad"]] = e
-            row[ix["pose_frame"]] = held.frame
+            if held.frame is not None:
+                row[ix["pose_frame"]] = held.frame
             if held.source_time_s is not None:
                 row[ix["pose_source_t_s"]] = held.source_time_s
         row[ix["t_s"]] = now
@@ -411,8 +563,9 @@ class FlyLoop:
             row[ix["setpoint_pitch_rad"]] = sp.pitch_rad
             row[ix["setpoint_yaw_rate_radps"]] = sp.yaw_rate_rad_s
             row[ix["setpoint_thrust_n"]] = sp.thrust_n
-        for k, us in enumerate(frame.channels_us[:8]):
-            row[ix[f"rc_us_{k}"]] = us
+        if frame is not None:
+            for k, us in enumerate(frame.channels_us[:8]):
+                row[ix[f"rc_us_{k}"]] = us
         row[ix["period_s"]] = tick.period_error_s + self.period_s
         row[ix["period_error_s"]] = tick.period_error_s
         row[ix["lateness_s"]] = tick.lateness_s
@@ -422,6 +575,8 @@ class FlyLoop:
         row[ix["arm"]] = 1.0 if decision.arm else 0.0
         row[ix["use_controller"]] = 1.0 if decision.use_controller else 0.0
         row[ix["link_age_s"]] = self.sink.reply_age_s(now)
+        row[ix["pose_status"]] = int(self.supervisor.pose_status)
+        row[ix["fault_count"]] = sum(self.fault_counts.values())
         armed = getattr(self.sink, "fc_armed", None)
         row[ix["fc_armed"]] = _NAN if armed is None else float(armed)
         self.log.append(row if len(row) == self.log.n_fields - 1 else row[:-1])
@@ -436,6 +591,24 @@ class FlyLoop:
         for ev in events[self._events_logged:]:
             log.info("%.3f %s → %s: %s", ev.t_s, ev.from_state.value, ev.to_state.value, ev.reason)
         self._events_logged = len(events)
+
+
+class _RateLimiter:
+    """At most one report per key per ``interval_s``; counts the ones held back."""
+
+    def __init__(self, interval_s: float):
+        self.interval_s = interval_s
+        self._last: dict[Any, float] = {}
+        self._held: dict[Any, int] = {}
+
+    def allow(self, key: Any, now: float) -> tuple[bool, int]:
+        """(report now?, reports held back since the last one of this key)."""
+        last = self._last.get(key)
+        if last is not None and now - last < self.interval_s:
+            self._held[key] = self._held.get(key, 0) + 1
+            return False, 0
+        self._last[key] = now
+        return True, self._held.pop(key, 0)
 
 
 # ------------------------------------------------------------------ entry points

@@ -53,7 +53,7 @@ from quadadrc.runtime.types import AttitudeSetpoint, FlightState, Pose, SafetyDe
 
 __all__ = [
     "SafetyLimits", "SafetySupervisor", "FcStatus", "OperatorCommand", "PreflightCheck",
-    "SafetyEvent", "STATE_CODES", "state_from_code", "IDLE_SETPOINT", "limits_from_mapping",
+    "SafetyEvent", "STATE_CODES", "state_from_code", "IDLE_SETPOINT", "limits_from_mapping", "PoseStatus",
 ]
 
 G_MPS2 = 9.81
@@ -68,6 +68,19 @@ def state_from_code(code: float) -> FlightState | None:
         return list(FlightState)[int(code)]
     except (ValueError, IndexError, TypeError, OverflowError):
         return None
+
+
+class PoseStatus(enum.IntEnum):
+    """What the supervisor did with an iteration's pose sample (the log's ``pose_status``)."""
+
+    NONE = 0          # no sample arrived
+    ACCEPTED = 1
+    MALFORMED = 2     # wrong shape or a non-finite value
+    JUMP = 3          # farther from the last accepted sample than the vehicle can move
+    STALE = 4         # received too late after its source timestamp, or held too long
+    REPEATED = 5      # frame counter or source timestamp not newer than the last one seen
+    FROZEN = 6        # in the air, bit-identical to the previous samples
+    UNPREDICTED = 7   # after a loss, outside the gate around the predicted position
 
 
 #: Motors at minimum, level, no yaw rate: what is sent whenever the supervisor is not flying.
@@ -101,13 +114,32 @@ class SafetyLimits:
     descent_kp, descent_kd : float
         Gains of s² + kd s + kp for the closed-loop descent on z.
     max_jump_m, max_jump_rad : float
-        Largest change between two consecutive pose samples (per nominal sample period;
-        scaled by the number of periods since the last accepted sample).
+        Measurement allowance of the jump test: a sample Δt after the last accepted one
+        (Δt ≤ ``pose_timeout_s``) may differ by at most ``max_jump_m + max_speed_mps·Δt``
+        and ``max_jump_rad + max_rate_rad_s·Δt`` (Δt at least one nominal period).
     jump_reanchor_samples : int
-        After this many consecutive, mutually consistent samples all rejected as a jump
-        from the last accepted one, the new position is accepted (the old one was wrong).
+        On the ground only (PREFLIGHT, ARMING): after this many consecutive, mutually
+        consistent samples all rejected as a jump, the new position is accepted (the old
+        one was wrong). In the air a jump is never re-anchored.
     pose_rate_hz : float
-        Nominal pose rate, for scaling the jump threshold.
+        Nominal pose rate (the shortest Δt of the jump test).
+    max_speed_mps, max_rate_rad_s : float
+        Fastest the vehicle can move and turn: the physical part of the jump bound.
+    reacquire_accel_mps2, reacquire_max_m : float
+        After a pose loss (no accepted sample for more than ``pose_timeout_s``), a sample
+        is accepted only within ``min(reacquire_max_m, max_jump_m + ½ a Δt²)`` of the
+        prediction from the last accepted position and velocity: the gate grows with the
+        gap as an unknown acceleration ``a`` would, and never beyond ``reacquire_max_m``.
+    pose_max_lag_s : float
+        Staleness: a sample whose receive time lags its source timestamp by more than this
+        beyond the stream's own latency floor (the smallest lag seen, forgetting at
+        1 ms/s for clock drift), or that was received more than ``pose_timeout_s`` before
+        it is used, counts as lost.
+    frozen_samples : int
+        In the air, this many consecutive bit-identical samples mark a frozen stream
+        (real motion capture always has noise); they count as lost until the values move.
+        "In the air": airborne states above ``landed_height_m``, or at any height when
+        the source's samples differed from each other before arming.
     hover_thrust_n : float
         Thrust that holds the drone (m g); used by HOLD and DESCEND.
     link_timeout_s : float
@@ -145,6 +177,12 @@ class SafetyLimits:
     max_jump_rad: float = 0.35
     jump_reanchor_samples: int = 10
     pose_rate_hz: float = 200.0
+    max_speed_mps: float = 3.0
+    max_rate_rad_s: float = 20.0
+    reacquire_accel_mps2: float = 3.0
+    reacquire_max_m: float = 0.5
+    pose_max_lag_s: float = 0.05
+    frozen_samples: int = 5
     hover_thrust_n: float = 0.45 * G_MPS2
     link_timeout_s: float = 0.5
     arm_timeout_s: float = 2.0
@@ -165,7 +203,8 @@ class SafetyLimits:
             problems.append(f"geofence_min_m {self.geofence_min_m} must be below geofence_max_m "
                             f"{self.geofence_max_m} on every axis")
         for name in ("pose_timeout_s", "descent_rate_mps", "descent_accel_mps2", "max_jump_m",
-                     "max_jump_rad", "pose_rate_hz", "hover_thrust_n", "link_timeout_s",
+                     "max_jump_rad", "pose_rate_hz", "max_speed_mps", "max_rate_rad_s", "reacquire_accel_mps2",
+                     "reacquire_max_m", "pose_max_lag_s", "hover_thrust_n", "link_timeout_s",
                      "arm_timeout_s", "tilt_limit_rad", "max_descent_s", "descent_kp", "descent_kd",
                      "fc_status_timeout_s"):
             v = getattr(self, name)
@@ -175,7 +214,7 @@ class SafetyLimits:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 problems.append(f"{name} = {v!r}: must be a finite number >= 0")
-        for name in ("preflight_samples", "pose_back_samples", "jump_reanchor_samples"):
+        for name in ("preflight_samples", "pose_back_samples", "jump_reanchor_samples", "frozen_samples"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 problems.append(f"{name} = {v!r}: must be an integer >= 1")
@@ -278,7 +317,17 @@ class SafetySupervisor:
     notes : collections.deque of (t_s, kind, message)
         Non-transition happenings: rejected samples, refused commands, ignored inputs.
     rejected_samples, missing_samples : int
-        Samples rejected (NaN, malformed, jump) and iterations without a usable sample.
+        Samples rejected (NaN, malformed, jump, stale, frozen …) and iterations without a
+        usable sample.
+    rejected_by_status : dict
+        Rejected samples per :class:`PoseStatus`.
+    pose_status : PoseStatus
+        What happened to this iteration's sample (the log's ``pose_status`` column).
+    note_count : int
+        Notes ever written (``notes`` keeps only the newest ``max_notes``).
+    controller_failed : str or None
+        Why the outer loop was taken out of command (:meth:`controller_fault`); FLYING is
+        never resumed after that.
     """
 
     def __init__(self, limits: SafetyLimits | None = None, clock: Callable[[], float] | None = None,
@@ -291,6 +340,18 @@ class SafetySupervisor:
         self.notes: collections.deque = collections.deque(maxlen=max_notes)
         self.rejected_samples = 0
         self.missing_samples = 0
+        self.rejected_by_status: dict[PoseStatus, int] = {}
+        self.pose_status = PoseStatus.NONE
+        self.note_count = 0
+        self.controller_failed: str | None = None
+        self._history: collections.deque = collections.deque(maxlen=64)  # accepted (t, position)
+        self._seen_frame: int | None = None        # newest frame counter received
+        self._seen_source_t: float | None = None   # newest source timestamp received
+        self._lag_floor: float | None = None       # smallest receive − source time seen
+        self._lag_floor_t = -math.inf
+        self._same_values: tuple | None = None     # values of the current run of identical samples
+        self._same_run = 0
+        self._source_noisy = False                 # consecutive samples differed before arming
         self._now = -math.inf
         self._state_t = None            # time the current state was entered
         self._last_pose: Pose | None = None   # last accepted sample
@@ -344,6 +405,27 @@ class SafetySupervisor:
         if self.state is not FlightState.KILLED and self.state is not FlightState.DISARMED:
             self._transition(self._time_or_clock(), FlightState.KILLED, reason)
 
+    def controller_fault(self, now_s: float, reason: str) -> SafetyDecision:
+        """Take the outer loop out of command: it failed (raised, or gave a non-finite
+        setpoint). FLYING → HOLD (level at hover thrust) → after ``hold_duration_s``
+        DESCEND with the supervisor's own z law → DISARMED on landing; FLYING is never
+        resumed. Outside FLYING nothing changes but the flag. Returns the decision to
+        send instead of the controller's setpoint this iteration. Never raises.
+        """
+        try:
+            t = self._clean_time(now_s)
+            first = self.controller_failed is None
+            if first:
+                self.controller_failed = str(reason)
+            self._note(t, "fault", f"controller fault: {reason}")
+            self._transition_reason = None
+            if self.state is FlightState.FLYING:
+                self._transition(t, FlightState.HOLD, f"controller fault ({reason}): hold level at hover "
+                                                      f"thrust, then descend")
+            return self._decide(t, None)
+        except Exception as exc:  # noqa: BLE001
+            return self._internal_error(exc)
+
     def preflight_report(self, now_s: float | None = None) -> list[PreflightCheck]:
         """Each preflight check with pass/fail and a reason (uses the inputs seen so far)."""
         now = self._time_or_clock() if now_s is None else float(now_s)
@@ -387,6 +469,9 @@ class SafetySupervisor:
             out.append(PreflightCheck("fc_arming_allowed", not blocking,
                                       "arming disabled by: " + ", ".join(blocking) if blocking
                                       else "FC reports no arming-disable flags"))
+        out.append(PreflightCheck("controller", self.controller_failed is None,
+                                  "outer loop ready" if self.controller_failed is None
+                                  else f"controller fault: {self.controller_failed}"))
         thr = None if self._fc is None else self._fc.throttle_us
         if thr is None:
             out.append(PreflightCheck("throttle_low", True, "no RC read-back; commanded throttle is minimum"))
@@ -418,6 +503,7 @@ class SafetySupervisor:
 
     def _note(self, t: float, kind: str, msg: str) -> None:
         self.notes.append((t, kind, msg))
+        self.note_count += 1
 
     def _transition(self, t: float, to: FlightState, reason: str) -> None:
         frm = self.state
@@ -532,6 +618,8 @@ class SafetySupervisor:
             thr = None if self._fc is None else self._fc.throttle_us
             if cmd is OperatorCommand.LAND:
                 self._transition(t, FlightState.DISARMED, "land commanded while arming: arming aborted")
+            elif self.controller_failed is not None:
+                self._transition(t, FlightState.DISARMED, f"controller fault while arming ({self.controller_failed})")
             elif link_down_s > lim.link_timeout_s:
                 self._transition(t, FlightState.DISARMED, f"FC link down {link_down_s:.2f} s while arming")
             elif thr is not None and thr > lim.throttle_low_us:
@@ -573,6 +661,9 @@ class SafetySupervisor:
         if st is FlightState.FLYING:
             if cmd is OperatorCommand.LAND:
                 self._transition(t, FlightState.DESCEND, "operator land")
+            elif self.controller_failed is not None:
+                self._transition(t, FlightState.HOLD, f"controller out of command ({self.controller_failed}): "
+                                                      "hold level at hover thrust, then descend")
             elif pose_age > lim.pose_timeout_s:
                 self._transition(t, FlightState.HOLD, f"pose lost {pose_age * 1e3:.0f} ms "
                                                       f"(> {lim.pose_timeout_s * 1e3:.0f} ms): hold level at hover thrust")
@@ -580,6 +671,10 @@ class SafetySupervisor:
             held = t - self._state_t
             if cmd is OperatorCommand.LAND:
                 self._transition(t, FlightState.DESCEND, "operator land")
+            elif self.controller_failed is not None:
+                if held >= lim.hold_duration_s:
+                    self._transition(t, FlightState.DESCEND, f"controller out of command "
+                                                             f"({self.controller_failed}): descend")
             elif fresh is not None and self._good_run >= lim.pose_back_samples:
                 if lim.resume_on_pose_back:
                     self._transition(t, FlightState.FLYING, f"pose back after {held:.2f} s in hold")
@@ -607,58 +702,186 @@ class SafetySupervisor:
     # --- pose handling
 
     def _take_pose(self, t: float, pose: Any) -> Pose | None:
-        """Validate one sample; returns it when accepted, else None (counted as missing)."""
-        if t - self._last_pose_t > self.limits.pose_timeout_s:
+        """Validate one sample; returns it when accepted, else None (counted as missing).
+
+        Checks in order: shape and finiteness; ordering (frame counter, source
+        timestamp); staleness; a frozen stream (in the air); then the jump test against
+        the last accepted sample, or after a loss the gate around the prediction.
+        """
+        lim = self.limits
+        if t - self._last_pose_t > lim.pose_timeout_s:
             self._good_run = 0          # the stream was interrupted: start counting again
         if pose is None:
+            self.pose_status = PoseStatus.NONE
             self.missing_samples += 1
             return None
-        why = None
-        try:
-            p = tuple(float(v) for v in pose.position_m)
-            e = tuple(float(v) for v in pose.euler_rad)
-            if len(p) != 3 or len(e) != 3:
-                why = f"malformed pose: {len(p)} position and {len(e)} angle values"
-            elif not all(math.isfinite(v) for v in p + e):
-                why = f"non-finite pose value (position {p}, angles {e})"
-        except Exception as exc:  # noqa: BLE001
-            why = f"malformed pose: {type(exc).__name__}: {exc}"
-        if why is None and self._last_pose is not None:
-            jump = self._jump(self._last_pose, p, e, t - self._last_pose_t)
-            if jump is not None:
-                run = self._jump_run
-                if run and self._jump(run[-1], p, e, 0.0) is None:
-                    run.append(pose)
-                else:
-                    run[:] = [pose]
-                if len(run) >= self.limits.jump_reanchor_samples:
-                    self._note(t, "pose", f"re-anchored after {len(run)} consistent samples ({jump})")
-                    run.clear()
-                else:
-                    why = jump
-        if why is not None:
+        status, why, p, e = self._screen(t, pose)
+        if status is PoseStatus.ACCEPTED and self._last_pose is not None:
+            status, why = self._continuity(t, pose, p, e)
+        if status is not PoseStatus.ACCEPTED:
+            self.pose_status = status
             self.rejected_samples += 1
+            self.rejected_by_status[status] = self.rejected_by_status.get(status, 0) + 1
             self.missing_samples += 1
             self._good_run = 0
-            self._note(t, "pose", "sample rejected: " + why)
+            self._note(t, "pose", f"sample rejected ({status.name.lower()}): {why}")
             return None
+        self.pose_status = PoseStatus.ACCEPTED
         self._jump_run.clear()
-        clean = Pose(t_s=getattr(pose, "t_s", t), position_m=p, euler_rad=e,
-                     frame=getattr(pose, "frame", 0), source_time_s=getattr(pose, "source_time_s", None))
+        frame = getattr(pose, "frame", None)
+        source_t = getattr(pose, "source_time_s", None)
+        t_recv = getattr(pose, "t_s", t)
+        clean = Pose(t_s=t_recv if isinstance(t_recv, float) and math.isfinite(t_recv) else t, position_m=p,
+                     euler_rad=e, frame=frame, source_time_s=source_t)
         self._prev_pose, self._prev_pose_t = self._last_pose, self._last_pose_t
         self._last_pose, self._last_pose_t = clean, t
+        self._history.append((t, p))
         self._good_run += 1
         return clean
 
-    def _jump(self, ref: Pose, p, e, dt: float) -> str | None:
+    def _screen(self, t: float, pose: Any) -> tuple:
+        """Shape, ordering, staleness and frozen-stream checks: (status, why, p, e)."""
         lim = self.limits
-        periods = max(1.0, dt * lim.pose_rate_hz)
-        dp = math.dist(ref.position_m, p)
-        if dp > lim.max_jump_m * periods:
-            return f"position jump {dp:.3f} m > {lim.max_jump_m * periods:.3f} m"
+        try:
+            p = tuple(float(v) for v in pose.position_m)
+            e = tuple(float(v) for v in pose.euler_rad)
+        except Exception as exc:  # noqa: BLE001
+            return PoseStatus.MALFORMED, f"{type(exc).__name__}: {exc}", None, None
+        if len(p) != 3 or len(e) != 3:
+            return PoseStatus.MALFORMED, f"{len(p)} position and {len(e)} angle values", p, e
+        if not all(math.isfinite(v) for v in p + e):
+            return PoseStatus.MALFORMED, f"non-finite value (position {p}, angles {e})", p, e
+        why = self._ordering(getattr(pose, "frame", None), getattr(pose, "source_time_s", None))
+        if why is not None:
+            return PoseStatus.REPEATED, why, p, e
+        why = self._staleness(t, getattr(pose, "t_s", None), getattr(pose, "source_time_s", None))
+        if why is not None:
+            return PoseStatus.STALE, why, p, e
+        values = p + e
+        if values == self._same_values:
+            self._same_run += 1
+        else:
+            if self._same_values is not None and self.state is FlightState.PREFLIGHT:
+                self._source_noisy = True
+            self._same_values, self._same_run = values, 1
+        if self._same_run >= lim.frozen_samples and self._frozen_matters(p):
+            return PoseStatus.FROZEN, f"{self._same_run} bit-identical samples in a row (stream frozen)", p, e
+        return PoseStatus.ACCEPTED, None, p, e
+
+    def _frozen_matters(self, p: tuple) -> bool:
+        """Identical samples are a frozen stream in the air, and also on the ground once
+        the source showed noise before arming (a noiseless simulator resting on the
+        ground legitimately repeats itself)."""
+        if self.state not in _AIRBORNE:
+            return False
+        return self._source_noisy or p[2] > self.limits.landed_height_m
+
+    def _ordering(self, frame: Any, source_t: Any) -> str | None:
+        """A sample must be newer than the last one received (counter and timestamp)."""
+        why = None
+        if isinstance(frame, int) and not isinstance(frame, bool):
+            last = self._seen_frame
+            if last is not None:
+                back = last - frame
+                if back == 0:
+                    why = f"frame counter {frame} repeated"
+                elif 0 < back < 2 ** 31:     # a u32 counter wrapping moves back by more
+                    why = f"frame counter {frame} older than {last}"
+            self._seen_frame = frame
+        if isinstance(source_t, (int, float)) and not isinstance(source_t, bool) and math.isfinite(source_t):
+            last_t = self._seen_source_t
+            if why is None and last_t is not None and source_t <= last_t:
+                why = f"source timestamp {source_t:.6f} s not after {last_t:.6f} s"
+            if last_t is not None and source_t < last_t:
+                self._lag_floor = None       # the sender's clock went back: learn its offset again
+            self._seen_source_t = source_t
+        return why
+
+    def _staleness(self, t: float, t_recv: Any, source_t: Any) -> str | None:
+        lim = self.limits
+        if not (isinstance(t_recv, (int, float)) and math.isfinite(t_recv)):
+            return None
+        held = t - t_recv
+        if held > lim.pose_timeout_s:
+            return f"received {held * 1e3:.0f} ms before use (> {lim.pose_timeout_s * 1e3:.0f} ms)"
+        if not (isinstance(source_t, (int, float)) and not isinstance(source_t, bool) and math.isfinite(source_t)):
+            return None
+        lag = t_recv - source_t
+        floor = self._lag_floor
+        if floor is not None:
+            floor += 1e-3 * max(0.0, t - self._lag_floor_t)   # forgets at 1 ms/s (clock drift)
+        if floor is None or lag < floor:
+            floor = lag
+        self._lag_floor, self._lag_floor_t = floor, t
+        if lag - floor > lim.pose_max_lag_s:
+            return (f"{(lag - floor) * 1e3:.0f} ms later than the stream's latency floor "
+                    f"(> {lim.pose_max_lag_s * 1e3:.0f} ms)")
+        return None
+
+    def _continuity(self, t: float, pose: Any, p: tuple, e: tuple) -> tuple:
+        """Jump test (tracking) or prediction gate (after a loss); ground-only re-anchoring."""
+        lim = self.limits
+        gap = t - self._last_pose_t
+        if gap <= lim.pose_timeout_s:
+            why, status = self._jump(self._last_pose, p, e, gap), PoseStatus.JUMP
+        else:
+            why, status = self._unpredicted(p, e, gap), PoseStatus.UNPREDICTED
+        if why is None:
+            return PoseStatus.ACCEPTED, None
+        run = self._jump_run
+        if run and self._jump(run[-1], p, e, 0.0) is None:
+            run.append(pose)
+        else:
+            run[:] = [pose]
+        if self.state in (FlightState.PREFLIGHT, FlightState.ARMING):
+            if len(run) >= lim.jump_reanchor_samples:
+                self._note(t, "pose", f"re-anchored on the ground after {len(run)} consistent samples ({why})")
+                run.clear()
+                self._history.clear()
+                return PoseStatus.ACCEPTED, None
+        elif len(run) == lim.jump_reanchor_samples:
+            why += f"; {len(run)} consistent samples agree with each other: not re-anchored in the air"
+        return status, why
+
+    def _velocity(self) -> tuple:
+        """Velocity from the accepted samples of the last 0.1 s (zero with too few)."""
+        hist = self._history
+        if len(hist) < 2:
+            return (0.0, 0.0, 0.0)
+        t1, p1 = hist[-1]
+        t0, p0 = hist[0]
+        for tk, pk in reversed(hist):
+            if t1 - tk > 0.1:
+                break
+            t0, p0 = tk, pk
+        dt = t1 - t0
+        if dt < 0.02:
+            return (0.0, 0.0, 0.0)
+        return tuple((b - a) / dt for a, b in zip(p0, p1))
+
+    def _unpredicted(self, p: tuple, e: tuple, gap: float) -> str | None:
+        lim = self.limits
+        v = self._velocity()
+        pred = tuple(a + vk * gap for a, vk in zip(self._last_pose.position_m, v))
+        gate = min(lim.reacquire_max_m, lim.max_jump_m + 0.5 * lim.reacquire_accel_mps2 * gap * gap)
+        miss = math.dist(pred, p)
+        if miss > gate:
+            return (f"{miss:.3f} m from the position predicted after {gap * 1e3:.0f} ms without pose "
+                    f"(gate {gate:.3f} m)")
+        return self._jump(self._last_pose, pred, e, lim.pose_timeout_s, angles_only=True)
+
+    def _jump(self, ref: Pose, p, e, dt: float, angles_only: bool = False) -> str | None:
+        lim = self.limits
+        dt = max(dt, 1.0 / lim.pose_rate_hz)
+        if not angles_only:
+            dp = math.dist(ref.position_m, p)
+            allowed = lim.max_jump_m + lim.max_speed_mps * dt
+            if dp > allowed:
+                return f"position jump {dp:.3f} m in {dt * 1e3:.0f} ms > {allowed:.3f} m"
         da = max(abs(_wrap(a - b)) for a, b in zip(e, ref.euler_rad))
-        if da > lim.max_jump_rad * periods:
-            return f"angle jump {da:.3f} rad > {lim.max_jump_rad * periods:.3f} rad"
+        allowed = lim.max_jump_rad + lim.max_rate_rad_s * dt
+        if da > allowed:
+            return f"angle jump {da:.3f} rad in {dt * 1e3:.0f} ms > {allowed:.3f} rad"
         return None
 
     @staticmethod

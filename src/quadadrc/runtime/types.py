@@ -22,16 +22,19 @@ class Pose:
         (x, y, z) in the world frame.
     euler_rad : tuple of 3 float
         (ψ, θ, φ) = (yaw, pitch, roll), ZYX.
-    frame : int
-        Source frame counter (monotonic per source; gaps mean dropped frames).
+    frame : int or None
+        Source frame counter (increasing per source; gaps mean dropped frames), None when
+        the source has none. The supervisor rejects a sample whose counter is not newer.
     source_time_s : float or None
-        The source's own timestamp, when it gives one (for latency estimates).
+        The source's own timestamp (any epoch), None when it gives none. The supervisor
+        rejects a sample whose timestamp is not newer, and uses the receive − source
+        difference to detect a stream that falls behind.
     """
 
     t_s: float
     position_m: tuple
     euler_rad: tuple
-    frame: int = 0
+    frame: int | None = None
     source_time_s: float | None = None
 
 
