@@ -12,7 +12,11 @@ Exit codes: 0 success, 1 a run failed in the core, 2 bad usage or an invalid sce
 from __future__ import annotations
 
 import argparse
+import contextlib
+import math
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Callable, Sequence
@@ -104,75 +108,150 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_simulate(args: argparse.Namespace) -> int:
-    """Handler of ``quadadrc simulate``: validate everything, then run and write."""
+    """Handler of ``quadadrc simulate``: validate everything, then run and write the run set.
+
+    The outputs go into a temporary sibling of the output directory and replace it as a
+    unit at the end (:class:`quadadrc.outputs.RunSet`): a failed or interrupted run leaves
+    the previous run set as it was.
+    """
+    from quadadrc import core, outputs
+    from quadadrc.flight import FLIGHT_SIGNALS
     from quadadrc.scenario import (ScenarioError, check_with_core, core_config, flight_variants, is_flight,
                                    load_scenario)
 
     # 1. validate everything before anything is written
     try:
         scn = load_scenario(args.scenario, args.overrides, check=False)
-        if is_flight(scn):
+        flight = is_flight(scn)
+        if flight:
             if args.controller not in ("all", "adrc"):
                 raise ScenarioError([f"--controller {args.controller}: a flight scenario (plant.model = 'rigid') "
                                      "runs the outer ADRC loop only; defined: adrc"], args.scenario)
+            n_runs = 2 if scn.run.compare_without_wind else 1
+            _check_memory(scn, n_runs, len(FLIGHT_SIGNALS), args.scenario)
             check_with_core(scn, source=args.scenario)
-            variants = flight_variants(scn)
-            return _run_flight(args, scn, variants)
-        if args.controller == "all":
-            names = list(dict.fromkeys(scn.run.controllers))
+            configs = flight_variants(scn)
         else:
-            if getattr(scn.controller, args.controller) is None:
-                raise ScenarioError([f"--controller {args.controller}: no [controller.{args.controller}] "
-                                     f"section; defined: {', '.join(scn.defined_controllers())}"],
-                                    args.scenario)
-            names = [args.controller]
-        check_with_core(scn, names, source=args.scenario)
-        configs = {n: core_config(scn, n) for n in names}
+            if args.controller == "all":
+                names = list(dict.fromkeys(scn.run.controllers))
+            else:
+                if getattr(scn.controller, args.controller) is None:
+                    raise ScenarioError([f"--controller {args.controller}: no [controller.{args.controller}] "
+                                         f"section; defined: {', '.join(scn.defined_controllers())}"],
+                                        args.scenario)
+                names = [args.controller]
+            _check_memory(scn, len(names), len(core.SIGNALS), args.scenario)
+            check_with_core(scn, names, source=args.scenario)
+            configs = {n: core_config(scn, n) for n in names}
     except ScenarioError as exc:
         _err(f"error: {exc}")
         return EXIT_USAGE
+    try:
+        for name in configs:
+            outputs.check_name(name, "run name")
+        out = args.out if args.out is not None else Path("out") / outputs.check_name(scn.name, "scenario name")
+        out = outputs.prepare_out_dir(out)
+    except outputs.OutputError as exc:
+        _err(f"error: {exc}")
+        return EXIT_USAGE
 
-    # 2. run and write
+    # 2. run and write into a temporary run set, then swap it in
+    run_set = outputs.RunSet(out, "simulate", {"scenario_name": scn.name, "source": _source_note(args)})
+    try:
+        with _abort_on_signals(), run_set:
+            write = _write_flight if flight else _write_paper
+            done = write(args, scn, configs, run_set)
+            if done is None:
+                return EXIT_RUN_FAILED
+            run_set.commit()
+    except Interrupted as exc:
+        state = "now holds the new run set" if run_set.committed else "is as it was"
+        _err(f"interrupted by {exc.name}: {out} {state}")
+        return 128 + exc.signum
+    except OSError as exc:
+        _err(f"error: writing {out}: {exc.strerror or exc} ({exc.filename or out}); {out} is as it was")
+        return EXIT_USAGE
+    console, table, summaries, figures, t_start = done
+    _print_outcome(console, table, summaries, out, figures, t_start)
+    return EXIT_OK
+
+
+def _check_memory(scn, n_runs: int, n_signals: int, source: str) -> None:
+    """Refuse, before anything is allocated, a run the core cannot count or the budget cannot hold.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``run.duration_s`` and ``run.log_every`` and the GiB the run set would need.
+    """
+    from quadadrc import core, outputs
+    from quadadrc.scenario import ScenarioError, is_flight
+
+    run = scn.run
+    if is_flight(scn):
+        period, per_step, kind = scn.outer_loop.period_s, round(scn.outer_loop.period_s * scn.inner_loop.loop_hz), \
+            "inner-loop"
+    else:
+        period, per_step, kind = run.controller_period_s, 1, "controller"
+    steps = run.duration_s / period
+    rows = math.floor(steps / run.log_every) + 1
+    need = outputs.run_set_bytes(rows, n_signals, n_runs)
+    budget = getattr(run, "memory_budget_gib", core.MEMORY_BUDGET_GIB)
+    problems = []
+    if not need <= budget * 2**30:
+        problems.append(f"run.duration_s = {run.duration_s:g} s with run.log_every = {run.log_every} logs "
+                        f"{rows:.4g} rows × {n_signals} signals for {n_runs} run(s): needs {need / 2**30:.3g} GiB, "
+                        f"over run.memory_budget_gib = {budget:g} GiB; shorten run.duration_s or raise "
+                        "run.log_every (or run.memory_budget_gib)")
+    elif steps * per_step > core.MAX_STEPS:
+        problems.append(f"run.duration_s = {run.duration_s:g} s takes {steps * per_step:.3g} {kind} steps; the core "
+                        f"runs at most {core.MAX_STEPS:.3g} in one run; allowed: run.duration_s <= "
+                        f"{core.MAX_STEPS / per_step * period:.6g} s")
+    if problems:
+        raise ScenarioError(problems, source)
+
+
+def _write_paper(args: argparse.Namespace, scn, configs: dict, run_set) -> tuple | None:
+    """Run the paper model for every controller into ``run_set.dir``; None when a run failed."""
     from rich.console import Console
 
-    from quadadrc import core, metrics, outputs, report
+    from quadadrc import core, metrics, outputs, plots, report
 
-    out = args.out if args.out is not None else Path("out") / scn.name
+    out = run_set.dir
     console = Console(quiet=args.quiet, highlight=False)
     m = scn.metrics
     runs, series, summaries = {}, {}, {}
+    meta = {outputs.RUN_ID_KEY: run_set.run_id}
     t_start = time.perf_counter()
     with _progress(console, args.quiet) as progress:
-        task = progress.add_task("starting", total=3 * len(names) + 2)
-        for name in names:
+        task = progress.add_task("starting", total=3 * len(configs) + 2)
+        for name, cfg in configs.items():
             progress.update(task, description=f"{name}: simulating {scn.run.duration_s:g} s")
             t0 = time.perf_counter()
             try:
-                res = core.simulate(configs[name])
+                res = core.simulate(cfg, memory_budget_gib=scn.run.memory_budget_gib)
             except (core.CoreError, core.ConfigError) as exc:
                 progress.stop()
                 _err(f"error: controller {name}: {exc}")
-                return EXIT_RUN_FAILED
+                return None
             wall = time.perf_counter() - t0
             progress.advance(task)
             progress.update(task, description=f"{name}: indices")
             ser, scal = metrics.controller_indices(res.signals, m.rms_window_s, scn.run.transient_s,
                                                    m.hf_cutoff_hz, m.settle_fraction)
             runs[name], series[name] = res.signals, ser
-            summaries[name] = {"controller": name, "scenario_name": scn.name, **res.summary,
-                               "wall_time_s": wall, **scal,
+            summaries[name] = {"controller": name, "scenario_name": scn.name, "run_id": run_set.run_id,
+                               **res.summary, "wall_time_s": wall, **scal,
                                "rms_window_s": m.rms_window_s, "hf_cutoff_hz": m.hf_cutoff_hz,
                                "transient_s": scn.run.transient_s,
                                "scenario": scn.model_dump(mode="json")}
             progress.advance(task)
             progress.update(task, description=f"{name}: writing time series")
-            outputs.write_timeseries(outputs.signals_table(res.signals, ser), out / name)
+            outputs.write_timeseries(outputs.signals_table(res.signals, ser), out / name, meta)
             outputs.write_summary(summaries[name], out / name)
             progress.advance(task)
         progress.update(task, description="figures 2-7")
-        from quadadrc import plots
-
-        figures = plots.write_figures(runs, series, out / "figures")
+        figures = plots.write_figures(runs, series, out / "figures", run_id=run_set.run_id)
         progress.advance(task)
         progress.update(task, description="comparison")
         title = f"{scn.name}: controller comparison"
@@ -181,25 +260,27 @@ def run_simulate(args: argparse.Namespace) -> int:
                  f"RMS window T = {m.rms_window_s:g} s; high-frequency cut-off {m.hf_cutoff_hz:g} Hz "
                  f"(t ≥ transient_s); an RMS index settles when it stays below "
                  f"{m.settle_fraction:g} × its peak",
-                 "the core's torque τ is an angular acceleration (rad/s²), eq. (4)"]
-        (out / "comparison.md").write_text(report.comparison_markdown(summaries, title, notes), encoding="utf-8")
+                 "the core's torque τ is an angular acceleration (rad/s²), eq. (4)",
+                 *_index_notes(summaries), f"run id {run_set.run_id}"]
+        outputs.write_text(out / "comparison.md", report.comparison_markdown(summaries, title, notes))
         progress.advance(task)
-    _print_outcome(console, report.comparison_table(summaries, title), summaries, out, figures, t_start)
-    return EXIT_OK
+    return console, report.comparison_table(summaries, title), summaries, figures, t_start
 
 
-def _run_flight(args: argparse.Namespace, scn, variants: dict) -> int:
-    """Run a validated flight scenario's variants; write series, summaries, figures 10–17, table."""
+def _write_flight(args: argparse.Namespace, scn, variants: dict, run_set) -> tuple | None:
+    """Run a validated flight scenario's variants into ``run_set.dir``; None when a run failed."""
     from rich.console import Console
 
-    from quadadrc import metrics, outputs, plots, report
+    from quadadrc import core, metrics, outputs, plots, report
     from quadadrc.core import ConfigError, CoreError
     from quadadrc.flight import new_flight_config, simulate_flight
 
-    out = args.out if args.out is not None else Path("out") / scn.name
+    out = run_set.dir
     console = Console(quiet=args.quiet, highlight=False)
     m, run = scn.metrics, scn.run
     fan = scn.wind.fan
+    budget = getattr(run, "memory_budget_gib", core.MEMORY_BUDGET_GIB)
+    meta = {outputs.RUN_ID_KEY: run_set.run_id}
     runs, series, summaries = {}, {}, {}
     t_start = time.perf_counter()
     with _progress(console, args.quiet) as progress:
@@ -209,12 +290,12 @@ def _run_flight(args: argparse.Namespace, scn, variants: dict) -> int:
             try:
                 c = new_flight_config(cfg)
                 t0 = time.perf_counter()
-                res = simulate_flight(c)
+                res = simulate_flight(c, memory_budget_gib=budget)
                 wall = time.perf_counter() - t0
             except (CoreError, ConfigError) as exc:
                 progress.stop()
                 _err(f"error: run {name}: {exc}")
-                return EXIT_RUN_FAILED
+                return None
             progress.advance(task)
             progress.update(task, description=f"{name}: indices, writing")
             sig = res.signals
@@ -228,15 +309,16 @@ def _run_flight(args: argparse.Namespace, scn, variants: dict) -> int:
                 extra["xi_x_hat_near_fan_mps2"] = float(sig["xi_x_hat_mps2"][near].mean()) if near.any() else None
             runs[name], series[name] = sig, ser
             summaries[name] = {"run": name, "controller": "adrc", "kind": "flight", "scenario_name": scn.name,
-                               "wind": name == "wind", **res.summary, "wall_time_s": wall,
+                               "run_id": run_set.run_id, "wind": name == "wind", **res.summary,
+                               "wall_time_s": wall,
                                "real_time_factor": run.duration_s / wall if wall > 0 else None, **scal, **extra,
                                "rms_window_s": m.rms_window_s, "hf_cutoff_hz": m.hf_cutoff_hz,
                                "transient_s": run.transient_s, "scenario": scn.model_dump(mode="json")}
-            outputs.write_timeseries(outputs.signals_table(sig, ser), out / name)
+            outputs.write_timeseries(outputs.signals_table(sig, ser), out / name, meta)
             outputs.write_summary(summaries[name], out / name)
             progress.advance(task)
         progress.update(task, description="figures 10-17")
-        figures = plots.write_flight_figures(runs, series, out / "figures")
+        figures = plots.write_flight_figures(runs, series, out / "figures", run_id=run_set.run_id)
         progress.advance(task)
         progress.update(task, description="comparison")
         title = f"{scn.name}: " + (" vs ".join(plots.RUN_LABELS.get(n, n) for n in runs))
@@ -248,12 +330,17 @@ def _run_flight(args: argparse.Namespace, scn, variants: dict) -> int:
         if fan is not None:
             notes.append(f"'nearest the fan': samples within 0.1 m of the closest approach to the fan at "
                          f"{fan.position_m} m (the same place for every run)")
-        (out / "comparison.md").write_text(
-            report.comparison_markdown(summaries, title, notes, rows=report.FLIGHT_ROWS), encoding="utf-8")
+        notes += [*_index_notes(summaries), f"run id {run_set.run_id}"]
+        outputs.write_text(out / "comparison.md",
+                           report.comparison_markdown(summaries, title, notes, rows=report.FLIGHT_ROWS))
         progress.advance(task)
-    _print_outcome(console, report.comparison_table(summaries, title, rows=report.FLIGHT_ROWS), summaries, out,
-                   figures, t_start)
-    return EXIT_OK
+    return (console, report.comparison_table(summaries, title, rows=report.FLIGHT_ROWS), summaries, figures,
+            t_start)
+
+
+def _index_notes(summaries: dict) -> list[str]:
+    """The metrics' notes (a diverged run, an index without samples), one per run and note."""
+    return [f"{name}: {note}" for name, s in summaries.items() for note in s.get("index_notes", ())]
 
 
 def _source_note(args: argparse.Namespace) -> str:
@@ -264,7 +351,8 @@ def _source_note(args: argparse.Namespace) -> str:
 def _print_outcome(console, table, summaries: dict, out: Path, figures: list, t_start: float) -> None:
     """The end of ``quadadrc simulate``: the table, the runs that diverged, where the outputs are."""
     console.print(table)
-    diverged = [n for n, s in summaries.items() if s.get("diverged")]
+    diverged = [n + (f" (t = {s['diverged_at_s']:.4g} s)" if isinstance(s.get("diverged_at_s"), float) else "")
+                for n, s in summaries.items() if s.get("diverged")]
     if diverged:
         console.print(f"[bold red]diverged:[/] {', '.join(diverged)}")
     console.print(f"outputs in {out}/ ({', '.join(n + '/' for n in summaries)}, comparison.md); "
@@ -285,6 +373,8 @@ def add_compare(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("dir_b", metavar="DIR_B", type=Path, help="second run (or output directory)")
     p.add_argument("--out", "-o", metavar="DIR", type=Path, default=None,
                    help="where figures and comparison.md go (default: out/compare/<A>_vs_<B>/)")
+    p.add_argument("--force", "-f", action="store_true",
+                   help="replace --out when it exists (it must hold quadadrc outputs only)")
     p.add_argument("--markdown", action="store_true", help="print the table as Markdown instead of a rich table")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing (files only)")
     p.set_defaults(func=run_compare)
@@ -298,45 +388,72 @@ def _run_label(root: Path, run: Path) -> str:
     return run.name if run == root else f"{root.name}/{run.name}"
 
 
-def run_compare(args: argparse.Namespace) -> int:
-    """Handler of ``quadadrc compare``."""
-    import json
+def _compare_signals() -> tuple[str, ...]:
+    """The signals ``compare`` reads from every run: its indices and its overlay figures."""
+    from quadadrc.metrics import ANGLES, ANGLES_REF, DISTURBANCE_ESTIMATES, POSITION, POSITION_REF
 
+    return ("t_s", *POSITION, *POSITION_REF, *ANGLES, *ANGLES_REF, "thrust_n", *DISTURBANCE_ESTIMATES)
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    """Handler of ``quadadrc compare``: read both sides (any unreadable file: exit 2, nothing
+    written), then write figures and comparison.md as one run set."""
     from rich.console import Console
 
-    from quadadrc import metrics, outputs, plots, report
+    from quadadrc import core, metrics, outputs, plots, report
 
     found = []
     for which, root in (("DIR_A", args.dir_a), ("DIR_B", args.dir_b)):
         try:
             found.append([(r, _run_label(root, r)) for r in outputs.find_runs(root)])
-        except FileNotFoundError as exc:
+        except (FileNotFoundError, OSError) as exc:
             _err(f"error: {which}: {exc}")
             return EXIT_USAGE
     labels_a, labels_b = [lab for _, lab in found[0]], [lab for _, lab in found[1]]
     if set(labels_a) & set(labels_b):  # same names on both sides: say which side
         found = [[(r, f"{side}: {lab}") for r, lab in runs] for side, runs in zip("AB", found)]
+    every = found[0] + found[1]
+    stem = "_vs_".join(outputs.safe_stem(Path(d).resolve().name or "root") for d in (args.dir_a, args.dir_b))
+    try:
+        out = outputs.prepare_out_dir(args.out if args.out is not None else Path("out") / "compare" / stem,
+                                      replace=args.force, inputs=[args.dir_a, args.dir_b, *(r for r, _ in every)])
+    except outputs.OutputError as exc:
+        _err(f"error: {exc}")
+        return EXIT_USAGE
+    per_run_bytes = core.MEMORY_BUDGET_GIB * 2**30 / len(every)
     runs, series, summaries = {}, {}, {}
-    for r, label in found[0] + found[1]:
+    for r, label in every:
         try:
             summary = outputs.read_summary(r)
-            sig = outputs.read_timeseries(r)
-            win = summary.get("rms_window_s") or 1.0
-            ser, _ = metrics.controller_indices(sig, win, summary.get("transient_s") or 0.0,
+            sig = outputs.read_timeseries(r, _compare_signals(), per_run_bytes)
+            ser, _ = metrics.controller_indices(sig, summary.get("rms_window_s") or 1.0,
+                                                summary.get("transient_s") or 0.0,
                                                 summary.get("hf_cutoff_hz") or 5.0, 0.05)
-        except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
-            _err(f"error: {r}: cannot read the run: {exc}")
+        except outputs.OutputError as exc:
+            _err(f"error: {exc}")
+            return EXIT_USAGE
+        except ValueError as exc:  # time stamps not uniform
+            _err(f"error: {r / 'timeseries.parquet'}: {exc}")
             return EXIT_USAGE
         runs[label], series[label], summaries[label] = sig, ser, summary
     colours = {lab: _COMPARE_COLOURS[i % len(_COMPARE_COLOURS)] for i, lab in enumerate(runs)}
-    stem = f"{args.dir_a.name}_vs_{args.dir_b.name}"
-    out = args.out if args.out is not None else Path("out") / "compare" / stem
-    figures = plots.write_overlay_figures(runs, series, out / "figures", colours=colours)
     title = f"comparison: {args.dir_a} vs {args.dir_b}"
     rows = report.rows_for(summaries)
-    notes = [f"{lab}: {r}" for r, lab in found[0] + found[1]]
+    run_set = outputs.RunSet(out, "compare", {"inputs": [str(args.dir_a), str(args.dir_b)]})
+    notes = [f"{lab}: {r}" for r, lab in every] + [f"run id {run_set.run_id}"]
     text = report.comparison_markdown(summaries, title, notes, rows=rows)
-    (out / "comparison.md").write_text(text, encoding="utf-8")
+    try:
+        with _abort_on_signals(), run_set:
+            figures = plots.write_overlay_figures(runs, series, run_set.dir / "figures", colours=colours,
+                                                  run_id=run_set.run_id)
+            outputs.write_text(run_set.dir / "comparison.md", text)
+            run_set.commit()
+    except Interrupted as exc:
+        _err(f"interrupted by {exc.name}: {out} {'replaced' if run_set.committed else 'is as it was'}")
+        return 128 + exc.signum
+    except OSError as exc:
+        _err(f"error: writing {out}: {exc.strerror or exc} ({exc.filename or out}); {out} is as it was")
+        return EXIT_USAGE
     if not args.quiet:
         console = Console(highlight=False)
         if args.markdown:
@@ -345,6 +462,40 @@ def run_compare(args: argparse.Namespace) -> int:
             console.print(report.comparison_table(summaries, title, rows=rows))
         console.print(f"figures in {out / 'figures'}/ ({len(figures)} files); table in {out / 'comparison.md'}")
     return EXIT_OK
+
+
+# --------------------------------------------------------------------------- signals
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM while a run set is being written: raised in the main thread so the
+    unfinished set is removed on the way out; the exit code is 128 + the signal number."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = int(signum)
+        self.name = signal.Signals(signum).name
+
+
+@contextlib.contextmanager
+def _abort_on_signals():
+    """SIGINT and SIGTERM become :class:`Interrupted` (the first one; later ones are
+    ignored so the clean-up cannot itself be cut short). Main thread only."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    fired = []
+
+    def handler(signum, frame):
+        if not fired:
+            fired.append(signum)
+            raise Interrupted(signum)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
 
 
 class _NoProgress:
@@ -417,6 +568,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         return int(args.func(args))
+    except Interrupted as exc:
+        _err(f"interrupted by {exc.name}")
+        return 128 + exc.signum
     except KeyboardInterrupt:
         _err("interrupted")
         return 130

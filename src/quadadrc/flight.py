@@ -21,7 +21,7 @@ import numpy as np
 
 from quadadrc._core import ffi, lib
 from quadadrc.core import (
-    DISCRETIZATIONS, ConfigError, SimResult, check, fill_struct, gpio_gains_hurwitz,
+    DISCRETIZATIONS, MEMORY_BUDGET_GIB, ConfigError, SimResult, check, fill_struct, gpio_gains_hurwitz,
     reference_fields, run_stepper, struct_to_dict,
 )
 
@@ -145,7 +145,8 @@ def _summary(s: Any) -> dict:
     return d
 
 
-def simulate_flight(config: Mapping[str, Any] | Any | None = None, log: bool = True) -> SimResult:
+def simulate_flight(config: Mapping[str, Any] | Any | None = None, log: bool = True,
+                    memory_budget_gib: float = MEMORY_BUDGET_GIB) -> SimResult:
     """Run the flight experiment in silico through the C core.
 
     Parameters
@@ -154,6 +155,8 @@ def simulate_flight(config: Mapping[str, Any] | Any | None = None, log: bool = T
         See :func:`new_flight_config` (default: the core's defaults, a hover at the start).
     log : bool
         Keep every signal (:data:`FLIGHT_SIGNALS`, one row per outer tick).
+    memory_budget_gib : float
+        Refuse (before allocating) a log buffer larger than this.
 
     Returns
     -------
@@ -167,10 +170,13 @@ def simulate_flight(config: Mapping[str, Any] | Any | None = None, log: bool = T
     ------
     ConfigError, CoreError
         On an invalid configuration (nothing is run).
+    BudgetError
+        The log buffer would exceed ``memory_budget_gib`` (nothing is allocated or run).
     """
     cfg = config if isinstance(config, ffi.CData) else new_flight_config(config)
     signals, summary = run_stepper(cfg, lib.qa_flight_check, lib.qa_flight_rows, lib.qa_flight_run,
-                                   "qa_flight_summary *", FLIGHT_SIGNALS, "simulate_flight", log)
+                                   "qa_flight_summary *", FLIGHT_SIGNALS, "simulate_flight", log,
+                                   memory_budget_gib)
     return SimResult(signals, _summary(summary))
 
 

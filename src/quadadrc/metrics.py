@@ -2,6 +2,11 @@
 
 Everything here is post-processing of logged, uniformly sampled signals; the control
 maths stays in the C core.
+
+A run that diverged (non-finite samples, or only a few rows logged before the core
+stopped) still gets every index: :func:`controller_indices` uses the samples before the
+first non-finite one, gives NaN where nothing is left (an empty steady window, a window
+longer than the run, fewer than two finite samples) and says so in ``index_notes``.
 """
 from __future__ import annotations
 
@@ -137,10 +142,12 @@ def hf_power_fraction(s: np.ndarray, h: float, cutoff_hz: float) -> float:
     Returns
     -------
     float
-        In [0, 1].
+        In [0, 1]; NaN for fewer than two samples or a non-finite one.
     """
     x = np.asarray(s, dtype=float)
     x = x.reshape(x.shape[0], -1)
+    if x.shape[0] < 2 or not np.isfinite(x).all():
+        return float("nan")
     x = x - x.mean(axis=0)
     p = np.abs(np.fft.rfft(x, axis=0)) ** 2
     f = np.fft.rfftfreq(x.shape[0], d=h)
@@ -165,8 +172,10 @@ def total_variation_rate(s: np.ndarray, t: np.ndarray) -> float:
     Returns
     -------
     float
-        Units of ``s`` per second.
+        Units of ``s`` per second; NaN for fewer than two samples.
     """
+    if len(t) < 2:
+        return float("nan")
     d = np.diff(np.asarray(s, dtype=float), axis=0)
     span = float(t[-1] - t[0])
     return float(np.sqrt(squared_norm(d)).sum() / span) if span > 0 else float("nan")
@@ -252,26 +261,80 @@ def controller_indices(sig: Mapping[str, np.ndarray], window_s: float, transient
     scalars : dict of str to float
         High-frequency fractions and total-variation rates of thrust (and torques),
         settle times of the position and orientation indices, transient peaks, RMS of
-        the auxiliary controls and of the disturbance estimates (t ≥ transient_s).
+        the auxiliary controls and of the disturbance estimates (t ≥ transient_s). When
+        a signal turns non-finite, ``finite_until_s`` (the time of its first non-finite
+        sample: the indices use the samples before it) and ``index_notes`` (a list of
+        str) say what the indices cover; NaN marks an index with no samples.
+
+    Raises
+    ------
+    ValueError
+        Only when the time stamps are not uniformly spaced; a diverged run (NaN or
+        infinite samples, one or no row), an empty steady window or a window longer than
+        the run give NaN indices instead.
     """
+    t_all = np.asarray(sig["t_s"], dtype=float)
+    n = t_all.size
+    # the state, reference and controls decide where the run stops being finite; the
+    # disturbance estimates are NaN by design for controllers without an observer (CT, PID)
+    state = [k for k in (*POSITION, *POSITION_REF, *ANGLES, *ANGLES_REF, *TORQUES, "thrust_n", "t_s") if k in sig]
+    used = state + [k for k in DISTURBANCE_ESTIMATES if k in sig]
+    bad = np.zeros(n, dtype=bool)
+    for k in state:
+        bad |= ~np.isfinite(np.asarray(sig[k], dtype=float))
+    good = int(np.argmax(bad)) if bad.any() else n
+    notes = []
+    if good < n:
+        at = t_all[good] if np.isfinite(t_all[good]) else float("nan")
+        notes.append(f"non-finite samples from t = {at:g} s (the run diverged); the indices use the "
+                     f"{good} samples before")
+    ok = {k: np.asarray(sig[k], dtype=float)[:good] for k in used}
+    if good < 2:  # no sample time: every index of this run is undefined
+        notes.append(f"{good} finite sample(s): no index can be computed")
+        dummy = {k: np.zeros(2) for k in used} | {"t_s": np.array([0.0, 1.0])}
+        series, scalars = _indices(dummy, 1.0, 0.0, cutoff_hz, settle_fraction)
+        series = {k: np.full(n, np.nan) for k in series}
+        scalars = {k: float("nan") for k in scalars}
+    else:
+        series, scalars = _indices(ok, window_s, transient_s, cutoff_hz, settle_fraction)
+        if window_s < 0.5 * sample_time(ok["t_s"]):
+            notes.append(f"RMS window {window_s:g} s is shorter than one sample: no receding-horizon index")
+        elif window_s >= ok["t_s"][-1] - ok["t_s"][0] + 0.5 * sample_time(ok["t_s"]):
+            notes.append(f"RMS window {window_s:g} s is not shorter than the finite part of the run: "
+                         "no receding-horizon index")
+        series = {k: np.concatenate([v, np.full(n - good, np.nan)]) for k, v in series.items()}
+    if good < n:
+        scalars["finite_until_s"] = float(t_all[good]) if np.isfinite(t_all[good]) else float("nan")
+    if notes:
+        scalars["index_notes"] = notes
+    return series, scalars
+
+
+def _indices(sig: Mapping[str, np.ndarray], window_s: float, transient_s: float, cutoff_hz: float,
+             settle_fraction: float) -> tuple[dict, dict]:
+    """:func:`controller_indices` of finite signals with at least two samples."""
     t = np.asarray(sig["t_s"])
     h = sample_time(t)
+
+    def rms_window_or_nan(x: np.ndarray) -> np.ndarray:  # a window under one sample: undefined
+        return rms_window(t, x, window_s) if window_s >= 0.5 * h else np.full(t.shape, np.nan)
+
     eq, eo = position_error(sig), orientation_error(sig)
     has_tau = all(k in sig for k in TORQUES)
     tau = _stack(sig, TORQUES) if has_tau else None
     aux = _stack(sig, AUX_CONTROLS)
     series = {
-        "rms_position_error_m": rms_window(t, eq, window_s),
-        "rms_orientation_error_rad": rms_window(t, eo, window_s),
-        "rms_thrust_n": rms_window(t, sig["thrust_n"], window_s),
-        **({"rms_torque_radps2": rms_window(t, tau, window_s)} if has_tau else {}),
-        "rms_theta_ref_rad": rms_window(t, sig["theta_ref_rad"], window_s),
-        "rms_phi_ref_rad": rms_window(t, sig["phi_ref_rad"], window_s),
-        "rms_aux_controls_rad": rms_window(t, aux, window_s),
+        "rms_position_error_m": rms_window_or_nan(eq),
+        "rms_orientation_error_rad": rms_window_or_nan(eo),
+        "rms_thrust_n": rms_window_or_nan(sig["thrust_n"]),
+        **({"rms_torque_radps2": rms_window_or_nan(tau)} if has_tau else {}),
+        "rms_theta_ref_rad": rms_window_or_nan(sig["theta_ref_rad"]),
+        "rms_phi_ref_rad": rms_window_or_nan(sig["phi_ref_rad"]),
+        "rms_aux_controls_rad": rms_window_or_nan(aux),
     }
     for k in DISTURBANCE_ESTIMATES:
         if k in sig:
-            series[f"rms_{k}"] = rms_window(t, sig[k], window_s)
+            series[f"rms_{k}"] = rms_window_or_nan(sig[k])
     steady = t >= transient_s - 1e-9
     early = ~steady
     scalars = {

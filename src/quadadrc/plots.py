@@ -22,6 +22,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from quadadrc.metrics import (ANGLES, ANGLES_REF, DISTURBANCE_ESTIMATES, TORQUES,  # noqa: E402
                               orientation_error, position_error)
+from quadadrc.outputs import atomic_write  # noqa: E402
 
 __all__ = [
     "CONTROLLER_COLOURS", "CONTROLLER_LABELS", "CONTROLLER_STYLES", "colour", "figure_paths_3d", "figure_controls",
@@ -143,7 +144,8 @@ def _rms_panels(runs, series, panels, title, logy) -> Figure:
     for ax, (key, ylabel) in zip(axes[:, 0], panels):
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3, which="both")
-        if logy and key in logy:
+        # a log axis needs a positive value (a diverged run's index is all NaN)
+        if logy and key in logy and any(np.any(np.asarray(series[n][key]) > 0) for n in runs):
             ax.set_yscale("log")
     axes[0, 0].legend(loc="upper right", fontsize=8)
     axes[-1, 0].set_xlabel("t (s)")
@@ -309,19 +311,40 @@ OVERLAY_FIGURES: dict[str, tuple[Callable, bool]] = {
 }
 
 
-def save_figure(fig: Figure, path_stem: Path, formats: tuple[str, ...], dpi: int) -> list[Path]:
-    """Save ``fig`` as ``path_stem.<fmt>`` in every format, close it; return the paths."""
+#: Where a run set's id goes in each format's metadata (formats not listed carry none).
+_RUN_ID_FIELD = {"png": "Description", "pdf": "Subject", "svg": "Description"}
+
+
+def save_figure(fig: Figure, path_stem: Path, formats: tuple[str, ...], dpi: int,
+                run_id: str | None = None) -> list[Path]:
+    """Save ``fig`` as ``path_stem.<fmt>`` in every format (each file written atomically),
+    close it; return the paths. ``run_id`` goes into the files' metadata (``quadadrc run
+    <id>``: PNG and SVG Description, PDF Subject)."""
     out = []
-    for fmt in formats:
-        path = path_stem.with_suffix(f".{fmt}")
-        fig.savefig(path, dpi=dpi)
-        out.append(path)
-    plt.close(fig)
+    try:
+        for fmt in formats:
+            path = Path(path_stem).with_suffix(f".{fmt}")
+            meta = {_RUN_ID_FIELD[fmt]: f"quadadrc run {run_id}"} if run_id and fmt in _RUN_ID_FIELD else None
+            atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format=fmt, metadata=meta))
+            out.append(path)
+    finally:
+        plt.close(fig)
+    return out
+
+
+def _plottable(data: Mapping[str, Mapping[str, np.ndarray]]) -> dict:
+    """The signals with ±inf (a diverged run) turned into NaN, which matplotlib leaves out;
+    only arrays that hold an infinity are copied."""
+    out = {}
+    for name, sig in data.items():
+        out[name] = {k: (np.where(np.isinf(v), np.nan, v) if np.isinf(v).any() else v)
+                     for k, v in ((k, np.asarray(v, dtype=float)) for k, v in sig.items())}
     return out
 
 
 def write_flight_figures(runs: Mapping[str, Signals], series: Mapping[str, Mapping[str, np.ndarray]],
-                         outdir: str | Path, formats: tuple[str, ...] = ("png", "pdf"), dpi: int = 130) -> list[Path]:
+                         outdir: str | Path, formats: tuple[str, ...] = ("png", "pdf"), dpi: int = 130,
+                         run_id: str | None = None) -> list[Path]:
     """Render the experiment's figures 10–17 for the runs ``no_wind`` and/or ``wind``.
 
     Figures 10–12 need the ``no_wind`` run, 13–15 the ``wind`` run; 16–17 are written for
@@ -334,18 +357,20 @@ def write_flight_figures(runs: Mapping[str, Signals], series: Mapping[str, Mappi
     """
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
+    runs, series = _plottable(runs), _plottable(series)
     written = []
     for stem, (build, about, title) in FLIGHT_FIGURES.items():
         if about is not None and about not in runs:
             continue
         fig = build(runs, emphasis=about, title=title) if about is not None else build(runs, series)
-        written += save_figure(fig, outdir / stem, formats, dpi)
+        written += save_figure(fig, outdir / stem, formats, dpi, run_id)
     return written
 
 
 def write_overlay_figures(runs: Mapping[str, Signals], series: Mapping[str, Mapping[str, np.ndarray]],
                           outdir: str | Path, colours: Mapping[str, str] | None = None,
-                          formats: tuple[str, ...] = ("png", "pdf"), dpi: int = 130) -> list[Path]:
+                          formats: tuple[str, ...] = ("png", "pdf"), dpi: int = 130,
+                          run_id: str | None = None) -> list[Path]:
     """Overlay any runs (``quadadrc compare``): tracking, errors, disturbance estimates, RMS indices.
 
     Returns
@@ -354,10 +379,11 @@ def write_overlay_figures(runs: Mapping[str, Signals], series: Mapping[str, Mapp
     """
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
+    runs, series = _plottable(runs), _plottable(series)
     written = []
     for stem, (build, needs_series) in OVERLAY_FIGURES.items():
         fig = build(runs, series, colours=colours) if needs_series else build(runs, colours=colours)
-        written += save_figure(fig, outdir / stem, formats, dpi)
+        written += save_figure(fig, outdir / stem, formats, dpi, run_id)
     return written
 
 
@@ -373,7 +399,8 @@ FIGURES = {
 
 
 def write_figures(runs: Mapping[str, Signals], series: Mapping[str, Mapping[str, np.ndarray]],
-                  outdir: str | Path, formats: tuple[str, ...] = ("png", "pdf"), dpi: int = 130) -> list[Path]:
+                  outdir: str | Path, formats: tuple[str, ...] = ("png", "pdf"), dpi: int = 130,
+                  run_id: str | None = None) -> list[Path]:
     """Render figures 2–7 and save each in every format.
 
     Parameters
@@ -388,6 +415,8 @@ def write_figures(runs: Mapping[str, Signals], series: Mapping[str, Mapping[str,
         File formats understood by matplotlib.
     dpi : int
         Raster resolution.
+    run_id : str, optional
+        Written into every file's metadata (see :func:`save_figure`).
 
     Returns
     -------
@@ -396,8 +425,9 @@ def write_figures(runs: Mapping[str, Signals], series: Mapping[str, Mapping[str,
     """
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
+    runs, series = _plottable(runs), _plottable(series)
     written = []
     for stem, (build, needs_series) in FIGURES.items():
         fig = build(runs, series) if needs_series else build(runs)
-        written += save_figure(fig, outdir / stem, formats, dpi)
+        written += save_figure(fig, outdir / stem, formats, dpi, run_id)
     return written

@@ -78,17 +78,41 @@ def rows_for(summaries: Mapping[str, Mapping[str, Any]]) -> tuple[Row, ...]:
     return tuple(out)
 
 
+#: Longest cell text shown for a value that is not what its row expects (a hand-edited summary).
+_CELL_MAX = 24
+
+
 def _cell(value: Any, fmt: str) -> str:
+    """One value as its row formats it; a value of another type is shown as text, cut."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "–"
     if isinstance(value, bool) or fmt == "":
-        return "yes" if value is True else "no" if value is False else str(value)
-    return format(value, fmt)
+        text = "yes" if value is True else "no" if value is False else str(value)
+    else:
+        try:
+            text = format(value, fmt)
+        except (TypeError, ValueError, OverflowError):
+            text = str(value)
+    return text if len(text) <= _CELL_MAX else text[:_CELL_MAX - 1] + "…"
+
+
+def _diverged_cell(summary: Mapping[str, Any]) -> str:
+    """"yes, t = 0.5 s" for a run that diverged (the core's time, else where its signals end)."""
+    at = summary.get("diverged_at_s", summary.get("finite_until_s"))
+    if summary.get("diverged") is True and isinstance(at, (int, float)) and not isinstance(at, bool):
+        return f"yes, t = {_cell(at, '.4g')} s"
+    return _cell(summary.get("diverged"), "")
 
 
 def comparison_rows(summaries: Mapping[str, Mapping[str, Any]], rows: Sequence[Row] = ROWS) -> list[list[str]]:
-    """Rows of the comparison: label, then one formatted cell per run."""
-    return [[label] + [_cell(s.get(key), fmt) for s in summaries.values()] for key, label, fmt in rows]
+    """Rows of the comparison: label, then one formatted cell per run ("diverged" with its time)."""
+    return [[label] + [_diverged_cell(s) if key == "diverged" else _cell(s.get(key), fmt)
+                       for s in summaries.values()] for key, label, fmt in rows]
+
+
+def _md(text: str) -> str:
+    """A table cell for Markdown: no line breaks, ``|`` escaped."""
+    return " ".join(str(text).split()).replace("|", "\\|")
 
 
 def comparison_markdown(summaries: Mapping[str, Mapping[str, Any]], title: str,
@@ -111,20 +135,22 @@ def comparison_markdown(summaries: Mapping[str, Mapping[str, Any]], title: str,
     str
     """
     head = ["index"] + list(summaries)
-    lines = [f"# {title}", "", "| " + " | ".join(head) + " |",
+    lines = [f"# {' '.join(title.split())}", "", "| " + " | ".join(map(_md, head)) + " |",
              "|" + "|".join(["---"] + ["---:"] * len(summaries)) + "|"]
-    lines += ["| " + " | ".join(r) + " |" for r in comparison_rows(summaries, rows)]
+    lines += ["| " + " | ".join(map(_md, r)) + " |" for r in comparison_rows(summaries, rows)]
     if notes:
-        lines += [""] + [f"- {n}" for n in notes]
+        lines += [""] + [f"- {' '.join(str(n).split())}" for n in notes]
     return "\n".join(lines) + "\n"
 
 
 def comparison_table(summaries: Mapping[str, Mapping[str, Any]], title: str, rows: Sequence[Row] = ROWS) -> Table:
     """The comparison as a :class:`rich.table.Table`."""
-    table = Table(title=title, title_justify="left")
+    from rich.markup import escape
+
+    table = Table(title=escape(title), title_justify="left")
     table.add_column("index")
     for name in summaries:
-        table.add_column(name, justify="right")
+        table.add_column(escape(str(name)), justify="right")
     for row in comparison_rows(summaries, rows):
-        table.add_row(*row)
+        table.add_row(*map(escape, row))
     return table
