@@ -9,6 +9,8 @@ File layout (little-endian, one file)::
                tag b"QAD1": payload = n records × record_size bytes (float64 fields in
                             header order; field 0 is always ``seq``, the record counter)
                tag b"QAE1": payload = one event as a JSON object (t_s, kind, message, seq, data)
+               tag b"QAZ1": payload = end-of-log marker, a JSON object written by
+                            :meth:`FlightLogWriter.close` (rows, events, the writer's losses)
 
 Records are batched in memory and written with one ``os.write`` per batch, at least
 every ``flush_interval_s`` (default 50 ms, at most 100 ms) of loop time, and before every
@@ -52,6 +54,8 @@ FORMAT = "quadadrc-flightlog"
 VERSION = 1
 _TAG_DATA = b"QAD1"
 _TAG_EVENT = b"QAE1"
+_TAG_END = b"QAZ1"
+_TAGS = (_TAG_DATA, _TAG_EVENT, _TAG_END)
 _CHUNK = struct.Struct("<4sII")
 _HEADER_PREFIX = struct.Struct("<II")
 MAX_FLUSH_INTERVAL_S = 0.1
@@ -350,6 +354,7 @@ class FlightLogWriter:
         self.events_lost_io = 0
         self.file_removed = False     # the file was unlinked while open (writes go nowhere)
         self.close_timed_out = False
+        self.events_submitted = 0
         self.last_error: str | None = None
         self._good_size = 0
 
@@ -594,6 +599,7 @@ class FlightLogWriter:
         try:
             payload = self._event_payload(t_s, kind, message, data)
             self._submit(_CHUNK.pack(_TAG_EVENT, len(payload), zlib.crc32(payload)) + payload, 0, 1)
+            self.events_submitted += 1
         except Exception as exc:  # noqa: BLE001
             self.internal_errors += 1
             self.events_lost_io += 1
@@ -634,6 +640,7 @@ class FlightLogWriter:
         if self._closed:
             return
         self.flush()
+        self._write_end_marker()
         self._closed = True
         if self._thread is None:
             self._finish()
@@ -647,6 +654,18 @@ class FlightLogWriter:
             self._warn("close", "flight log %s: the disk did not return within %.1f s; the writer thread "
                        "closes the file when it does", self.path, self.close_timeout_s)
         self._thread = None
+
+    def _write_end_marker(self) -> None:
+        """The ``QAZ1`` chunk: what the loop gave and what it knows was lost (the reader
+        compares; a log without it was never closed)."""
+        try:
+            payload = _dumps({"rows": self.seq, "events": self.events_submitted, "rows_dropped": self.rows_dropped,
+                              "rows_lost_io": self.rows_lost_io, "bad_rows": self.bad_rows,
+                              "write_errors": self.write_errors, "last_error": self.last_error})
+            self._submit(_CHUNK.pack(_TAG_END, len(payload), zlib.crc32(payload)) + payload)
+        except Exception as exc:  # noqa: BLE001
+            self.internal_errors += 1
+            self._note_error("close", exc, "end-of-log marker not written")
 
     def __enter__(self) -> "FlightLogWriter":
         return self
@@ -672,7 +691,10 @@ class FlightLog(NamedTuple):
     empty for an intact file), ``complete`` (no problems), ``records``, ``events``,
     ``chunks`` (good ones), ``bad_chunks``, ``discarded_bytes`` (bytes outside good
     chunks), ``rows_missing`` (gaps in ``seq``), ``rows_skipped`` (rows of CRC-valid
-    chunks that were out of order) and ``file_bytes``.
+    chunks that were out of order), ``closed`` and ``writer_end`` (the end-of-log marker
+    :meth:`FlightLogWriter.close` writes: without it the log was never closed, which is
+    listed as a problem, since a cut at a chunk boundary is otherwise invisible) and
+    ``file_bytes``.
     """
 
     header: dict
@@ -827,6 +849,7 @@ class _ChunkScan:
         self.events: list[dict] = []
         self.problems: list[str] = []
         self.expected_seq = 0
+        self.end: dict | None = None
         self.good = self.bad = self.discarded = self.rows_missing = self.rows_skipped = 0
         # resynchronising checks candidate CRCs: bound that work by the file size
         self.crc_budget = 16 * len(data) + MAX_CHUNK_BYTES
@@ -843,7 +866,7 @@ class _ChunkScan:
                     what = "truncated" if found.startswith(("partial", "runs past")) else "unreadable"
                     self.problems.append(f"chunk {index} at byte {pos}: {found}; the last {end - pos} bytes are "
                                          f"{what} (no valid chunk after it)")
-                    return
+                    break
                 self.discarded += nxt - pos
                 self.problems.append(f"chunk {index} at byte {pos}: {found}; {nxt - pos} bytes skipped to the "
                                      f"next valid chunk")
@@ -851,15 +874,19 @@ class _ChunkScan:
                 continue
             tag, n = found
             body = self.view[pos + _CHUNK.size:pos + _CHUNK.size + n]
-            (self.take_records if tag == _TAG_DATA else self.take_event)(body, index, pos)
+            if self.end is not None:
+                self.problems.append(f"chunk {index} at byte {pos} follows the end-of-log marker")
+            take = {_TAG_DATA: self.take_records, _TAG_EVENT: self.take_event, _TAG_END: self.take_end}[tag]
+            take(body, index, pos)
             pos, index = pos + _CHUNK.size + n, index + 1
+        self.check_end()
 
     def chunk_at(self, pos: int) -> tuple[bytes, int] | str:
         """``(tag, length)`` of a valid chunk at ``pos``, else why not."""
         if len(self.data) - pos < _CHUNK.size:
             return f"partial chunk header ({len(self.data) - pos} of {_CHUNK.size} bytes)"
         tag, n, crc = _CHUNK.unpack_from(self.data, pos)
-        if tag not in (_TAG_DATA, _TAG_EVENT):
+        if tag not in _TAGS:
             return f"unknown chunk tag {tag!r}"
         if n > MAX_CHUNK_BYTES:
             return f"chunk length {n} exceeds {MAX_CHUNK_BYTES}"
@@ -870,7 +897,7 @@ class _ChunkScan:
             return f"data length {n} is not a multiple of the record size {self.rsize}"
         if tag == _TAG_DATA and n and not _is_counter(struct.unpack_from("<d", self.data, start)[0]):
             return "data chunk does not start with a record counter"
-        if tag == _TAG_EVENT and n and self.data[start] != ord("{"):
+        if tag != _TAG_DATA and n and self.data[start] != ord("{"):
             return "event chunk does not start with a JSON object"
         self.crc_budget -= n
         if zlib.crc32(self.view[start:start + n]) != crc:
@@ -880,7 +907,7 @@ class _ChunkScan:
     def resync(self, pos: int) -> int | None:
         """Offset of the next valid chunk at or after ``pos`` (None: none, or budget spent)."""
         while self.crc_budget > 0:
-            hits = [i for i in (self.data.find(_TAG_DATA, pos), self.data.find(_TAG_EVENT, pos)) if i >= 0]
+            hits = [i for i in (self.data.find(t, pos) for t in _TAGS) if i >= 0]
             if not hits:
                 return None
             pos = min(hits)
@@ -926,6 +953,36 @@ class _ChunkScan:
             return
         self.events.append(ev)
 
+    def take_end(self, body: memoryview, index: int, pos: int) -> None:
+        self.good += 1
+        try:
+            end = json.loads(bytes(body).decode("utf-8"))
+        except (ValueError, RecursionError):
+            end = None
+        if not isinstance(end, dict):
+            self.problems.append(f"end-of-log chunk {index} at byte {pos} is not a UTF-8 JSON object")
+            end = {}
+        self.end = end
+
+    def check_end(self) -> None:
+        """Compare the end-of-log marker with what was read."""
+        if self.end is None:
+            self.problems.append("no end-of-log marker: the writer never closed the file (killed, power cut, "
+                                 "or the file was cut at a chunk boundary); the end of the flight may be missing")
+            return
+        rows = self.end.get("rows")
+        if type(rows) is int and rows > self.expected_seq:
+            self.rows_missing += rows - self.expected_seq
+            self.problems.append(f"records {self.expected_seq}–{rows - 1} missing at the end "
+                                 f"({rows - self.expected_seq} rows the writer was given)")
+        for key, what in (("rows_dropped", "dropped from its full queue (disk stalled)"),
+                          ("rows_lost_io", "lost to write errors"), ("write_errors", "write errors")):
+            n = self.end.get(key)
+            if type(n) is int and n > 0:
+                self.problems.append(f"the writer reports {n} {'rows ' if key != 'write_errors' else ''}{what}"
+                                     + (f" (last: {_safe_text(self.end.get('last_error'), 200)})"
+                                        if key == "write_errors" else ""))
+
     def records(self) -> np.ndarray:
         return np.concatenate(self.pieces) if self.pieces else np.zeros(0, dtype=self.dtype)
 
@@ -933,6 +990,7 @@ class _ChunkScan:
         return {"discarded_bytes": self.discarded, "records": int(sum(len(p) for p in self.pieces)),
                 "events": len(self.events), "chunks": self.good, "bad_chunks": self.bad,
                 "rows_missing": self.rows_missing, "rows_skipped": self.rows_skipped,
+                "closed": self.end is not None, "writer_end": self.end,
                 "problems": self.problems, "complete": not self.problems, "file_bytes": len(self.data)}
 
 
