@@ -513,17 +513,17 @@ def _parse_json(data: bytes, t_s: float) -> Pose:
         eta = _quat_euler(_json_numbers(obj, "quat", 4))
     else:
         eta = _checked(_json_numbers(obj, "euler", 3), "euler", POSE_MAX_ABS)
-    frame = obj.get("frame")
-    if frame is not None:
+    frame = t = None
+    if "frame" in obj:  # null is not a frame counter either
+        frame = obj["frame"]
         if type(frame) is not int:
             raise PoseParseError("schema", "'frame' must be an integer")
         if not 0 <= frame <= _U32_MAX:
             raise PoseParseError("range", f"frame {frame} outside 0 … 2**32 - 1")
-    t = obj.get("t")
-    if t is not None:
-        if type(t) not in (int, float):
+    if "t" in obj:
+        if type(obj["t"]) not in (int, float):
             raise PoseParseError("schema", "'t' must be a number")
-        t = _pose_time(t)
+        t = _pose_time(obj["t"])
     return Pose(t_s, pos, eta, frame, t)
 
 
