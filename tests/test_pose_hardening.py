@@ -375,6 +375,14 @@ def test_udp_source_on_loopback_rejects_hostile_datagrams_and_delivers_the_valid
     assert 1 <= len(lines) <= 2 + (time.monotonic() - t0)       # at most one line a second
 
 
+def test_reasons_hold_every_reason_from_the_start_so_the_loop_can_iterate_them_while_a_reader_counts():
+    src = UdpPoseSource(0)
+    try:
+        assert tuple(src.stats.reasons) == REJECT_REASONS and not any(src.stats.reasons.values())
+    finally:
+        src.close()
+
+
 def test_udp_source_reads_a_bounded_number_of_datagrams_per_poll():
     src = UdpPoseSource(0, max_datagrams_per_poll=4)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -1,5 +1,6 @@
 """Pose sources: replay injection statistics, UDP over loopback, mocap via a fake module,
 the simulator source, quaternion conversion through the core."""
+import collections
 import json
 import math
 import socket
@@ -151,7 +152,7 @@ def test_udp_source_over_loopback_binary():
         deadline = time.monotonic() + 1.0
         while src.stats.dropped < 1 and time.monotonic() < deadline:
             src.poll(); time.sleep(0.001)
-        assert src.stats.dropped == 1 and src.stats.reasons == {"size": 1}
+        assert src.stats.dropped == 1 and src.stats.reasons == collections.Counter(size=1)
     finally:
         tx.close()
         src.close()

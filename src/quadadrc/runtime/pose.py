@@ -163,8 +163,9 @@ class PoseSourceStats:
     dropped : int
         Samples lost (injected dropouts, rejected datagrams or mocap frames).
     reasons : collections.Counter
-        Rejected samples per reason (:data:`REJECT_REASONS`); sums to the rejected part of
-        ``dropped`` (a replay's injected dropouts have no reason).
+        Rejected samples per reason, every one of :data:`REJECT_REASONS` present from the
+        start (so another thread can iterate it while the reader counts); sums to the
+        rejected part of ``dropped`` (a replay's injected dropouts have no reason).
     errors : int
         Failures of the transport itself (socket errors, exceptions from the mocap driver).
     """
@@ -173,7 +174,7 @@ class PoseSourceStats:
     delivered: int = 0
     skipped: int = 0
     dropped: int = 0
-    reasons: collections.Counter = field(default_factory=collections.Counter)
+    reasons: collections.Counter = field(default_factory=lambda: collections.Counter(dict.fromkeys(REJECT_REASONS, 0)))
     errors: int = 0
 
 
@@ -664,7 +665,7 @@ class UdpPoseSource(PoseSource):
             self._errors_in_a_row = 0
             try:
                 pose = parse_udp_pose(data, self.clock(), format=self.format)
-            except ValueError as error:
+            except ValueError as error:  # PoseParseError: its reason is one of REJECT_REASONS
                 reason = getattr(error, "reason", "schema")
                 self.stats.dropped += 1
                 self.stats.reasons[reason] += 1
