@@ -46,7 +46,7 @@ import numpy as np
 __all__ = [
     "MAGIC", "FLIGHT_FIELDS", "SIM_COLUMNS", "FlightLogWriter", "FlightLog", "read_flight_log",
     "flight_log_signals", "flight_log_table", "write_flight_log_tables", "field_names",
-    "MAX_FIELDS", "MAX_CHUNK_BYTES", "MAX_EVENT_BYTES",
+    "MAX_FIELDS", "MAX_CHUNK_BYTES", "MAX_EVENT_BYTES", "encode_header", "encode_chunk",
 ]
 
 MAGIC = b"QAFLOG\x00\x01"
@@ -169,6 +169,16 @@ def _dumps(obj: Any) -> bytes:
         return v
     return json.dumps(clean(json.loads(json.dumps(obj, default=_json_default))),
                       ensure_ascii=False, allow_nan=False).encode("utf-8", "backslashreplace")
+
+
+def encode_header(blob: bytes) -> bytes:
+    """Magic, length, CRC-32 and the header's JSON bytes: the start of every log."""
+    return MAGIC + _HEADER_PREFIX.pack(len(blob), zlib.crc32(blob)) + blob
+
+
+def encode_chunk(tag: bytes, payload: bytes) -> bytes:
+    """One chunk: tag, payload length, CRC-32 of the payload, payload."""
+    return _CHUNK.pack(tag, len(payload), zlib.crc32(payload)) + payload
 
 
 class _RateLimitedWarning:
@@ -322,8 +332,10 @@ class FlightLogWriter:
             "config": config if config is not None else {},
         }
         blob = _dumps(header)
+        if len(blob) > MAX_CHUNK_BYTES:
+            raise ValueError(f"the header's config is {len(blob)} bytes of JSON (at most {MAX_CHUNK_BYTES})")
         self._fd = _open_log_file(self.path, overwrite)
-        self._write_header(MAGIC + _HEADER_PREFIX.pack(len(blob), zlib.crc32(blob)) + blob)
+        self._write_header(encode_header(blob))
         self._last_flush = self.clock()
         self._queue: collections.deque = collections.deque()
         self._queue_bytes = 0
@@ -598,7 +610,7 @@ class FlightLogWriter:
         self.flush()
         try:
             payload = self._event_payload(t_s, kind, message, data)
-            self._submit(_CHUNK.pack(_TAG_EVENT, len(payload), zlib.crc32(payload)) + payload, 0, 1)
+            self._submit(encode_chunk(_TAG_EVENT, payload), 0, 1)
             self.events_submitted += 1
         except Exception as exc:  # noqa: BLE001
             self.internal_errors += 1
@@ -662,7 +674,7 @@ class FlightLogWriter:
             payload = _dumps({"rows": self.seq, "events": self.events_submitted, "rows_dropped": self.rows_dropped,
                               "rows_lost_io": self.rows_lost_io, "bad_rows": self.bad_rows,
                               "write_errors": self.write_errors, "last_error": self.last_error})
-            self._submit(_CHUNK.pack(_TAG_END, len(payload), zlib.crc32(payload)) + payload)
+            self._submit(encode_chunk(_TAG_END, payload))
         except Exception as exc:  # noqa: BLE001
             self.internal_errors += 1
             self._note_error("close", exc, "end-of-log marker not written")
@@ -951,6 +963,10 @@ class _ChunkScan:
         if not isinstance(ev, dict):
             self.problems.append(f"event chunk {index} at byte {pos} is not a UTF-8 JSON object; skipped")
             return
+        seq = ev.get("seq")
+        if type(seq) is int and seq != self.expected_seq:
+            self.problems.append(f"event chunk {index} at byte {pos} is out of place (written after record "
+                                 f"{seq - 1}, read after record {self.expected_seq - 1})")
         self.events.append(ev)
 
     def take_end(self, body: memoryview, index: int, pos: int) -> None:
@@ -970,6 +986,9 @@ class _ChunkScan:
             self.problems.append("no end-of-log marker: the writer never closed the file (killed, power cut, "
                                  "or the file was cut at a chunk boundary); the end of the flight may be missing")
             return
+        events = self.end.get("events")
+        if type(events) is int and events != len(self.events):
+            self.problems.append(f"the writer wrote {events} events, {len(self.events)} were read")
         rows = self.end.get("rows")
         if type(rows) is int and rows > self.expected_seq:
             self.rows_missing += rows - self.expected_seq
