@@ -117,7 +117,7 @@ def test_json_pose_with_quaternion_is_normalised_and_honest_about_missing_fields
     ("doubles", b"", "size"),
     ("json", b"", "json"),
     ("auto", b"x" * (UDP_POSE_MAX_BYTES + 1), "size"),
-])
+], ids=lambda v: v if isinstance(v, str) else f"{len(v)}B")
 def test_a_datagram_not_of_the_configured_format_is_rejected_not_reinterpreted(fmt, data, reason):
     assert parse_or_reason(data, fmt) == reason
 
@@ -184,7 +184,7 @@ def _apply(base, edits):
 @pytest.mark.parametrize("fmt, base", [
     ("qap1", qap1()), ("doubles", doubles()),
     ("json", jtext({"frame": 12, "t": 3.25, "pos": [0.5, -1.25, 1.0], "quat": [1.0, 0.0, 0.0, 0.0]})),
-])
+], ids=["qap1", "doubles", "json"])
 @settings(FUZZ, max_examples=300)
 @given(data=st.data())
 def test_corrupted_valid_datagrams_give_a_pose_or_a_pose_parse_error(fmt, base, data):
@@ -347,7 +347,7 @@ def _poll_until(src, timeout_s=2.0):
     return p
 
 
-@pytest.mark.parametrize("fmt, hostile", [("qap1", QAP1_HOSTILE), ("json", JSON_HOSTILE)])
+@pytest.mark.parametrize("fmt, hostile", [("qap1", QAP1_HOSTILE), ("json", JSON_HOSTILE)], ids=["qap1", "json"])
 def test_udp_source_on_loopback_rejects_hostile_datagrams_and_delivers_the_valid_ones(fmt, hostile, caplog):
     """Each hostile datagram is followed by a valid one: the valid one is delivered, the
     hostile one is counted once under its reason, and poll never raises."""
