@@ -20,6 +20,7 @@ Examples
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Iterable, Literal, Mapping, Sequence, Union
@@ -53,6 +54,9 @@ MAX_LOG_EVERY = 2**31 - 1
 #: Longest chain of ``extends`` files.
 MAX_EXTENDS = 16
 
+#: A part of a ``--set`` key: a TOML bare key (every key of our schemas is one).
+_BARE_PART = re.compile(r"^[A-Za-z0-9_-]+$")
+
 
 class ScenarioError(ProblemsError):
     """A scenario cannot be used; ``problems`` holds one line per problem (CLI: exit code 2)."""
@@ -83,7 +87,10 @@ ControllerName = Literal["adrc", "ct", "pid"]
 
 def _multiple(a: float, b: float) -> bool:
     """Whether ``a`` is a positive integer multiple of ``b`` (within a relative tolerance)."""
-    n = round(a / b)
+    q = a / b
+    if not math.isfinite(q):
+        return False
+    n = round(q)
     return n >= 1 and abs(a - n * b) <= _MULTIPLE_TOL * max(abs(a), abs(b))
 
 
@@ -491,6 +498,11 @@ class RunSettings(_Strict):
             raise PydanticCustomError(
                 "period_multiple", "not an integer multiple of dt_s = {dt}",
                 {"field": "controller_period_s", "value": self.controller_period_s, "dt": self.dt_s})
+        if self.duration_s / self.controller_period_s > MAX_STEPS:
+            raise PydanticCustomError(
+                "too_long", "is more than {n} controller periods of {ts} s; the core counts steps in 32 bits",
+                {"field": "duration_s", "value": self.duration_s, "n": f"{MAX_STEPS:.0e}",
+                 "ts": self.controller_period_s})
         if not _multiple(self.duration_s, self.dt_s):
             raise PydanticCustomError(
                 "duration_multiple", "not an integer multiple of dt_s = {dt}",
@@ -499,11 +511,6 @@ class RunSettings(_Strict):
             raise PydanticCustomError(
                 "duration_multiple", "not an integer multiple of controller_period_s = {ts}",
                 {"field": "duration_s", "value": self.duration_s, "ts": self.controller_period_s})
-        if self.duration_s / self.controller_period_s > MAX_STEPS:
-            raise PydanticCustomError(
-                "too_long", "is more than {n} controller periods of {ts} s; the core counts steps in 32 bits",
-                {"field": "duration_s", "value": self.duration_s, "n": f"{MAX_STEPS:.0e}",
-                 "ts": self.controller_period_s})
         if self.transient_s >= self.duration_s:
             raise PydanticCustomError(
                 "transient", "must be below duration_s = {d}",
@@ -846,16 +853,16 @@ class FlightScenario(_Strict):
         dt, ts, run = 1.0 / self.inner_loop.loop_hz, self.outer_loop.period_s, self.run
         if not _multiple(ts, dt):
             raise PydanticCustomError(
-                "period_multiple", "not an integer multiple of the inner-loop step 1/loop_hz = {dt:g} s",
-                {"field": "outer_loop.period_s", "value": ts, "dt": dt})
+                "period_multiple", "not an integer multiple of the inner-loop step 1/loop_hz = {dt} s",
+                {"field": "outer_loop.period_s", "value": ts, "dt": f"{dt:g}"})
+        if run.duration_s / dt > MAX_STEPS:
+            raise PydanticCustomError(
+                "too_long", "is more than {n} inner-loop steps of {dt} s; the core counts steps in 32 bits",
+                {"field": "run.duration_s", "value": run.duration_s, "n": f"{MAX_STEPS:.0e}", "dt": f"{dt:g}"})
         if not _multiple(run.duration_s, ts):
             raise PydanticCustomError(
                 "duration_multiple", "not an integer multiple of outer_loop.period_s = {ts}",
                 {"field": "run.duration_s", "value": run.duration_s, "ts": ts})
-        if run.duration_s / dt > MAX_STEPS:
-            raise PydanticCustomError(
-                "too_long", "is more than {n} inner-loop steps of {dt:g} s; the core counts steps in 32 bits",
-                {"field": "run.duration_s", "value": run.duration_s, "n": f"{MAX_STEPS:.0e}", "dt": dt})
         if run.transient_s >= run.duration_s:
             raise PydanticCustomError(
                 "transient", "must be below duration_s = {d}",
@@ -911,6 +918,9 @@ def parse_overrides(items: Sequence[str]) -> list[tuple[list[str], Any]]:
         if not sep or not key or any(not p for p in key.split(".")):
             problems.append(f"--set {shown}: expected KEY=VALUE with a dotted key, e.g. run.duration_s=3")
             continue
+        if not all(_BARE_PART.match(p) for p in key.split(".")):
+            problems.append(f"--set {shown}: each part of the key may use only letters, digits, '_' and '-'")
+            continue
         if any(c in raw for c in "\n\r"):
             problems.append(f"--set {shown}: the value must be on one line")
             continue
@@ -930,6 +940,11 @@ def parse_overrides(items: Sequence[str]) -> list[tuple[list[str], Any]]:
     if problems:
         raise ScenarioError(problems, "overrides")
     return out
+
+
+def _shown_key(path: Sequence[str]) -> str:
+    """A dotted key for a message, each part cut to 24 characters."""
+    return ".".join(p if len(p) <= 24 else p[:21] + "..." for p in path)
 
 
 def _index(part: str, n: int) -> int | None:
@@ -953,11 +968,11 @@ def apply_overrides(data: dict, overrides: Sequence[tuple[list[str], Any]]) -> d
     for path, value in overrides:
         node: Any = data
         ok = True
+        shown = _shown_key(path)
         for i, part in enumerate(path[:-1]):
-            where = ".".join(path[:i + 1])
             if isinstance(node, list):
                 if _index(part, len(node)) is None:
-                    problems.append(f"--set {'.'.join(path)}: {where} must index the list of "
+                    problems.append(f"--set {shown}: {_shown_key(path[:i + 1])} must index the list of "
                                     f"{len(node)} entries (0 … {len(node) - 1})")
                     ok = False
                     break
@@ -965,7 +980,7 @@ def apply_overrides(data: dict, overrides: Sequence[tuple[list[str], Any]]) -> d
             elif isinstance(node, dict):
                 node = node.setdefault(part, {})
             else:
-                problems.append(f"--set {'.'.join(path)}: {'.'.join(path[:i])} = {_fmt_value(node)} is not a table")
+                problems.append(f"--set {shown}: {_shown_key(path[:i])} = {_fmt_value(node)} is not a table")
                 ok = False
                 break
         if not ok:
@@ -973,13 +988,14 @@ def apply_overrides(data: dict, overrides: Sequence[tuple[list[str], Any]]) -> d
         last = path[-1]
         if isinstance(node, list):
             if _index(last, len(node)) is None:
-                problems.append(f"--set {'.'.join(path)}: index must be 0 … {len(node) - 1}")
+                problems.append(f"--set {shown}: index must be 0 … {len(node) - 1}" if node else
+                                f"--set {shown}: {_shown_key(path[:-1])} is an empty list")
                 continue
             node[int(last)] = value
         elif isinstance(node, dict):
             node[last] = value
         else:
-            problems.append(f"--set {'.'.join(path)}: {'.'.join(path[:-1])} = {_fmt_value(node)} is not a table")
+            problems.append(f"--set {shown}: {_shown_key(path[:-1])} = {_fmt_value(node)} is not a table")
     if problems:
         raise ScenarioError(problems, "overrides")
     return data

@@ -6,7 +6,9 @@ as a :class:`ProblemsError` subclass that the CLI turns into exit code 2.
 """
 from __future__ import annotations
 
+import math
 import os
+import re
 import stat
 import tomllib
 import types
@@ -31,6 +33,8 @@ MAX_FILE_BYTES = 1 << 20
 #: (``inner_loop.sticks.rates.roll.rc_rate``); 32 refuses pathological files long before
 #: Python's recursion limit, in the parser or in the validator.
 MAX_NESTING = 32
+
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
 
 _FILE_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
                (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
@@ -189,8 +193,11 @@ def read_toml_file(path: Path, error: type[ProblemsError], max_bytes: int = MAX_
 def format_value(v: Any) -> str:
     """``repr`` of a value, shortened to 60 characters for one-line messages (an integer of
     over 57 digits by its length, a long list by its first 20 entries)."""
+    if type(v).__module__ == "numpy" and hasattr(v, "item") and getattr(v, "ndim", None) == 0:
+        v = v.item()  # np.float64(0.5) → 0.5, not its repr
     if isinstance(v, int) and not isinstance(v, bool) and v.bit_length() > 190:
-        return f"an integer of about {int(v.bit_length() * 0.30103) + 1} digits"
+        digits = math.floor(math.log10(abs(v))) + 1   # the float log may round up at 99…9
+        return f"an integer of {digits - 1 if abs(v) < 10 ** (digits - 1) else digits} digits"
     if isinstance(v, (list, tuple, dict)) and len(v) > 20:  # repr of a huge container is slow
         v = type(v)(list(v.items())[:20]) if isinstance(v, dict) else type(v)(list(v)[:20])
     try:
@@ -201,7 +208,14 @@ def format_value(v: Any) -> str:
 
 
 def _path(loc: Iterable[Any]) -> str:
-    return ".".join(str(p) for p in loc)
+    """Dotted path of an error location, each part cut to 40 characters."""
+    out = []
+    for part in loc:
+        text = str(part)
+        if not _BARE_KEY.match(text):  # a quoted TOML key: show it quoted, control characters escaped
+            text = repr(text)
+        out.append(text if len(text) <= 40 else text[:37] + "...")
+    return ".".join(out)
 
 
 def _strip_tags(loc: tuple, data: Any) -> tuple:

@@ -851,6 +851,10 @@ def _observer_checks(cfg: LabConfig, problems: list, warnings: list) -> list | N
         problems.append(f"gains.observer = {{zeta = {o.zeta:g}, wn = {o.wn:g}, p = {o.p}}}: the core cannot design "
                         f"the observer ({_core_refusal(exc)}); use finite zeta, wn, p > 0")
         return None
+    if not all(math.isfinite(v) for v in lam):
+        problems.append(f"gains.observer = {{zeta = {o.zeta:g}, wn = {o.wn:g}, p = {o.p}}}: the observer gains "
+                        f"overflow (λ = {', '.join(f'{v:.3g}' for v in lam)}); use physical zeta, wn and p")
+        return None
     poles = observer_poles(cfg)
     fast = float(poles[-1])
     where = f"gains.observer.wn = {o.wn:g}"
@@ -892,7 +896,9 @@ def _reference_speed(cfg: LabConfig) -> float:
 def _controller_checks(cfg: LabConfig, slowest_observer: float | None, problems: list, warnings: list) -> None:
     g, dt = cfg.gains, 1.0 / cfg.rates.loop_hz
     for axis, k1, k0 in (("z", g.k1z, g.k0z), ("xy", g.k1xy, g.k0xy)):
-        fast = float(np.max(np.abs(np.roots([1.0, k1, k0]))))
+        # roots of s² + k1 s + k0 (both in the left half-plane for k0, k1 > 0); the larger magnitude
+        disc = complex(k1 * k1 - 4.0 * k0) if math.isfinite(k1 * k1) else complex(math.inf)
+        fast = abs((-k1 - disc ** 0.5) / 2.0) if math.isfinite(disc.real) else k1
         where = f"gains.k1{axis} = {k1:g}, gains.k0{axis} = {k0:g}"
         if fast * dt > CONTROL_POLE_DT_MAX:
             problems.append(f"{where}: the closed-loop pole {fast:.4g} rad/s × dt = {fast * dt:.3g} exceeds "
