@@ -332,6 +332,7 @@ class Limits(_Strict):
     jump_reanchor_samples: Annotated[int, Field(ge=1, le=1_000_000)] = _LIMIT_DEFAULTS["jump_reanchor_samples"]
     pose_rate_hz: PositiveFloat = _LIMIT_DEFAULTS["pose_rate_hz"]
     max_speed_mps: PositiveFloat = _LIMIT_DEFAULTS["max_speed_mps"]
+    brake_accel_mps2: PositiveFloat = _LIMIT_DEFAULTS["brake_accel_mps2"]
     max_rate_rad_s: PositiveFloat = _LIMIT_DEFAULTS["max_rate_rad_s"]
     reacquire_accel_mps2: PositiveFloat = _LIMIT_DEFAULTS["reacquire_accel_mps2"]
     reacquire_max_m: PositiveFloat = _LIMIT_DEFAULTS["reacquire_max_m"]
