@@ -309,8 +309,8 @@ class DecoderStats:
         Response headers announcing more payload than their command's bound in
         ``response_max_payload_bytes`` (but not more than ``max_payload_bytes``).
     lookahead_resyncs : int
-        Pending headers abandoned because a complete valid frame was already
-        buffered after them (see :class:`Decoder`, rule 3).
+        Candidates abandoned because a complete valid frame starts inside
+        them (:class:`Decoder` rule 3), pending ones and complete ones alike.
     stale_resyncs : int
         Pending headers abandoned by :meth:`Decoder.expire` for their age.
     bytes_dropped : int
@@ -345,17 +345,20 @@ class Decoder:
        ``'!'``) to a command in ``response_max_payload_bytes`` that command's
        bound. Such a header is rejected as soon as its size field is read,
        without waiting for the bytes it announces;
-    3. (``lookahead``) it still needs bytes but the bytes buffered after its
-       ``'$'`` already contain a complete, checksum-valid frame. A real frame
-       is written in one piece by the flight controller, so a valid frame
-       inside a pending one is evidence that the pending header is line
-       noise; rejecting it at once delivers that frame with no added delay.
-       A v1 frame with command 255 (MSPv2-over-v1, whose payload *is* a
-       frame) is exempt. The one legitimate frame this rule can lose is one
-       whose payload itself contains a complete valid MSP frame *and* whose
-       bytes arrive split right after that inner frame; none of the replies
-       on our link carry a frame, so that takes a coincidence of four header
-       bytes and a checksum in telemetry data;
+    3. (``lookahead``) a complete, checksum-valid frame starts after its
+       ``'$'`` and ends within its announced length: while it still needs
+       bytes, as soon as such a frame is buffered; once complete, before it is
+       returned. A real frame is written in one piece by the flight
+       controller, so a valid frame inside a pending one is evidence that the
+       pending header is line noise; rejecting it at once delivers the inner
+       frame with no added delay, however long the bogus header's announced
+       length and however many bytes keep trickling in. Applying the rule to
+       complete frames too makes the result independent of how the stream is
+       split into reads. The one legitimate frame this rule loses is one whose
+       payload itself contains a complete valid MSP frame; no reply on our
+       link carries one (MSPv2-over-v1 embeds a v2 header without ``'$X'``),
+       so that takes a coincidence of four header bytes and a checksum in
+       telemetry data;
     4. its checksum / CRC fails once it is complete;
     5. it has been pending longer than a caller-chosen age
        (:meth:`expire`), measured from the arrival of its own ``'$'``, not
@@ -555,6 +558,9 @@ class Decoder:
                     break
                 self.stats.lookahead_resyncs += 1
                 outcome = _BAD
+            elif outcome == _COMPLETE and self._frame_inside(position, value[1]):  # type: ignore[index]
+                self.stats.lookahead_resyncs += 1
+                outcome = _BAD
             if outcome == _BAD:
                 dropped += 1
                 position += 1
@@ -572,12 +578,6 @@ class Decoder:
             return False
         buffer = self._buffer
         length = len(buffer)
-        if (
-            length - position >= _V1_HEADER_BYTES
-            and buffer[position + 1] == _V1_MARKER
-            and buffer[position + 4] == MSP_V2_FRAME_ID
-        ):
-            return False  # MSPv2-over-v1 carries a whole frame as its payload
         base = self._base
         start = base + position
         if self._lookahead_found is not None and self._lookahead_found > start:
@@ -609,6 +609,19 @@ class Decoder:
             scan += 1
         self._lookahead_open = still_open
         self._lookahead_scanned_to = base + length
+        return False
+
+    def _frame_inside(self, position: int, frame_length: int) -> bool:
+        """Rule 3 for a complete frame: does a complete valid frame start inside it?"""
+        if not self.lookahead:
+            return False
+        buffer = self._buffer
+        end = position + frame_length
+        inner = buffer.find(b"$", position + 1, end)
+        while inner >= 0:
+            if self._try_frame(buffer, inner, end, False)[0] == _COMPLETE:
+                return True
+            inner = buffer.find(b"$", inner + 1, end)
         return False
 
     def _size_rejected(self, size: int, cmd: int, direction_byte: int, count: bool) -> bool:
