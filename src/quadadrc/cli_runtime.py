@@ -6,8 +6,11 @@ only when run, so ``quadadrc --help`` stays fast.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import re
+import signal
 import sys
+import threading
 from pathlib import Path
 
 EXIT_OK, EXIT_WRITE_FAILED, EXIT_USAGE = 0, 1, 2
@@ -124,11 +127,30 @@ def add_replay(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_replay_cmd)
 
 
+@contextlib.contextmanager
+def _sigterm_exits():
+    """SIGTERM before the job's own handlers are in place (while its modules import)
+    exits 143 without a traceback; Ctrl-C there is :func:`quadadrc.cli.main`'s 130."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, _frame):
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def run_replay_cmd(args: argparse.Namespace) -> int:
     """Handler of ``quadadrc replay``."""
-    from quadadrc.runtime.replay import run_replay
+    with _sigterm_exits():
+        from quadadrc.runtime.replay import run_replay
 
-    return run_replay(args.log, out_path=args.out, quiet=args.quiet, force=args.force)
+        return run_replay(args.log, out_path=args.out, quiet=args.quiet, force=args.force)
 
 
 def add_plot(subparsers: argparse._SubParsersAction) -> None:
@@ -153,6 +175,11 @@ def _default_figure_dir(log_path: Path) -> Path:
 
 def run_plot_cmd(args: argparse.Namespace) -> int:
     """Handler of ``quadadrc plot``."""
+    with _sigterm_exits():
+        return _plot(args)
+
+
+def _plot(args: argparse.Namespace) -> int:
     from quadadrc.runtime.flightlog import FlightLogError, read_flight_log
     from quadadrc.runtime.logtools import (FIGURE_STEMS, Interrupted, OutputError, check_output_dir,
                                            plot_flight_log, signals_raise)

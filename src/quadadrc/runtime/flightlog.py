@@ -449,6 +449,10 @@ class FlightLogWriter:
             os.ftruncate(self._fd, self._good_size)
         except Exception as exc:  # noqa: BLE001
             self._note_error("truncate", exc, "cannot cut a partial write back (the reader skips it)")
+            try:
+                self._good_size = os.fstat(self._fd).st_size   # the partial chunk stays: never cut past it
+            except OSError:
+                pass
 
     def _check_removed(self) -> None:
         if self.file_removed:
@@ -990,7 +994,9 @@ class _ChunkScan:
         if type(events) is int and events != len(self.events):
             self.problems.append(f"the writer wrote {events} events, {len(self.events)} were read")
         rows = self.end.get("rows")
-        if type(rows) is int and rows > self.expected_seq:
+        if type(rows) is not int or type(events) is not int:
+            self.problems.append("the end-of-log marker lacks its row or event count")
+        elif rows > self.expected_seq:
             self.rows_missing += rows - self.expected_seq
             self.problems.append(f"records {self.expected_seq}–{rows - 1} missing at the end "
                                  f"({rows - self.expected_seq} rows the writer was given)")

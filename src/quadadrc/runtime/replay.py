@@ -1,8 +1,8 @@
 """``quadadrc replay``: re-run the outer loop on a flight log's recorded poses."""
 from __future__ import annotations
 
-import logging
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -18,8 +18,6 @@ from quadadrc.runtime.types import FlightState
 
 __all__ = ["run_replay", "ReplayCheck", "replay_log", "EXIT_REPRODUCED", "EXIT_WRITE_FAILED", "EXIT_UNUSABLE",
            "EXIT_DIFFERS", "EXIT_UNCHECKED"]
-
-log = logging.getLogger(__name__)
 
 EXIT_REPRODUCED = 0    # every airborne iteration was checked and reproduced to TOLERANCE
 EXIT_WRITE_FAILED = 1  # --out could not be written (I/O error; the output is absent)
@@ -130,7 +128,7 @@ def _load(log_path: str | Path, outer_params: Mapping[str, Any] | None) -> tuple
     missing = [n for n in _NEED if n not in rec.dtype.names]
     if missing:
         raise ValueError(f"{log_path}: log lacks fields {missing}")
-    params = outer_params or header["config"].get("outer_params") or default_outer_params()
+    params = outer_params or header.get("config", {}).get("outer_params") or default_outer_params()
     if not isinstance(params, Mapping):
         raise ValueError(f"{log_path}: the logged outer_params is not a table")
     try:
@@ -190,8 +188,12 @@ def run_replay(log_path: str | Path, *, out_path: str | Path | None = None,
         with signals_raise():
             return _run(log_path, out_path, outer_params, quiet, force)
     except Interrupted as exc:
-        log.error("replay interrupted by %s; no output written", exc)
+        _error(f"replay interrupted by {exc}; no output written")
         return exc.exit_code
+
+
+def _error(msg: str) -> None:
+    sys.stderr.write(msg.replace("\n", " ") + "\n")
 
 
 def _run(log_path, out_path, outer_params, quiet, force) -> int:
@@ -199,7 +201,7 @@ def _run(log_path, out_path, outer_params, quiet, force) -> int:
         out = check_output_file(out_path, (log_path,), force) if out_path is not None else None
         header, rec, params = _load(log_path, outer_params)
     except (OutputError, FlightLogError, ValueError) as exc:
-        log.error("cannot replay: %s", exc)
+        _error(f"cannot replay: {exc}")
         return EXIT_UNUSABLE
     if out is None:
         check = replay_log(rec, params)
@@ -207,7 +209,7 @@ def _run(log_path, out_path, outer_params, quiet, force) -> int:
         try:
             check = _replay_to(out, log_path, rec, params, header)
         except OSError as exc:
-            log.error("cannot write %s: %s (no output written)", out, exc.strerror or exc)
+            _error(f"cannot write {out}: {exc.strerror or exc} (no output written)")
             return EXIT_WRITE_FAILED
     check.problems = list(header["reader"]["problems"])
     code = check.exit_code
