@@ -593,3 +593,31 @@ def test_format_value_never_raises_on_big_or_deep_values():
         deep = [deep]
     assert format_value(deep) == "(a list)"
     assert format_value(np.float64(0.5)) == "0.5" and format_value(np.int32(7)) == "7"
+
+
+# ------------------------------------------------------------------ the checks at load (scenarios)
+
+def test_flight_sections_refused_as_a_whole_name_the_field():
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(PAPER_FLIGHT, ["inner_loop.pidsum_limit=0.5"])
+    assert exc.value.problems == ["inner_loop.pidsum_limit = 0.5: refused by the core: a parameter is out of its "
+                                  "allowed range"]
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(PAPER_FLIGHT, ["inner_loop.sticks.us_max=1200.0"])
+    assert exc.value.problems[0].startswith("inner_loop.sticks.us_max = 1200.0: refused by the core")
+
+
+def test_unstable_observer_names_the_scenario_fields():
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(PAPER_FLIGHT, ["outer_loop.observer.z.wn=80"])
+    assert exc.value.problems == [
+        "outer_loop.observer.z.wn = 80: refused by the core: the discretized observer is unstable at outer_loop.period_s = 0.005 with "
+        "outer_loop.observer_method = 'rk4'; lower the observer bandwidth, shorten the period or use a method "
+        "that maps poles exactly (zoh)"]
+
+
+def test_mocap_latency_beyond_the_ring_names_latency():
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(PAPER_FLIGHT, ["sensing.mocap.latency_s=0.5"])
+    assert exc.value.problems == ["sensing.mocap.latency_s = 0.5: refused by the core: holds more than 62 frames "
+                                  "(its ring) at rate_hz = 200; allowed: latency_s <= 0.31 s"]

@@ -31,13 +31,15 @@ class CoreError(RuntimeError):
         The ``qa_status`` code.
     where : str
         What was being done when the core refused.
+    reason : str
+        The core's message for ``code`` alone (for messages that name the user's field).
     """
 
     def __init__(self, code: int, where: str):
         self.code = int(code)
         self.where = where
-        msg = ffi.string(lib.qa_status_message(self.code)).decode()
-        super().__init__(f"{where}: {msg} (core status {self.code})")
+        self.reason = ffi.string(lib.qa_status_message(self.code)).decode()
+        super().__init__(f"{where}: {self.reason} (core status {self.code})")
 
 
 class ConfigError(ValueError):

@@ -1217,7 +1217,12 @@ def check_with_core(scn: Scenario, controllers: Sequence[str] | None = None, sou
             obs = getattr(adrc.observer, axis)
             lam = attempt(f"controller.adrc.observer.{axis}", observer_gains, obs)
             if lam is not None:
-                attempt(f"controller.adrc.observer.{axis}", core.GPIO, lam, ts, adrc.observer_method)
+                try:
+                    core.GPIO(lam, ts, adrc.observer_method)
+                except core.CoreError as exc:
+                    problems.append(_observer_refusal(f"controller.adrc.observer.{axis}", obs, exc,
+                                                      f"run.controller_period_s = {ts:g}",
+                                                      f"controller.adrc.observer_method = {adrc.observer_method!r}"))
     if ct:
         for part in ("position", "attitude"):
             ch = getattr(ct, part)
@@ -1237,6 +1242,19 @@ def check_with_core(scn: Scenario, controllers: Sequence[str] | None = None, sou
                 problems.extend(exc.problems)
     if problems:
         raise ScenarioError(problems, source)
+
+
+def _observer_refusal(where: str, obs: Any, exc: core.CoreError, period: str, method: str) -> str:
+    """One line for an observer the core refuses, naming the scenario's fields."""
+    if isinstance(obs, BandwidthObserver):
+        design = f"{where}.wo = {obs.wo:g}"
+    else:
+        design = f"{where}.wn = {obs.wn:g}"
+    if exc.code == lib.QA_ERR_UNSTABLE:
+        return (f"{design}: refused by the core: the discretized observer is unstable at {period} with {method}; "
+                f"lower the observer "
+                f"bandwidth, shorten the period or use a method that maps poles exactly (zoh)")
+    return f"{where}: refused by the core: {exc.reason}"
 
 
 # --------------------------------------------------------------------------- flight to the core
@@ -1384,6 +1402,49 @@ def flight_variants(scn: FlightScenario) -> dict[str, dict]:
     return runs
 
 
+#: Sections of ``qa_flight_config`` and the scenario tables whose fields they hold (same names).
+_FLIGHT_SECTIONS = {"body": "plant", "bf": "inner_loop"}
+
+
+#: ``qa_stick_map`` fields whose scenario names differ (``inner_loop.sticks.thrust.*``).
+_STICK_NAMES = {"thrust_table_us": "thrust.us", "thrust_table_n": "thrust.thrust_n", "thrust_max_n": "thrust.max_n",
+                "thrust_gamma": "thrust.gamma", "thrust_offset": "thrust.offset", "thrust_table_len": "thrust"}
+
+
+def _culprits(fields: Mapping[str, Any], sections: Sequence[str], accepts) -> list[str]:
+    """``field = value`` of the scenario fields that alone, on the core's defaults, make
+    the core refuse.
+
+    For a section the core refuses as a whole (the rigid body, the Betaflight-like
+    loop, the thrust map identified from both), each given field (each field of the
+    stick map, one level down) is tried by itself on ``qa_flight_config_default``; those
+    refused are named, e.g. ``inner_loop.pid_p = [...]``. Empty when only a combination
+    is refused.
+    """
+    from quadadrc.flight import new_flight_config
+
+    def refused(section: str, table: Mapping[str, Any]) -> bool:
+        try:
+            return not accepts(new_flight_config({"thrust_map": fields.get("thrust_map", "from_plant"),
+                                                  section: table}))
+        except (core.CoreError, core.ConfigError):
+            return True
+
+    names = []
+    for section in sections:
+        for key, value in (fields.get(section) or {}).items():
+            where = f"{_FLIGHT_SECTIONS[section]}.{key}"
+            if key == "sticks" and isinstance(value, Mapping):
+                inner = [k for k, v in value.items() if k != "thrust_table_len" and refused(section, {key: {
+                    k: v, **({"thrust_table_len": value["thrust_table_len"]} if k.startswith("thrust_table") else {})}})]
+                names += [f"{where}.{_STICK_NAMES.get(k, k)} = {format_value(value[k])}" for k in inner]
+                if not inner and refused(section, {key: value}):
+                    names.append(where)
+            elif refused(section, {key: value}):
+                names.append(f"{where} = {format_value(value)}")
+    return names
+
+
 def check_flight_with_core(scn: FlightScenario, source: str = "") -> None:
     """Ask the core to accept every part of a flight scenario; refusals name the field.
 
@@ -1403,30 +1464,50 @@ def check_flight_with_core(scn: FlightScenario, source: str = "") -> None:
     problems: list[str] = []
 
     def refuse(where: str, exc: Exception) -> None:
-        problems.append(f"{where}: refused by the core: {exc}")
+        problems.append(f"{where}: refused by the core: {getattr(exc, 'reason', None) or exc}")
 
+    fields = flight_config(scn)
     try:
-        c = new_flight_config(flight_config(scn))
+        c = new_flight_config(fields)
     except (core.CoreError, core.ConfigError) as exc:
         # the thrust map from the plant needs a valid body and mixer
-        refuse("plant" if "body" in str(exc) else "inner_loop", exc)
+        blamed = _culprits(fields, ("body", "bf"), lambda cfg: True)
+        if not blamed or not isinstance(exc, core.CoreError):
+            refuse("plant" if "body" in str(exc) else "inner_loop", exc)
+        for name in blamed:
+            refuse(name, exc)
         raise ScenarioError(problems, source) from None
 
-    def status(where: str, code: int, what: str) -> None:
+    def status(where: str, code: int, what: str, sections: tuple = (), accepts=None) -> None:
         try:
             core.check(code, what)
         except core.CoreError as exc:
-            refuse(where, exc)
+            blamed = _culprits(fields, sections, accepts) if sections else []
+            for name in blamed or [where]:
+                refuse(name, exc)
+
+    def body_ok(cfg) -> bool:
+        return lib.qa_rigid_params_init(ffi.new("qa_rigid_params *", cfg.body)) == lib.QA_OK
+
+    def bf_ok(cfg) -> bool:
+        return lib.qa_bf_init(ffi.new("qa_bf *"), ffi.addressof(cfg, "bf")) == lib.QA_OK
 
     body = ffi.new("qa_rigid_params *", c.body)
-    status("plant", lib.qa_rigid_params_init(body), "rigid body")
+    status("plant", lib.qa_rigid_params_init(body), "rigid body", ("body",), body_ok)
     try:
         core.Reference([s.core() for s in scn.reference.segments])
     except (core.CoreError, core.ConfigError) as exc:
         refuse("reference", exc)
     status("inner_loop.sticks", lib.qa_stick_map_validate(ffi.addressof(c.bf, "sticks")), "stick map")
-    status("inner_loop", lib.qa_bf_init(ffi.new("qa_bf *"), ffi.addressof(c, "bf")), "Betaflight-like loop")
-    status("sensing.mocap", lib.qa_mocap_check(ffi.addressof(c, "mocap")), "motion capture")
+    status("inner_loop", lib.qa_bf_init(ffi.new("qa_bf *"), ffi.addressof(c, "bf")), "Betaflight-like loop",
+           ("bf",), bf_ok)
+    mo = scn.sensing.mocap
+    if mo.latency_s * mo.rate_hz > lib.QA_MOCAP_RING - 2:
+        problems.append(f"sensing.mocap.latency_s = {mo.latency_s!r}: refused by the core: holds more than "
+                        f"{lib.QA_MOCAP_RING - 2} frames (its ring) at rate_hz = {mo.rate_hz:g}; allowed: latency_s <= "
+                        f"{(lib.QA_MOCAP_RING - 2) / mo.rate_hz:g} s")
+    else:
+        status("sensing.mocap", lib.qa_mocap_check(ffi.addressof(c, "mocap")), "motion capture")
     status("sensing.link", lib.qa_link_check(ffi.addressof(c, "link")), "link")
     ln = scn.sensing.link
     if (ln.latency_s + ln.jitter_s) / scn.outer_loop.period_s > lib.QA_LINK_QUEUE - 2:
@@ -1439,7 +1520,11 @@ def check_flight_with_core(scn: FlightScenario, source: str = "") -> None:
         obs = getattr(ol.observer, axis)
         try:
             core.GPIO(observer_gains(obs), ol.period_s, ol.observer_method)
-        except (core.CoreError, core.ConfigError) as exc:
+        except core.CoreError as exc:
+            problems.append(_observer_refusal(f"outer_loop.observer.{axis}", obs, exc,
+                                              f"outer_loop.period_s = {ol.period_s:g}",
+                                              f"outer_loop.observer_method = {ol.observer_method!r}"))
+        except core.ConfigError as exc:
             refuse(f"outer_loop.observer.{axis}", exc)
     status("outer_loop", lib.qa_adrc_z_check(ffi.addressof(c, "z")), "z law")
     status("outer_loop", lib.qa_adrc_xy_check(ffi.addressof(c, "xy")), "x-y law")

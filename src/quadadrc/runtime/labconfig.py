@@ -737,8 +737,9 @@ def stick_map(cfg: LabConfig):
         rc = lib.qa_stick_map_set_thrust_hover(m, h.us, thrust, h.gamma, h.offset)
         if rc != lib.QA_OK:
             msg = ffi.string(lib.qa_status_message(rc)).decode()
-            raise LabConfigError([f"stick_map.thrust_hover = {{us = {h.us}, thrust_n = {thrust:.3f}}}: "
-                                  f"the core refuses it ({msg})"])
+            raise LabConfigError([f"stick_map.thrust_hover = {{us = {h.us:g}, thrust_n = {thrust:.4g}, gamma = "
+                                  f"{h.gamma:g}, offset = {h.offset:g}}}: the core cannot fit the thrust curve "
+                                  f"through this hover point ({msg})"])
     rc = lib.qa_stick_map_validate(m)
     if rc != lib.QA_OK:
         msg = ffi.string(lib.qa_status_message(rc)).decode()
@@ -835,15 +836,13 @@ def hold_bias_per_speed(lambdas: Sequence[float], dt: float, method: str) -> flo
 
 def _core_refusal(exc: Exception) -> str:
     """The core's reason without the internal call description."""
-    msg = str(exc)
-    if hasattr(exc, "code") and ": " in msg:  # a CoreError: "where: reason (core status n)"
-        msg = re.sub(r" \(core status -?\d+\)$", "", msg.split(": ", 1)[1])
-    return msg
+    return getattr(exc, "reason", None) or str(exc)
 
 
 def _observer_checks(cfg: LabConfig, problems: list, warnings: list) -> list | None:
     """Observer design and discretization at the loop rate; returns the gains (or None)."""
     from quadadrc import core
+    from quadadrc._core import lib
 
     o, dt, hz = cfg.gains.observer, 1.0 / cfg.rates.loop_hz, cfg.rates.loop_hz
     try:
@@ -866,6 +865,10 @@ def _observer_checks(cfg: LabConfig, problems: list, warnings: list) -> list | N
     try:
         core.GPIO(lam, dt, o.method)
     except core.CoreError as exc:
+        if exc.code != lib.QA_ERR_UNSTABLE:
+            problems.append(f"gains.observer = {{zeta = {o.zeta:g}, wn = {o.wn:g}, p = {o.p}}}: the core refuses the "
+                            f"observer: {_core_refusal(exc)}; use physical zeta, wn and p")
+            return None
         problems.append(f"{where}: the core refuses the observer at rates.loop_hz = {hz:g} with method = "
                         f"{o.method!r}: {_core_refusal(exc)}; lower wn, raise rates.loop_hz or use "
                         f"method = 'sampled'")
