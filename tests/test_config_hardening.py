@@ -621,3 +621,11 @@ def test_mocap_latency_beyond_the_ring_names_latency():
         load_scenario(PAPER_FLIGHT, ["sensing.mocap.latency_s=0.5"])
     assert exc.value.problems == ["sensing.mocap.latency_s = 0.5: refused by the core: holds more than 62 frames "
                                   "(its ring) at rate_hz = 200; allowed: latency_s <= 0.31 s"]
+
+
+def test_a_file_name_with_a_newline_stays_on_one_line(tmp_path):
+    path = tmp_path / "a\nb.toml"
+    path.mkdir()
+    with pytest.raises(LabConfigError) as exc:
+        load_lab_config(path)
+    assert exc.value.problems == [f"{str(path)!r} is a directory, not a regular file"]

@@ -179,15 +179,16 @@ def read_toml_file(path: Path, error: type[ProblemsError], max_bytes: int = MAX_
     FIFO, device or socket; a file over ``max_bytes``; bytes that are not UTF-8 (the
     offset is given); a TOML syntax error; nesting deeper than :data:`MAX_NESTING`.
     """
+    shown = str(path) if str(path).isprintable() else repr(str(path))  # a file name with a newline stays one line
     try:
         raw = _read_bytes(Path(path), max_bytes)
         return parse_toml_text(_decode(raw))
     except OSError as exc:
-        raise error([f"cannot read {path}: {exc.strerror or exc}"], str(path)) from None
+        raise error([f"cannot read {shown}: {exc.strerror or exc}"], shown) from None
     except ValueError as exc:
         text = str(exc)
-        prefix = "" if text.startswith(("TOML", "not UTF-8")) else f"{path} "
-        raise error([prefix + text], str(path)) from None
+        prefix = "" if text.startswith(("TOML", "not UTF-8")) else f"{shown} "
+        raise error([prefix + text], shown) from None
 
 
 def format_value(v: Any) -> str:
