@@ -273,8 +273,9 @@ extreme_sizes = st.one_of(st.integers(0, 0xFFFF), st.sampled_from([0, 1, 6, 200,
 
 @st.composite
 def hostile_bytes(draw: st.DrawFn) -> bytes:
-    """Line noise, headers announcing extreme lengths, truncated frames, bad checksums."""
-    kind = draw(st.sampled_from(["noise", "header", "truncated", "bad_checksum"]))
+    """Line noise, headers announcing extreme lengths, truncated frames, bad checksums, and
+    checksum-valid garbage frames swallowing a valid frame."""
+    kind = draw(st.sampled_from(["noise", "header", "truncated", "bad_checksum", "nested"]))
     if kind == "noise":
         return draw(st.binary(max_size=24))
     if kind == "header":
@@ -282,6 +283,10 @@ def hostile_bytes(draw: st.DrawFn) -> bytes:
         cmd = draw(st.one_of(st.sampled_from(sorted(msp.RESPONSE_MAX_PAYLOAD_BYTES)), st.integers(0, 255)))
         return bogus_header(version, cmd, draw(extreme_sizes), draw(st.sampled_from([b"<", b">", b"!"])))
     frame = wire(draw(good_frames()))
+    if kind == "nested":
+        padding = st.binary(max_size=8)
+        payload = (draw(padding) + frame + draw(padding))[:DEFAULT_MAX_PAYLOAD_BYTES]
+        return draw(st.sampled_from([encode_v1(77, payload, ">"), encode_v2(0x3000, payload, 0, "!")]))
     if kind == "truncated":
         return frame[: draw(st.integers(1, len(frame) - 1))]
     return frame[:-1] + bytes((frame[-1] ^ draw(st.integers(1, 255)),))

@@ -16,6 +16,7 @@ fake_fc
 """
 
 from quadadrc.msp.codec import (
+    DEFAULT_MAX_PAYLOAD_BYTES,
     Decoder,
     DecoderStats,
     Frame,
@@ -36,6 +37,7 @@ from quadadrc.msp.transport import (
 )
 
 __all__ = [
+    "DEFAULT_MAX_PAYLOAD_BYTES",
     "Decoder",
     "DecoderStats",
     "FdTransport",
