@@ -629,3 +629,16 @@ def test_a_file_name_with_a_newline_stays_on_one_line(tmp_path):
     with pytest.raises(LabConfigError) as exc:
         load_lab_config(path)
     assert exc.value.problems == [f"{str(path)!r} is a directory, not a regular file"]
+
+
+def test_thrust_limit_below_weight_and_tilt_command_beyond_the_breach():
+    assert _problems(SITL, ["gains.thrust_max_n=4.0"]) == [
+        "gains.thrust_max_n = 4: at or below m g = 4.415 N (gains.mass_kg × g); the controller could not hold "
+        "hover; allowed: > 4.415 N, e.g. 2 m g"]
+    warned = load_lab_config(PAPER, ["gains.angle_max_rad=0.8"]).warnings
+    assert warned[0] == ("gains.angle_max_rad = 0.8: the controller may command a tilt at or beyond "
+                         "limits.tilt_limit_rad = 0.7, which the supervisor treats as a breach (descend); keep "
+                         "angle_max_rad below it")
+    warned = load_lab_config(SITL, ["stick_map.angle_limit_deg=20.0", "gains.angle_max_rad=0.4"]).warnings
+    assert warned == ("gains.angle_max_rad = 0.4: beyond stick_map.angle_limit_deg = 20° (0.349 rad); the stick "
+                      "map clips the command",)

@@ -945,13 +945,30 @@ def _thrust_checks(cfg: LabConfig, m: Any, problems: list, warnings: list) -> No
         problems.append(f"{where}: hover thrust {hover:.4g} N is at or below the thrust at min_check_us "
                         f"({idle:.4g} N): the drone could not descend; {fix}")
     tmax = cfg.gains.thrust_max_n
-    if tmax is not None and tmax > full * (1 + 1e-6):
+    weight = cfg.gains.mass_kg * G_MPS2
+    if tmax is not None and tmax <= weight:
+        problems.append(f"gains.thrust_max_n = {tmax:g}: at or below m g = {weight:.4g} N (gains.mass_kg × g); the "
+                        f"controller could not hold hover; allowed: > {weight:.4g} N, e.g. 2 m g")
+    elif tmax is not None and tmax > full * (1 + 1e-6):
         problems.append(f"gains.thrust_max_n = {tmax:g}: beyond what the stick map can send; allowed: "
                         f"<= {full:.6g} N (thrust at full throttle)")
     elif tmax is None and 2.0 * cfg.gains.mass_kg * G_MPS2 > full * (1 + 1e-6):
         warnings.append(f"gains.thrust_max_n: the default 2 m g = {2.0 * cfg.gains.mass_kg * G_MPS2:.4g} N exceeds "
                         f"the stick map's full-throttle {full:.4g} N; the stick map clamps — set "
                         f"gains.thrust_max_n <= {full:.4g}")
+
+
+def _angle_checks(cfg: LabConfig, warnings: list) -> None:
+    """The controller's tilt command against the supervisor's breach tilt and the stick's range."""
+    g = cfg.gains
+    if g.angle_max_rad >= cfg.limits.tilt_limit_rad:
+        warnings.append(f"gains.angle_max_rad = {g.angle_max_rad:g}: the controller may command a tilt at or beyond "
+                        f"limits.tilt_limit_rad = {cfg.limits.tilt_limit_rad:g}, which the supervisor treats as a "
+                        f"breach ({cfg.limits.breach_action}); keep angle_max_rad below it")
+    stick = math.radians(cfg.stick_map.angle_limit_deg)
+    if g.angle_max_rad > stick:
+        warnings.append(f"gains.angle_max_rad = {g.angle_max_rad:g}: beyond stick_map.angle_limit_deg = "
+                        f"{cfg.stick_map.angle_limit_deg:g}° ({stick:.3g} rad); the stick map clips the command")
 
 
 def _limits_problems(cfg: LabConfig) -> list[str]:
@@ -970,9 +987,10 @@ def lab_checks(cfg: LabConfig) -> tuple[list[str], list[str]]:
     (:class:`quadadrc.sticks.StickMap`), the :class:`quadadrc.core.OuterLoop` (built only
     on entering FLYING, after arming), the :class:`SafetyLimits`, the reference — and
     checks plausibility against the thresholds of this module: hover thrust inside the
-    stick map with margin, the controller's thrust limit, observer poles against the
-    Nyquist rate and the method's stability limit, controller poles against the loop
-    period and the observer, and the measurement-hold bias.
+    stick map with margin, the controller's thrust limit between m g and full throttle,
+    its tilt command against the breach tilt and the stick's range, observer poles
+    against the Nyquist rate and the method's stability limit, controller poles against
+    the loop period and the observer, and the measurement-hold bias.
 
     Returns
     -------
@@ -995,6 +1013,7 @@ def lab_checks(cfg: LabConfig) -> tuple[list[str], list[str]]:
         m = None
     if m is not None:
         _thrust_checks(cfg, m, problems, warnings)
+    _angle_checks(cfg, warnings)
     lam = _observer_checks(cfg, problems, warnings)
     _controller_checks(cfg, None if lam is None else float(observer_poles(cfg)[0]), problems, warnings)
     if lam is not None:
