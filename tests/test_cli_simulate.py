@@ -79,7 +79,7 @@ def test_table_printed_and_single_controller(tmp_path, capsys):
                  "--set", "run.transient_s=0.5"]) == 0
     text = capsys.readouterr().out
     assert "position error RMS" in text and "adrc" in text and "figures" in text
-    assert sorted(p.name for p in out.iterdir()) == ["adrc", "comparison.md", "figures"]
+    assert sorted(p.name for p in out.iterdir()) == ["adrc", "comparison.md", "figures", "runset.json"]
 
 
 def test_default_output_directory_is_out_scenario_name(tmp_path, monkeypatch):

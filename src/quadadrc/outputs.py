@@ -51,11 +51,15 @@ _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$")
 NAME_MAX = 64
 #: summary.json files larger than this are refused unread (ours are a few kB).
 SUMMARY_MAX_BYTES = 16 * 2**20
-#: Logged rows of a run set are held at once: the core's buffer of every run, the index
-#: series of every run (at most 10 columns), then, one run at a time, the metrics' and
-#: the figures' working copies (measured: 30 columns covers both, see run_set_bytes).
+#: Memory of a run set while it is computed and written (peak RSS measured on paper-sim,
+#: 2 001 to 600 001 rows, one and three controllers, and paper-flight-wind, 2 × 200 001
+#: rows): a fixed part (matplotlib rendering the figures, the PDF backend) and, per logged
+#: row of every run, the core's buffer (its signals), the index series (at most 10) and up
+#: to 200 columns of working copies (the metrics' error arrays, the Arrow/Parquet/CSV
+#: writers, the plotted lines; the flight figures overlay both runs, hence the most).
+FIXED_BYTES = 128 * 2**20
 INDEX_SERIES_COLUMNS = 10
-WORKING_COLUMNS = 30
+WORKING_COLUMNS = 200
 
 
 class OutputError(ValueError):
@@ -161,21 +165,21 @@ def prepare_out_dir(path: str | Path, *, replace: bool = True, inputs: Sequence[
         parent = parent.parent
     if not parent.is_dir():
         raise OutputError(f"output directory {raw}: {parent} is not a directory")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise OutputError(f"output directory {raw}: {parent} is not writable")
+    try:  # a real probe: access() says yes to root on read-only or special file systems
+        os.rmdir(tempfile.mkdtemp(prefix=".quadadrc-probe-", dir=parent))
+    except OSError as exc:
+        raise OutputError(f"output directory {raw}: {parent} is not writable ({exc.strerror})") from None
     return p
 
 
 def run_set_bytes(rows: int | float, n_signals: int, n_runs: int) -> float:
     """Memory a run set needs while it is computed and written (bytes, an upper estimate).
 
-    Every run's core buffer (``n_signals`` columns) and index series
-    (:data:`INDEX_SERIES_COLUMNS`) are held until the figures are drawn, plus the working
-    copies of one run at a time (:data:`WORKING_COLUMNS`: the metrics' error arrays, the
-    Arrow/Parquet/CSV writers' batches, the figures' paths). Float, so an absurd duration
-    gives a large number instead of an overflow.
+    :data:`FIXED_BYTES` plus, for each of ``n_runs`` runs of ``rows`` logged rows,
+    ``n_signals`` + :data:`INDEX_SERIES_COLUMNS` + :data:`WORKING_COLUMNS` float64
+    columns. Float, so an absurd duration gives a large number instead of an overflow.
     """
-    return 8.0 * float(rows) * (n_runs * (n_signals + INDEX_SERIES_COLUMNS) + WORKING_COLUMNS)
+    return FIXED_BYTES + 8.0 * float(rows) * n_runs * (n_signals + INDEX_SERIES_COLUMNS + WORKING_COLUMNS)
 
 
 # --------------------------------------------------------------------------- atomic files
