@@ -113,8 +113,9 @@ RESPONSE_MAX_PAYLOAD_BYTES: Final[Mapping[int, int]] = MappingProxyType({
     MSP_RC: 64,                # 18 x u16 = 36 (MAX_SUPPORTED_RC_CHANNEL_COUNT)
     MSP_ATTITUDE: 16,          # 3 x i16 = 6
     MSP_ANALOG: 32,            # 9 in 4.x (u8 vbat, u16 mAh, u16 rssi, i16 current, u16 voltage)
-    MSP_BOXIDS: 128,           # one u8 per active box: <= 32 per page (4.3+), < 64 boxes in any 4.x
-    MSP_BOXNAMES: 320,         # 307 bytes for page 1 (2021), hence the 320-byte reply buffer
+    MSP_BOXIDS: 128,           # one u8 per active box, 32 per page (msp_box.c serializeBoxReply);
+                               # 128 also admits firmware that sends every box unpaged
+    MSP_BOXNAMES: 320,         # "name;" x 32 per page: 307 bytes for page 1 (betaflight#10897)
     MSP_SET_RAW_RC: 16,        # empty acknowledgement
 })
 """Plausible maximum response payload per command (bytes), see the comments above."""
