@@ -37,7 +37,7 @@ PAPER_SIM = ROOT / "scenarios" / "paper-sim.toml"
 PAPER_FLIGHT = ROOT / "scenarios" / "paper-flight.toml"
 LABS = [PAPER, SITL]
 
-FUZZ = settings(max_examples=60, deadline=None, derandomize=True,
+FUZZ = settings(max_examples=200, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
 

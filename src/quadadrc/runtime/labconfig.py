@@ -6,6 +6,12 @@ problem becomes one line of a :class:`LabConfigError` naming the dotted field (t
 ``--set`` takes), the bad value and what is allowed — the same style as
 :mod:`quadadrc.scenario`. Nothing is written anywhere by loading.
 
+Loading also builds what ``quadadrc fly`` builds before and after arming (stick map,
+outer loop through the core, safety limits, reference) and checks plausibility
+(:func:`lab_checks`): what ``fly`` would refuse is refused here; what flies but deserves
+a look (a held-measurement observer bias, little hover margin …) is kept, one line each,
+on :attr:`LabConfig.warnings` for the CLI to print.
+
 Relative paths in ``[pose]`` (``log``, ``scenario``) are resolved against the LAB.toml's
 directory; ``log_dir`` is relative to the working directory of the run.
 
