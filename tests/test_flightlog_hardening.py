@@ -301,8 +301,8 @@ def test_crc_valid_but_malformed_headers_are_refused_in_one_line(scratch, how, k
         assert code in (EXIT_REPRODUCED, EXIT_DIFFERS, EXIT_UNCHECKED, EXIT_UNUSABLE)
         if code == EXIT_REPRODUCED:           # only when the header still describes the records
             assert mutated.get("fields") == header["fields"]
-    else:
-        assert mutated != header
+    else:                                   # refused: the header really changed (True is not 1 here)
+        assert json.dumps(mutated, sort_keys=True) != json.dumps(header, sort_keys=True)
     p.unlink()
 
 
@@ -745,3 +745,33 @@ def test_tables_refuse_existing_outputs_unless_forced(tmp_path):
     write_flight_log_tables(src, out, force=True)
     assert sorted(p.name for p in out.iterdir()) == ["events.json", "header.json", "timeseries.csv",
                                                      "timeseries.parquet"]
+
+
+ODD_LOGS = {   # name: (fields, rows, plot exit, replay exit)
+    "seq only": ([], [], 2, EXIT_UNUSABLE),
+    "no rows": (flightlog.FLIGHT_FIELDS, [], 0, EXIT_UNCHECKED),
+    "all NaN": (flightlog.FLIGHT_FIELDS, [[math.nan] * len(flightlog.FLIGHT_FIELDS)] * 5, None, EXIT_UNCHECKED),
+    "all inf": (flightlog.FLIGHT_FIELDS, [[math.inf] * len(flightlog.FLIGHT_FIELDS)] * 5, None, EXIT_UNCHECKED),
+    "absurd values": (flightlog.FLIGHT_FIELDS, [[v] * len(flightlog.FLIGHT_FIELDS) for v in (1e308, -1e308)], 1,
+                      EXIT_UNCHECKED),
+    "garbage states": (flightlog.FLIGHT_FIELDS, [[float(i)] * len(flightlog.FLIGHT_FIELDS) for i in range(-3, 6)],
+                       None, EXIT_UNCHECKED),
+    "sim names collide": (["t_s", "x_m", "pose_x_m"], [[0.0, 1.0, 2.0], [1.0, 2.0, 3.0]], None, EXIT_UNUSABLE),
+}
+
+
+@pytest.mark.parametrize("name", sorted(ODD_LOGS))
+def test_odd_but_valid_logs_end_with_a_documented_code(tmp_path, capsys, name):
+    """Logs whose file is intact but whose contents are odd: no traceback, a documented
+    exit code, never "reproduced" (nothing was compared)."""
+    fields, rows, plot_code, replay_code_expected = ODD_LOGS[name]
+    p = tmp_path / "odd.qalog"
+    with FlightLogWriter(p, fields) as w:
+        for r in rows:
+            w.append(r)
+    assert main(["replay", str(p)]) == replay_code_expected
+    if plot_code is not None:
+        assert main(["plot", str(p), "--out", str(tmp_path / "figs")]) == plot_code
+        err = capsys.readouterr().err
+        assert (plot_code == 1) == ("cannot draw" in err)
+        assert not [f for f in (tmp_path / "figs").iterdir() if f.name.startswith(".")]

@@ -54,7 +54,8 @@ absent after any signal), and nothing is written outside DIR. Problems the reade
 in the log (truncation, CRC failures, gaps) are printed as warnings.
 
 Exit codes: 0 figures written, 2 unusable log or output directory (nothing written),
-1 a figure could not be written, 130/143 interrupted by SIGINT/SIGTERM.
+1 a figure could not be drawn or written (the others were), 130/143 interrupted by
+SIGINT/SIGTERM.
 """
 
 _BF_EPILOG = """\
@@ -193,19 +194,22 @@ def _plot(args: argparse.Namespace) -> int:
             log = read_flight_log(log_path)
             for problem in log.header["reader"]["problems"]:
                 sys.stderr.write(f"warning: {log_path}: {problem}\n")
-            paths = plot_flight_log(log, out, formats=formats, force=True)
-    except (OutputError, FlightLogError) as exc:
+            failures: list = []
+            paths = plot_flight_log(log, out, formats=formats, force=True, failures=failures)
+    except (OutputError, FlightLogError, ValueError) as exc:   # ValueError: a log without t_s
         sys.stderr.write(f"cannot plot {args.log}: {exc}\n")
         return EXIT_USAGE
     except Interrupted as exc:
         sys.stderr.write(f"plot interrupted by {exc}\n")
         return exc.exit_code
-    except (OSError, ValueError) as exc:
+    except OSError as exc:
         sys.stderr.write(f"cannot plot {args.log}: {exc}\n")
         return EXIT_WRITE_FAILED
     for p in paths:
         print(p)
-    return EXIT_OK
+    for stem, message in failures:
+        sys.stderr.write(f"cannot draw {stem}: {message}\n")
+    return EXIT_WRITE_FAILED if failures else EXIT_OK
 
 
 def add_betaflight_config(subparsers: argparse._SubParsersAction) -> None:

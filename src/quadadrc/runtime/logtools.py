@@ -36,6 +36,8 @@ __all__ = ["plot_flight_log", "load_replay_poses", "figure_disturbances", "figur
            "figure_timing", "OutputError", "Interrupted", "check_output_file", "check_output_dir",
            "atomic_output", "signals_raise", "FIGURE_STEMS"]
 
+_PATH_COLUMNS = ("x_m", "y_m", "z_m", "x_ref_m", "y_ref_m", "z_ref_m", "psi_rad", "theta_rad", "phi_rad",
+                 "psi_ref_rad", "theta_ref_rad", "phi_ref_rad")
 #: The figures :func:`plot_flight_log` can write (file stems).
 FIGURE_STEMS = ("trajectory_3d", "position_errors", "orientation", "disturbances", "setpoints", "timing")
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -332,13 +334,13 @@ def figure_timing(s: Mapping[str, np.ndarray]):
 
 def plot_flight_log(path: FlightLog | str | os.PathLike, out_dir: str | os.PathLike,
                     formats: tuple[str, ...] = ("png",), dpi: int = 130, name: str = "flight",
-                    force: bool = False) -> list[Path]:
+                    force: bool = False, failures: list | None = None) -> list[Path]:
     """Draw a flight log's figures into ``out_dir``.
 
     Figures: ``trajectory_3d``, ``position_errors``, ``orientation`` (by
     :mod:`quadadrc.plots`, the run labelled ``name``), ``disturbances``, ``setpoints``,
-    ``timing``. Rows without a pose yet (NaN) are left out of the path figures. The
-    output directory is checked (:func:`check_output_dir`) before the log is read, and
+    ``timing``. Rows without a pose yet (NaN) are left out of the path figures, which
+    are drawn only when the log has the pose and reference columns. The output directory is checked (:func:`check_output_dir`) before the log is read, and
     each figure is written atomically (:func:`atomic_output`).
 
     Parameters
@@ -353,6 +355,9 @@ def plot_flight_log(path: FlightLog | str | os.PathLike, out_dir: str | os.PathL
         Run label (colour and legend).
     force : bool
         Replace figures already in ``out_dir`` (else :class:`OutputError`).
+    failures : list, optional
+        Given: a figure that cannot be drawn (values matplotlib refuses) is skipped and
+        ``(stem, message)`` appended here; None: the exception propagates.
 
     Returns
     -------
@@ -371,10 +376,12 @@ def plot_flight_log(path: FlightLog | str | os.PathLike, out_dir: str | os.PathL
     targets = [f"{stem}.{fmt}" for stem in FIGURE_STEMS for fmt in formats]
     out = check_output_dir(out_dir, targets, inputs, force)
     s = flight_log_signals(_log(path))
+    if "t_s" not in s:
+        raise ValueError("flight log has no t_s column")
     posed = np.isfinite(s.get("x_m", np.zeros(0)))
     sp = {k: v[posed] for k, v in s.items()} if len(posed) else s
     builders = []
-    if len(sp.get("t_s", ())) >= 2:
+    if len(sp["t_s"]) >= 2 and all(c in s for c in _PATH_COLUMNS):
         builders += [("trajectory_3d", lambda: plots.figure_paths_3d({name: sp})),
                      ("position_errors", lambda: plots.figure_position_errors({name: sp})),
                      ("orientation", lambda: plots.figure_orientation({name: sp}))]
@@ -382,7 +389,12 @@ def plot_flight_log(path: FlightLog | str | os.PathLike, out_dir: str | os.PathL
                  ("timing", lambda: figure_timing(s))]
     written = []
     for stem, build in builders:
-        written += _save_figure_atomic(build(), out / stem, formats, dpi)
+        try:
+            written += _save_figure_atomic(build(), out / stem, formats, dpi)
+        except Exception as exc:  # noqa: BLE001 - matplotlib's refusals of hostile values are many
+            if failures is None:
+                raise
+            failures.append((stem, f"{type(exc).__name__}: {exc}"))
     return written
 
 

@@ -37,13 +37,16 @@ _NEED = ("seq", "t_s", "pose_x_m", "pose_y_m", "pose_z_m", "pose_psi_rad", "pose
 class ReplayCheck:
     """What a replay could and could not check.
 
-    ``checked``: airborne iterations re-run and compared; ``unchecked``: airborne
-    iterations that could not be (after a gap in the log, until the next entry into
-    FLYING re-initialises the controller); ``worst``: largest setpoint difference
+    ``checked``: airborne iterations re-run; ``compared``: those of them whose logged
+    setpoint was the controller's (``use_controller`` = 1; 0 is a supervisor override);
+    ``unchecked``: airborne iterations that could not be re-run or compared (after a gap
+    in the log, until the next entry into FLYING re-initialises the controller; a
+    ``use_controller`` that is neither 0 nor 1); ``worst``: largest setpoint difference
     (inf for a non-finite mismatch); ``problems``: the reader's problems with the log.
     """
 
     checked: int = 0
+    compared: int = 0
     unchecked: int = 0
     worst: float = 0.0
     problems: list = field(default_factory=list)
@@ -52,7 +55,7 @@ class ReplayCheck:
     def exit_code(self) -> int:
         if self.worst > TOLERANCE:
             return EXIT_DIFFERS
-        if self.problems or self.unchecked or not self.checked:
+        if self.problems or self.unchecked or not self.compared:
             return EXIT_UNCHECKED
         return EXIT_REPRODUCED
 
@@ -93,7 +96,10 @@ def replay_log(rec: np.ndarray, params: Mapping[str, Any], writer: FlightLogWrit
             continue
         out = _step(outer, r, fresh_col)
         check.checked += 1
-        if r["use_controller"] == 1.0:
+        if r["use_controller"] not in (0.0, 1.0):
+            check.unchecked += 1
+        elif r["use_controller"] == 1.0:
+            check.compared += 1
             check.worst = max(check.worst, _difference(out.thrust_n, r["setpoint_thrust_n"]),
                               _difference(out.theta_ref, r["setpoint_pitch_rad"]),
                               _difference(out.phi_ref, r["setpoint_roll_rad"]))
@@ -139,8 +145,8 @@ def _load(log_path: str | Path, outer_params: Mapping[str, Any] | None) -> tuple
 
 
 def _report(check: ReplayCheck, log_path: Any, code: int) -> None:
-    print(f"replayed {check.checked} airborne iterations of {log_path}; largest setpoint difference "
-          f"{check.worst:.3g}")
+    print(f"replayed {check.checked} airborne iterations of {log_path} ({check.compared} compared); largest "
+          f"setpoint difference {check.worst:.3g}")
     if code == EXIT_REPRODUCED:
         print("reproduced: every airborne iteration matches the logged setpoints")
         return
@@ -148,6 +154,8 @@ def _report(check: ReplayCheck, log_path: Any, code: int) -> None:
         print(f"differs: a replayed setpoint is {check.worst:.3g} from the logged one (tolerance {TOLERANCE:g})")
     if not check.checked and not check.unchecked:
         print("NOT checked: no airborne iteration in the log")
+    elif not check.compared:
+        print("NOT checked: no airborne iteration sent the controller's setpoint")
     elif check.unchecked:
         print(f"NOT fully checked: {check.unchecked} airborne iterations could not be checked "
               "(after a gap in the log, until the next entry into FLYING)")
