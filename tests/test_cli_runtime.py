@@ -47,3 +47,29 @@ def test_replay_reproduces_and_plot_draws(flight_log, tmp_path, capsys):
     assert len(pngs) >= 4 and all(p.stat().st_size > 10_000 for p in pngs)
     assert main(["replay", str(tmp_path / "missing.qalog")]) == 2
     assert main(["plot", str(tmp_path / "missing.qalog")]) == 2
+
+
+def test_replay_and_plot_epilogs_document_every_exit_code(capsys):
+    from quadadrc.runtime import replay
+
+    codes = {v for k, v in vars(replay).items() if k.startswith("EXIT_")}
+    assert codes == {0, 1, 2, 3, 4}
+    for cmd in ("replay", "plot"):
+        with pytest.raises(SystemExit):
+            main([cmd, "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        assert "--force" in text and "130/143" in text
+        for code in (codes if cmd == "replay" else {0, 1, 2}):
+            assert f"{code} " in text.split("Exit codes:")[1], (cmd, code)
+
+
+def test_replay_of_a_damaged_log_says_what_was_not_checked(flight_log, tmp_path, capsys):
+    data = flight_log.read_bytes()
+    cut = tmp_path / "cut.qalog"
+    cut.write_bytes(data[:len(data) * 2 // 3])
+    assert main(["replay", str(cut)]) == 4
+    out = capsys.readouterr().out
+    assert "NOT fully checked" in out and "log problem:" in out and "\nreproduced" not in out
+    assert main(["replay", str(flight_log), "--out", str(tmp_path / "r.qalog"), "--quiet"]) == 0
+    assert main(["replay", str(flight_log), "--out", str(tmp_path / "r.qalog"), "--quiet"]) == 2
+    assert main(["replay", str(flight_log), "--out", str(tmp_path / "r.qalog"), "--quiet", "--force"]) == 0

@@ -60,6 +60,7 @@ def test_round_trip_header_records_events(tmp_path, thread):
     assert [f["name"] for f in header["fields"]] == field_names() == list(rec.dtype.names)
     assert all(f["unit"] for f in header["fields"])
     assert header["reader"]["discarded_bytes"] == 0 and header["reader"]["problems"] == []
+    assert header["reader"]["closed"] and header["reader"]["writer_end"]["rows"] == 250
     assert len(rec) == 250 == w.records_written
     np.testing.assert_array_equal(rec["seq"], np.arange(250))
     assert rec["t_s"][7] == 7 * 0.005 and rec[field_names()[3]][4] == 4002.0
@@ -194,6 +195,8 @@ def test_kill_9_loses_at_most_100_ms(tmp_path, run):
     np.testing.assert_array_equal(rec["seq"], np.arange(len(rec)))
     assert events and events[0]["message"] == "tick 0"
     assert header["reader"]["discarded_bytes"] < rec.dtype.itemsize * 256 + 64
+    assert not header["reader"]["closed"]
+    assert any("no end-of-log marker" in p for p in header["reader"]["problems"])
 
 
 def test_conversion_uses_simulator_columns(tmp_path):
