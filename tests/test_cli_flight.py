@@ -9,6 +9,7 @@ import pytest
 
 from quadadrc.cli import main
 from quadadrc.flight import FLIGHT_SIGNALS
+from quadadrc.outputs import MANIFEST
 
 ROOT = Path(__file__).resolve().parents[1]
 FLIGHT = str(ROOT / "scenarios" / "paper-flight.toml")
@@ -94,7 +95,7 @@ def test_no_wind_scenario_writes_figures_10_to_12_and_16_17(tmp_path, capsys):
     assert main(["simulate", FLIGHT, "--out", str(out), "--set", "run.duration_s=3", "--set", "run.transient_s=1"]) == 0
     text = capsys.readouterr().out
     assert "without wind" in text and "position error RMS" in text
-    assert sorted(p.name for p in out.iterdir()) == ["comparison.md", "figures", "no_wind"]
+    assert sorted(p.name for p in out.iterdir()) == sorted(["comparison.md", "figures", "no_wind", MANIFEST])
     stems = sorted({p.stem for p in (out / "figures").iterdir()})
     assert stems == ["fig10_tracking", "fig11_errors", "fig12_disturbances", "fig16_rms_controls",
                      "fig17_rms_disturbances"]
