@@ -13,8 +13,6 @@ import math
 import os
 import random
 import signal
-import stat
-import struct
 import subprocess
 import sys
 import tempfile
@@ -693,7 +691,7 @@ def test_signals_during_replay_leave_the_output_complete_or_absent(long_log, tmp
     time.sleep(rng.uniform(0.0, 1.5))
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
-    print(f"signal {sig} → exit {proc.returncode}, output {'complete' if out.exists() else 'absent'}")
+
     assert b"Traceback" not in err, err.decode()
     # -sig: the signal came while `quadadrc` parsed its arguments, before any handler (nothing written)
     assert proc.returncode in (128 + sig, -sig, EXIT_REPRODUCED), (proc.returncode, err)

@@ -331,7 +331,10 @@ class FlightLogWriter:
             "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "config": config if config is not None else {},
         }
-        blob = _dumps(header)
+        try:
+            blob = _dumps(header)
+        except (TypeError, ValueError, RecursionError) as exc:
+            raise ValueError(f"flight log {self.path}: the config cannot be written as JSON ({exc})") from None
         if len(blob) > MAX_CHUNK_BYTES:
             raise ValueError(f"the header's config is {len(blob)} bytes of JSON (at most {MAX_CHUNK_BYTES})")
         self._fd = _open_log_file(self.path, overwrite)

@@ -196,7 +196,7 @@ def run_replay(log_path: str | Path, *, out_path: str | Path | None = None,
         with signals_raise():
             return _run(log_path, out_path, outer_params, quiet, force)
     except Interrupted as exc:
-        _error(f"replay interrupted by {exc}; no output written")
+        _error(f"replay interrupted by {exc}; --out, if given, is absent or complete")
         return exc.exit_code
 
 
