@@ -59,3 +59,19 @@ def test_missing_directory_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "DIR_A" in err and "Traceback" not in err
     assert not (tmp_path / "o").exists()
+
+
+def test_hand_edited_summary_values_of_any_type_show_as_text(outputs, tmp_path, capsys):
+    import json
+    import shutil
+
+    run = tmp_path / "edited"
+    shutil.copytree(outputs / "ps" / "adrc", run)
+    s = json.loads((run / "summary.json").read_text())
+    s.update(steps="many | lines\nhere", thrust_rms_n=[1, 2], diverged="maybe", position_error_rms_m=10**400)
+    (run / "summary.json").write_text(json.dumps(s))
+    assert main(["compare", str(outputs / "ps" / "adrc"), str(run), "--out", str(tmp_path / "c"), "--markdown"]) == 0
+    md = (tmp_path / "c" / "comparison.md").read_text()
+    row = next(line for line in md.splitlines() if line.startswith("| controller steps"))
+    assert "many \\| lines here" in row and row.count(" | ") == 2
+    assert "[1, 2]" in md and "maybe" in md and "…" in md

@@ -182,3 +182,10 @@ def test_config_errors():
         simulate_flight(dict(outer_period_s=0.0051))   # not a multiple of 1/4000
     with pytest.raises(CoreError):
         simulate_flight(dict(z=dict(thrust_max_n=100.0)))  # beyond what the stick map can send
+
+
+def test_flight_log_buffer_over_the_budget_is_refused_before_running():
+    from quadadrc.core import BudgetError
+
+    with pytest.raises(BudgetError, match="GiB.*duration_s.*log_every"):
+        simulate_flight({"duration_s": 5.0}, memory_budget_gib=1e-5)

@@ -4,7 +4,7 @@ import time
 import numpy as np
 import pytest
 
-from quadadrc.metrics import (hf_power_fraction, rms, rms_window, sample_time, settle_time,
+from quadadrc.metrics import (controller_indices, hf_power_fraction, rms, rms_window, sample_time, settle_time,
                               squared_norm, total_variation_rate)
 
 H = 1e-3
@@ -93,3 +93,68 @@ def test_settle_time_is_when_the_index_stays_below_the_fraction():
     index = np.where(t < 1.0, np.nan, np.exp(-(t - 1.0)))
     assert settle_time(t, index, 0.05) == pytest.approx(1.0 + np.log(20.0), abs=0.1)
     assert np.isnan(settle_time(t, np.where(t < 1, np.nan, 1.0), 0.05))
+
+
+# --------------------------------------------------------------------------- a run that diverged
+
+def _run(n, h=1e-3):
+    """Signals of a tracking run (the names controller_indices reads), n samples."""
+    t = np.arange(n) * h
+    sig = {"t_s": t, "thrust_n": 9.81 + 0.1 * np.sin(t)}
+    for k in ("x_m", "y_m", "z_m", "psi_rad", "theta_rad", "phi_rad", "tau_psi_radps2", "tau_theta_radps2",
+              "tau_phi_radps2", "xi_x_hat_mps2", "xi_y_hat_mps2", "xi_z_hat_mps2"):
+        sig[k] = 0.01 * np.cos(t)
+    for k in ("x_ref_m", "y_ref_m", "z_ref_m", "psi_ref_rad", "theta_ref_rad", "phi_ref_rad"):
+        sig[k] = np.zeros(n)
+    return sig
+
+
+@pytest.mark.parametrize("n", [0, 1])
+def test_fewer_than_two_samples_give_nan_indices_and_a_note(n):
+    series, scalars = controller_indices(_run(n), 1.0, 0.5, 5.0, 0.05)
+    full_series, full_scalars = controller_indices(_run(3000), 1.0, 0.5, 5.0, 0.05)
+    assert set(series) == set(full_series) and set(full_scalars) <= set(scalars)
+    assert all(v.shape == (n,) for v in series.values())
+    assert all(np.isnan(v) for k, v in scalars.items() if k != "index_notes")
+    assert any("no index" in note for note in scalars["index_notes"])
+
+
+def test_non_finite_samples_cut_the_indices_at_the_divergence():
+    sig = _run(3000)
+    sig["z_m"][2000:] = np.inf
+    sig["thrust_n"][2500:] = np.nan
+    series, scalars = controller_indices(sig, 1.0, 0.5, 5.0, 0.05)
+    assert scalars["finite_until_s"] == pytest.approx(2.0)
+    assert "t = 2 s" in scalars["index_notes"][0]
+    r = series["rms_position_error_m"]
+    assert np.isfinite(r[1000:2000]).all() and np.isnan(r[2000:]).all()
+    assert np.isfinite(scalars["thrust_rms_n" if "thrust_rms_n" in scalars else "thrust_tv_n_per_s"])
+    assert 0.0 <= scalars["thrust_hf_fraction"] <= 1.0
+
+
+def test_observer_estimates_that_are_nan_by_design_are_not_a_divergence():
+    sig = _run(2000)
+    for k in ("xi_x_hat_mps2", "xi_y_hat_mps2", "xi_z_hat_mps2"):    # CT and PID have no observer
+        sig[k] = np.full(2000, np.nan)
+    _, scalars = controller_indices(sig, 1.0, 0.5, 5.0, 0.05)
+    assert "finite_until_s" not in scalars and "index_notes" not in scalars
+    assert np.isfinite(scalars["thrust_tv_n_per_s"]) and np.isnan(scalars["xi_x_hat_rms_mps2"])
+
+
+def test_empty_steady_window_and_window_longer_than_the_run_give_nan():
+    # transient beyond the last sample: the steady measures have no sample
+    _, scalars = controller_indices(_run(500), 1.0, 5.0, 5.0, 0.05)
+    for k in ("thrust_hf_fraction", "thrust_tv_n_per_s", "aux_controls_rms_rad", "torque_hf_fraction"):
+        assert np.isnan(scalars[k]), k
+    series, scalars = controller_indices(_run(500), 1.0, 0.0, 5.0, 0.05)
+    assert all(np.isnan(v).all() for v in series.values())
+    assert "not shorter than the finite part" in scalars["index_notes"][0]
+    series, scalars = controller_indices(_run(500), 1e-6, 0.0, 5.0, 0.05)
+    assert all(np.isnan(v).all() for v in series.values()) and "shorter than one sample" in scalars["index_notes"][0]
+
+
+def test_short_signals_give_nan_not_errors():
+    assert np.isnan(hf_power_fraction(np.array([1.0]), H, 5.0))
+    assert np.isnan(hf_power_fraction(np.array([1.0, np.nan, 2.0]), H, 5.0))
+    assert np.isnan(total_variation_rate(np.array([]), np.array([])))
+    assert np.isnan(total_variation_rate(np.array([1.0]), np.array([0.0])))

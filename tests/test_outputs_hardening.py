@@ -79,7 +79,7 @@ def test_a_signal_at_any_moment_leaves_the_old_set_or_the_new_one(old_set, tmp_p
     old_id, _ = run_set_state(old)
     rng = random.Random(seed)
     t_new = 1.2 * t_old                       # the new run is 1.5 × as long; start-up and figures dominate
-    moments = sorted(rng.uniform(0.15, 1.0) * t_new for _ in range(6))
+    moments = sorted(rng.uniform(0.15, 1.0) * t_new for _ in range(6)) + [120.0]   # the last one: never
     outcomes = []
     for i, when in enumerate(moments):
         sig = (signal.SIGTERM, signal.SIGINT)[i % 2]
@@ -99,8 +99,10 @@ def test_a_signal_at_any_moment_leaves_the_old_set_or_the_new_one(old_set, tmp_p
         assert "Traceback" not in err or proc.returncode == -sig, label + err
         assert sorted(p.name for p in out.parent.iterdir()) == ["paper"], label   # no temporary left
         outcomes.append(proc.returncode)
-    # the moments spread over the run: some are caught by the CLI, which then keeps the old set
+    # the moments spread over the run: some are caught by the CLI, which then keeps the old set;
+    # the run left alone replaces it
     assert any(code == 128 + s for code, s in zip(outcomes, [signal.SIGTERM, signal.SIGINT] * 3)), outcomes
+    assert outcomes[-1] == 0 and run_set_state(out)[0] != old_id
 
 
 def test_kill_9_leaves_a_hidden_temporary_that_is_never_read_and_is_cleaned(old_set, tmp_path):

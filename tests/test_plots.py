@@ -51,3 +51,23 @@ def test_each_figure_has_labelled_axes_and_controller_colours(runs, stem):
 def test_colours_are_fixed_per_controller():
     assert plots.colour("adrc") != plots.colour("ct") != plots.colour("pid")
     assert plots.colour("someone-else") == plots.colour("someone-else")
+
+
+def _diverged(sig, keep):
+    """The run cut to ``keep`` samples, its last one blown up (inf and NaN)."""
+    out = {k: v[:keep].copy() for k, v in sig.items()}
+    if keep > 1:
+        out["z_m"][-1], out["thrust_n"][-1] = float("inf"), float("nan")
+    return out
+
+
+@pytest.mark.parametrize("keep", [1, 2, 50])
+def test_figures_of_a_run_that_diverged_at_once_are_still_written(runs, tmp_path, keep):
+    sig, _ = runs
+    bad = {"adrc": sig["adrc"], "ct": _diverged(sig["ct"], keep)}
+    ser = {c: controller_indices(s, 1.0, 1.0, 5.0, 0.05)[0] for c, s in bad.items()}
+    files = plots.write_figures(bad, ser, tmp_path / "f", run_id="r-1")
+    assert len(files) == 12 and all(f.stat().st_size > 1000 for f in files)
+    assert all(b"quadadrc run r-1" in f.read_bytes() for f in files)
+    assert sorted(p.name for p in (tmp_path / "f").iterdir()) == sorted(f.name for f in files)  # no temporaries
+    assert len(plots.write_overlay_figures(bad, ser, tmp_path / "o")) == 2 * len(plots.OVERLAY_FIGURES)

@@ -145,9 +145,9 @@ def hf_power_fraction(s: np.ndarray, h: float, cutoff_hz: float) -> float:
         In [0, 1]; NaN for fewer than two samples or a non-finite one.
     """
     x = np.asarray(s, dtype=float)
-    x = x.reshape(x.shape[0], -1)
-    if x.shape[0] < 2 or not np.isfinite(x).all():
+    if x.ndim == 0 or x.shape[0] < 2 or not np.isfinite(x).all():
         return float("nan")
+    x = x.reshape(x.shape[0], -1)
     x = x - x.mean(axis=0)
     p = np.abs(np.fft.rfft(x, axis=0)) ** 2
     f = np.fft.rfftfreq(x.shape[0], d=h)
