@@ -73,3 +73,12 @@ def test_replay_of_a_damaged_log_says_what_was_not_checked(flight_log, tmp_path,
     assert main(["replay", str(flight_log), "--out", str(tmp_path / "r.qalog"), "--quiet"]) == 0
     assert main(["replay", str(flight_log), "--out", str(tmp_path / "r.qalog"), "--quiet"]) == 2
     assert main(["replay", str(flight_log), "--out", str(tmp_path / "r.qalog"), "--quiet", "--force"]) == 0
+
+
+def test_plot_default_directory_name_is_sanitised(tmp_path, capsys):
+    from quadadrc.cli_runtime import _default_figure_dir
+
+    assert _default_figure_dir(tmp_path / "to day\n$(x).qalog") == tmp_path / "to_day___x_-figures"
+    assert _default_figure_dir(tmp_path / "..qalog").name == "flight-figures"
+    assert main(["plot", str(tmp_path / "absent.qalog")]) == 2
+    assert "cannot read" in capsys.readouterr().err
