@@ -23,7 +23,7 @@ from quadadrc.runtime.sink import MspSetpointSink, RateLimitedLog
 from quadadrc.runtime.types import AttitudeSetpoint
 from quadadrc.sticks import StickMap
 
-FUZZ = settings(max_examples=250, deadline=None, derandomize=True,
+FUZZ = settings(max_examples=250, deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 TICK_S = 0.005  # the fly loop's period
 PENDING_BOUND = DEFAULT_MAX_PAYLOAD_BYTES + 8  # longest frame (v2: 8 header + payload + 1) minus 1
@@ -292,6 +292,15 @@ def hostile_bytes(draw: st.DrawFn) -> bytes:
     return frame[:-1] + bytes((frame[-1] ^ draw(st.integers(1, 255)),))
 
 
+def occurrences(stream: bytes, needle: bytes) -> list[int]:
+    """Every offset of ``needle`` in ``stream``, overlapping ones included."""
+    found, at = [], stream.find(needle)
+    while at >= 0:
+        found.append(at)
+        at = stream.find(needle, at + 1)
+    return found
+
+
 def has_inner_frame(frame_wire: bytes) -> bool:
     return bool(Decoder().feed(frame_wire[1:]))
 
@@ -336,6 +345,10 @@ def test_valid_frames_among_hostile_bytes_arrive_in_order_with_no_added_delay(it
             stream += frame_wire
         else:
             stream += value
+    # Each valid frame's bytes occur once in the stream, so a returned frame equal to one
+    # is that one (garbage may embed copies of frames, which then come back as theirs).
+    for _, start, stop in goods:
+        assume(occurrences(stream, stream[start:stop]) == [start])
     chunks = split_points(stream, chunking.draw)
     chunk_ends, end = [], 0
     for chunk in chunks:
@@ -358,13 +371,7 @@ def test_valid_frames_among_hostile_bytes_arrive_in_order_with_no_added_delay(it
         assert index == last_byte_chunk
     lost += goods[next_good:]
     for frame, start, stop in lost:
-        explanations = []
-        for f in spurious:
-            w = wire(f)
-            at = stream.find(w)
-            while at >= 0:
-                explanations.append(at < start < at + len(w) < stop)
-                at = stream.find(w, at + 1)
+        explanations = [at < start < at + len(wire(f)) < stop for f in spurious for at in occurrences(stream, wire(f))]
         assert any(explanations), f"lost {frame} at {start}..{stop} without a garbage frame overlapping it"
 
 
@@ -391,7 +398,7 @@ UNPACKERS = [
 
 
 @pytest.mark.parametrize("name, unpack", UNPACKERS, ids=[n for n, _ in UNPACKERS])
-@settings(max_examples=150, deadline=None, derandomize=True)
+@settings(max_examples=150, deadline=None, derandomize=True, database=None)
 @given(payload=st.one_of(st.binary(max_size=64), st.binary(min_size=300, max_size=DEFAULT_MAX_PAYLOAD_BYTES)))
 def test_payload_decoders_raise_only_value_error(name: str, unpack, payload: bytes) -> None:
     try:
@@ -409,7 +416,7 @@ def telemetry_frames(draw: st.DrawFn) -> Frame:
     return Frame(draw(st.sampled_from([1, 2])), draw(st.sampled_from(["<", ">", "!"])), cmd, 0, payload)
 
 
-@settings(max_examples=150, deadline=None, derandomize=True)
+@settings(max_examples=150, deadline=None, derandomize=True, database=None)
 @given(frames=st.lists(telemetry_frames(), max_size=10))
 def test_the_sink_counts_every_malformed_reply_and_never_raises(frames: list) -> None:
     host, fc_end = memory_link()
