@@ -261,7 +261,7 @@ def test_closed_loop_descent_follows_ramp_and_disarms_when_landed():
         vz += acc * DT
         z += vz * DT
         r.pos[2] = z
-        assert d.override.roll_rad == 0 and d.override.pitch_rad == 0
+        assert abs(d.override.roll_rad) < 0.01 and abs(d.override.pitch_rad) < 0.01   # holding x, y (0.2 mm noise)
     assert r.state is S.DISARMED and "landed" in r.sup.events[-1].reason
     assert vz == pytest.approx(-0.5, abs=0.15)
 
@@ -545,3 +545,37 @@ def test_random_sequences_keep_the_invariants(steps, breach_action, resume):
         prev_state, prev_arm = d.state, d.arm
     for e in sup.events:
         assert e.reason and e.from_state is not e.to_state
+
+
+def test_hold_brakes_the_known_velocity_then_levels_when_the_pose_is_lost():
+    """Moving at +0.6 m/s in x when the pose is lost: HOLD tilts back (pitch < 0, the
+    acceleration −1.5 m/s²: atan(1.5 / g) = 0.152 rad) for v / a = 0.4 s, then level."""
+    r = bring_to(S.FLYING, hold_duration_s=5.0)
+    for _ in range(40):
+        r.pos[0] += 0.6 * DT
+        r.step()
+    r.run(0.1, pose=None)
+    d = r.run(0.01, pose=None)
+    assert r.state is S.HOLD
+    assert d.override.pitch_rad == pytest.approx(-math.atan(1.5 / 9.81), abs=0.01) and abs(d.override.roll_rad) < 0.01
+    assert d.override.thrust_n == pytest.approx(HOVER / math.cos(d.override.pitch_rad), rel=1e-3)
+    t_hold = r.sup.events[-1].t_s
+    r.run(0.35, pose=None)
+    assert r.decisions[-1].override.pitch_rad < -0.1
+    r.run(0.1, pose=None)
+    d = r.decisions[-1]
+    assert d.override.pitch_rad == 0.0 and d.override.roll_rad == 0.0 and r.t - t_hold > 0.4
+
+
+def test_hold_with_pose_pulls_back_to_where_it_began():
+    """A controller fault with the pose still there: the supervisor's PD brings a drift
+    in +y back (roll > 0 accelerates −y), tilt bounded by brake_accel_mps2."""
+    r = bring_to(S.FLYING, hold_duration_s=5.0)
+    r.sup.controller_fault(r.t, "test")
+    r.pos[1] += 0.05
+    d = r.run(0.1)
+    assert r.state is S.HOLD and d.override.roll_rad > 0.05 and abs(d.override.pitch_rad) < 0.01
+    for _ in range(30):                  # drifting away at 1 m/s
+        r.pos[1] += 0.005
+        d = r.step()
+    assert d.override.roll_rad == pytest.approx(math.atan(1.5 / 9.81), abs=1e-3)   # saturated at 1.5 m/s²

@@ -304,6 +304,11 @@ class FlyLoop:
                                 k.name.lower(): n for k, n in self.supervisor.rejected_by_status.items()})
             if self.log is not None:
                 self._guard("log", self.log.close, now=None)
+                stats = getattr(self.log, "stats", None)
+                if isinstance(stats, dict) and not stats.get("ok", True):
+                    log.warning("flight log %s lost data: %s", self.log.path, {
+                        k: v for k, v in stats.items() if v and k not in ("ok", "records_written",
+                                                                           "events_written", "flushes")})
         lat = sorted(self.latencies)
         p50 = lat[len(lat) // 2] if lat else _NAN
         p99 = lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else _NAN
@@ -364,7 +369,7 @@ class FlyLoop:
             self._fault(component, exc, now)
             return default
 
-    def _fault(self, component: str, exc: BaseException | str, now: float | None) -> None:
+    def _fault(self, component: str, exc: BaseException | str, now: float | None, tb: str | None = None) -> None:
         """Count a fault; log it (the first with its traceback, then rate-limited)."""
         n = self.fault_counts.get(component, 0) + 1
         self.fault_counts[component] = n
@@ -375,7 +380,9 @@ class FlyLoop:
             return
         more = f" ({suppressed} more since the last report)" if suppressed else ""
         log.warning("%s fault #%d: %s%s", component, n, what, more)
-        extra = {"traceback": traceback.format_exc()} if n == 1 and not isinstance(exc, str) else {}
+        if tb is None and not isinstance(exc, str):
+            tb = traceback.format_exc()
+        extra = {"traceback": tb} if n == 1 and tb else {}
         self._log_event(t, "fault", f"{component}: {what}{more}", component=component, count=n,
                         suppressed=suppressed, **extra)
 
@@ -484,6 +491,9 @@ class FlyLoop:
         before = sup.last_pose
         link_ok = self._guard("sink", sink.link_ok, now, now=now, default=False)
         decision = sup.update(now, pose, fc, link_ok is True, cmd)
+        if sup.internal_errors != self.fault_counts.get("supervisor", 0):
+            self._fault("supervisor", sup.last_internal_error or "internal error", now,
+                        tb=sup.last_internal_traceback)
         held = sup.last_pose
         accepted = pose is not None and held is not before
         st = decision.state
@@ -644,7 +654,7 @@ def make_pose_source(cfg: Any, *, clock: Callable[[], float] = time.monotonic) -
     if p.kind == "motioncapture":
         return poses.MotionCaptureSource(p.system, p.body, p.hostname, clock=clock)
     if p.kind == "udp":
-        return poses.UdpPoseSource(p.port, p.bind, clock=clock)
+        return poses.UdpPoseSource(p.port, p.bind, format=p.format, clock=clock)
     if p.kind == "replay":
         return poses.ReplayPoseSource.from_file(p.log, clock=clock, speed=p.speed or 1.0, latency_s=p.latency_s,
                                                 jitter_s=p.jitter_s, dropout_prob=p.dropout_prob,
@@ -672,7 +682,8 @@ def make_sink(cfg: Any, sticks: Any, *, clock: Callable[[], float] = time.monoto
                            arm_us=aux.on_us, disarm_us=aux.off_us, angle_us=aux.on_us, aux_low_us=aux.off_us,
                            arm_channel=arm_ch, angle_channel=angle_ch, override_angle=aux.override_angle,
                            telemetry_rate_hz=cfg.rates.telemetry_hz,
-                           link_timeout_s=min(cfg.limits.link_timeout_s, 0.5), clock=clock)
+                           link_timeout_s=min(cfg.limits.link_timeout_s, 0.5), clock=clock,
+                           max_payload_bytes=fc.max_payload_bytes)
     if setup:
         try:
             sink.setup(1.0)
@@ -757,6 +768,8 @@ def run_fly(lab_config: Any, *, duration_s: float | None = None, quiet: bool = F
     try:
         if isinstance(lab_config, (str, Path)):
             lab_config = load_lab_config(lab_config)
+        for line in getattr(lab_config, "warnings", ()):
+            log.warning("warning: %s", line)
         loop = build_fly_loop(lab_config, log_path=log_path)
     except LabConfigError as exc:
         log.error("%s", exc)

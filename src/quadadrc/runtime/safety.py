@@ -32,7 +32,12 @@ Defaults worth knowing: a geofence or tilt breach goes to DESCEND (``breach_acti
 Pose back during HOLD resumes FLYING (``resume_on_pose_back = True``) after
 ``pose_back_samples`` consecutive good samples.
 
-Descent: level attitude, zero yaw rate. With pose (fresh samples), thrust is closed on
+Horizontal, in HOLD and DESCEND (the supervisor's own law, no outer loop): with pose,
+a PD back to the point where the failsafe began; without pose, the velocity known at the
+loss braked open loop at ``brake_accel_mps2``, then level. Tilt = atan(a / g) through the
+core's angle references (24)–(25), so at most ≈ 9° with the default 1.5 m/s².
+
+Descent: zero yaw rate. With pose (fresh samples), thrust is closed on
 z around a ramp ``z_ref = z0 − v t`` (m (k_p e + k_d ė) + hover thrust); without
 pose it is open-loop: ``hover − m a`` for ``v / a`` seconds (accelerating to the
 descent rate ``v``), then hover thrust (constant-velocity coast) until the expected
@@ -46,9 +51,11 @@ import collections
 import dataclasses
 import enum
 import math
+import traceback
 from dataclasses import dataclass
 from typing import Any, Callable, Literal, Sequence
 
+from quadadrc.core import angle_references
 from quadadrc.runtime.types import AttitudeSetpoint, FlightState, Pose, SafetyDecision
 
 __all__ = [
@@ -112,7 +119,12 @@ class SafetyLimits:
     max_descent_s : float
         Hard cap on any descent.
     descent_kp, descent_kd : float
-        Gains of s² + kd s + kp for the closed-loop descent on z.
+        Gains of s² + kd s + kp of the supervisor's own position hold: z during the
+        descent, x and y in HOLD and DESCEND (back to where the failsafe began).
+    brake_accel_mps2 : float
+        Largest horizontal acceleration HOLD and DESCEND command (tilt atan(a / g)).
+        Without pose, the velocity known at the loss is braked open loop at this
+        acceleration, then the attitude is level.
     max_jump_m, max_jump_rad : float
         Measurement allowance of the jump test: a sample Δt after the last accepted one
         (Δt ≤ ``pose_timeout_s``) may differ by at most ``max_jump_m + max_speed_mps·Δt``
@@ -173,6 +185,7 @@ class SafetyLimits:
     max_descent_s: float = 15.0
     descent_kp: float = 4.0
     descent_kd: float = 4.0
+    brake_accel_mps2: float = 1.5
     max_jump_m: float = 0.1
     max_jump_rad: float = 0.35
     jump_reanchor_samples: int = 10
@@ -203,7 +216,7 @@ class SafetyLimits:
             problems.append(f"geofence_min_m {self.geofence_min_m} must be below geofence_max_m "
                             f"{self.geofence_max_m} on every axis")
         for name in ("pose_timeout_s", "descent_rate_mps", "descent_accel_mps2", "max_jump_m",
-                     "max_jump_rad", "pose_rate_hz", "max_speed_mps", "max_rate_rad_s", "reacquire_accel_mps2",
+                     "max_jump_rad", "pose_rate_hz", "max_speed_mps", "brake_accel_mps2", "max_rate_rad_s", "reacquire_accel_mps2",
                      "reacquire_max_m", "pose_max_lag_s", "hover_thrust_n", "link_timeout_s",
                      "arm_timeout_s", "tilt_limit_rad", "max_descent_s", "descent_kp", "descent_kd",
                      "fc_status_timeout_s"):
@@ -325,6 +338,10 @@ class SafetySupervisor:
         What happened to this iteration's sample (the log's ``pose_status`` column).
     note_count : int
         Notes ever written (``notes`` keeps only the newest ``max_notes``).
+    internal_errors : int
+        Exceptions caught inside :meth:`update` (each answered with a descent, or idle on
+        the ground); ``last_internal_error`` and ``last_internal_traceback`` say what the
+        last one was.
     controller_failed : str or None
         Why the outer loop was taken out of command (:meth:`controller_fault`); FLYING is
         never resumed after that.
@@ -344,6 +361,9 @@ class SafetySupervisor:
         self.pose_status = PoseStatus.NONE
         self.note_count = 0
         self.controller_failed: str | None = None
+        self.internal_errors = 0
+        self.last_internal_error: str | None = None
+        self.last_internal_traceback: str | None = None
         self._history: collections.deque = collections.deque(maxlen=64)  # accepted (t, position)
         self._seen_frame: int | None = None        # newest frame counter received
         self._seen_source_t: float | None = None   # newest source timestamp received
@@ -365,6 +385,7 @@ class SafetySupervisor:
         self._fc_t = -math.inf
         self._pending_kill: str | None = None
         self._descent: dict | None = None
+        self._hold: dict | None = None              # where HOLD / DESCEND began (_start_hold)
         self._last_decision: SafetyDecision | None = None
 
     # ----------------------------------------------------------------- public API
@@ -513,12 +534,17 @@ class SafetySupervisor:
         self.state = to
         self._state_t = t
         self._transition_reason = reason
+        if to in (FlightState.HOLD, FlightState.DESCEND) and frm not in (FlightState.HOLD, FlightState.DESCEND):
+            self._start_hold(t)
         if to is FlightState.DESCEND:
             self._start_descent(t)
 
     def _internal_error(self, exc: Exception) -> SafetyDecision:
         t = self._time_or_clock()
         msg = f"internal error in the supervisor: {type(exc).__name__}: {exc}"
+        self.internal_errors += 1
+        self.last_internal_error = msg
+        self.last_internal_traceback = traceback.format_exc()
         self._note(t, "error", msg)
         try:
             if self.state in (FlightState.FLYING, FlightState.HOLD):
@@ -950,6 +976,50 @@ class SafetySupervisor:
             return self._safe_thrust(hover)
         return 0.0
 
+    # --- horizontal hold
+
+    def _start_hold(self, t: float) -> None:
+        """Remember where HOLD / DESCEND began (predicted to now) and the velocity then."""
+        last = self._last_pose
+        if last is None:
+            self._hold = None
+            return
+        v = self._velocity()
+        age = max(0.0, t - self._last_pose_t)
+        p0 = tuple(last.position_m[i] + v[i] * age for i in range(2))
+        self._hold = {"t0": t, "p0": p0, "v0": v[:2], "psi": last.euler_rad[0]}
+
+    def _hold_attitude(self, t: float) -> tuple[float, float]:
+        """(roll, pitch) of HOLD and DESCEND: PD to the hold point with pose, open-loop
+        brake without."""
+        h, lim = self._hold, self.limits
+        if h is None:
+            return 0.0, 0.0
+        a_max = lim.brake_accel_mps2
+        if self._last_pose_t >= h["t0"] and t - self._last_pose_t <= lim.pose_timeout_s:
+            p, v = self._last_pose.position_m, self._velocity()
+            a = [lim.descent_kp * (h["p0"][i] - p[i]) - lim.descent_kd * v[i] for i in range(2)]
+            psi = self._last_pose.euler_rad[0]
+        else:
+            v0 = h["v0"]
+            speed = math.hypot(v0[0], v0[1])
+            if not speed > 0 or t - h["t0"] >= speed / a_max:
+                return 0.0, 0.0
+            a = [-a_max * v0[i] / speed for i in range(2)]
+            psi = h["psi"]
+        norm = math.hypot(a[0], a[1])
+        if norm > a_max:
+            a = [ak * a_max / norm for ak in a]
+        theta, phi = angle_references(a[0], a[1], G_MPS2, psi)
+        if not (math.isfinite(theta) and math.isfinite(phi)):
+            return 0.0, 0.0
+        return phi, theta
+
+    def _hold_setpoint(self, t: float, thrust_n: float) -> AttitudeSetpoint:
+        roll, pitch = self._hold_attitude(t)
+        tilt_cos = math.cos(roll) * math.cos(pitch)
+        return AttitudeSetpoint(roll, pitch, 0.0, self._safe_thrust(thrust_n / tilt_cos if thrust_n > 0 else 0.0))
+
     # --- output
 
     def _decide(self, t: float, fresh: Pose | None) -> SafetyDecision:
@@ -960,10 +1030,9 @@ class SafetySupervisor:
         elif st is FlightState.ARMING:
             dec = SafetyDecision(st, True, False, IDLE_SETPOINT, reason)
         elif st is FlightState.HOLD:
-            dec = SafetyDecision(st, True, False, AttitudeSetpoint(0.0, 0.0, 0.0, self._safe_thrust(
-                self.limits.hover_thrust_n)), reason)
+            dec = SafetyDecision(st, True, False, self._hold_setpoint(t, self.limits.hover_thrust_n), reason)
         elif st is FlightState.DESCEND:
-            dec = SafetyDecision(st, True, False, AttitudeSetpoint(0.0, 0.0, 0.0, self._descent_thrust(t)), reason)
+            dec = SafetyDecision(st, True, False, self._hold_setpoint(t, self._descent_thrust(t)), reason)
         else:
             dec = SafetyDecision(st, False, False, IDLE_SETPOINT, reason)
         self._last_decision = dec
