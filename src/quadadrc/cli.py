@@ -6,8 +6,9 @@ a callable taking the parsed arguments and returning the exit code. To add a com
 (``compare``, ``fly``, ``plot``, ``replay``, ``betaflight-config`` …), write its
 ``add_<name>(subparsers)`` (here or in its own module) and append it to the list.
 
-Exit codes: 0 success, 1 a run failed in the core, 2 bad usage or an invalid scenario
-(nothing written).
+Exit codes: 0 success, 1 a run failed in the core, 2 bad usage, an invalid scenario or an
+unusable output directory (nothing written), 130 / 143 interrupted by SIGINT / SIGTERM
+(the output directory as it was, or wholly replaced if the signal came after the swap).
 """
 from __future__ import annotations
 
@@ -33,7 +34,8 @@ examples:
   quadadrc compare out/paper-flight-wind/wind out/paper-flight-wind/no_wind
   quadadrc simulate --help
 
-Exit codes: 0 success, 1 a run failed in the core, 2 bad usage or invalid scenario.
+Exit codes: 0 success, 1 a run failed in the core, 2 bad usage, invalid scenario or
+unusable output directory, 130/143 interrupted (SIGINT/SIGTERM; outputs left as they were).
 """
 
 _SIMULATE_EPILOG = """\
@@ -42,6 +44,15 @@ outputs (in DIR, default out/<scenario name>/):
   <run>/summary.json                         indices, wall time, scenario echoed
   figures/…  .png and .pdf                   the paper's figures (see below)
   comparison.md                              the table printed at the end
+  runset.json                                run id, every file and its size
+
+DIR is replaced as a unit: everything is written into a hidden sibling
+(.DIR.quadadrc-tmp-…), fsynced, then swapped in, so a re-run replaces every
+controller's files and figures together, and a failure, Ctrl-C or SIGTERM leaves the
+previous run set untouched. DIR must be empty or hold quadadrc outputs only; a file,
+an unwritable place, the current directory or one holding it are refused before any
+work. Runs whose logged signals would exceed run.memory_budget_gib (default 4) are
+refused with the size they need (shorten run.duration_s or raise run.log_every).
 
 paper-model scenarios (plant.model = "paper"): one <run> per controller (adrc, ct,
 pid); figures fig2…fig7.
@@ -72,6 +83,12 @@ run inside is taken, e.g. out/paper-sim). Paper-model and flight runs may be mix
 outputs (in --out, default out/compare/<A>_vs_<B>/):
   figures/tracking, errors, disturbances, rms_controls, rms_disturbances (.png, .pdf)
   comparison.md   the indices side by side (also printed)
+  runset.json     run id, every file and its size
+
+An existing --out is replaced (as a unit) only with --force; it may never be or lie
+inside DIR_A or DIR_B. A summary.json or timeseries.parquet that cannot be read is a
+one-line error naming the file (exit 2, nothing written). Hidden directories, such as
+the temporaries of an interrupted `quadadrc simulate`, are never taken as runs.
 
 examples:
   quadadrc compare out/paper-flight-wind/wind out/paper-flight-wind/no_wind

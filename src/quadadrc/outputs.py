@@ -116,7 +116,7 @@ def _replaceable(d: Path) -> str | None:
     for e in entries:
         if e.name in known or is_leftover(e) or (e.is_dir() and (e / "summary.json").is_file()):
             continue
-        return f"holds {e.name!r}, which quadadrc did not write"
+        return f"holds {e.name!r}, which is not part of a quadadrc run set"
     return None
 
 
@@ -166,7 +166,7 @@ def prepare_out_dir(path: str | Path, *, replace: bool = True, inputs: Sequence[
     if not parent.is_dir():
         raise OutputError(f"output directory {raw}: {parent} is not a directory")
     try:  # a real probe: access() says yes to root on read-only or special file systems
-        os.rmdir(tempfile.mkdtemp(prefix=".quadadrc-probe-", dir=parent))
+        os.rmdir(tempfile.mkdtemp(prefix=f".{p.name}.quadadrc-tmp-{os.getpid()}-probe-", dir=parent))
     except OSError as exc:
         raise OutputError(f"output directory {raw}: {parent} is not writable ({exc.strerror})") from None
     return p
@@ -534,7 +534,7 @@ def read_timeseries(directory: str | Path, required: Sequence[str] = (),
     """
     path = Path(directory) / "timeseries.parquet"
     try:
-        meta = pq.ParquetFile(path).metadata
+        meta = pq.read_metadata(path)
         if 8.0 * meta.num_rows * meta.num_columns > max_bytes:
             raise OutputError(f"{path}: {meta.num_rows} rows × {meta.num_columns} columns would need "
                               f"{8.0 * meta.num_rows * meta.num_columns / 2**30:.3g} GiB, over the memory budget")
