@@ -556,9 +556,9 @@ def test_ipv6_literals():
     assert _problems(SITL, ['fc.kind="udp"', 'fc.address="[::1]:8888"']) == [
         "fc.address = '[::1]:8888': IPv6 is not supported by the UDP link (an IPv4 socket); give an IPv4 address "
         "or host name, or use kind = 'tcp'"]
-    assert _problems(SITL, ['pose.bind="::1"']) == [
-        "pose.bind = '::1': IPv6 is not supported by the UDP pose source (an IPv4 socket); bind an IPv4 address "
-        "such as '127.0.0.1' or '0.0.0.0'"]
+    assert load_lab_config(SITL, ['pose.bind="::1"']).pose.bind_host == "::1"
+    assert load_lab_config(SITL, ['pose.bind="[::1]"']).pose.bind_host == "::1"
+    assert _problems(SITL, ['pose.bind="[::g]"'])[0].startswith("pose.bind = '[::g]': [::g] is not an IPv6")
     assert _problems(SITL, ['fc.address="192.168.4.300:8888"'])[0].startswith(
         "fc.address = '192.168.4.300:8888': 192.168.4.300 is not an IPv4 address")
     assert _problems(SITL, ['fc.address="bad host:1"'])[0].startswith("fc.address = 'bad host:1': 'bad host' is not")
@@ -566,7 +566,7 @@ def test_ipv6_literals():
 
 
 def test_max_payload_bytes():
-    assert load_lab_config(SITL).fc.max_payload_bytes == 512
+    assert load_lab_config(SITL).fc.max_payload_bytes == 320
     assert load_lab_config(PAPER, ["fc.max_payload_bytes=64"]).fc.max_payload_bytes == 64
     assert _problems(SITL, ["fc.max_payload_bytes=4097"]) == [
         "fc.max_payload_bytes = 4097: input should be less than or equal to 4096"]

@@ -33,6 +33,7 @@ import numpy as np
 from pydantic import Field, PrivateAttr, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
+from quadadrc.msp.codec import DEFAULT_MAX_PAYLOAD_BYTES
 from quadadrc.runtime.safety import G_MPS2, SafetyLimits
 from quadadrc.validation import (ProblemsError, Strict, format_value, read_toml_file, strictly_increasing,
                                  validation_problems)
@@ -135,8 +136,8 @@ class UdpPose(_Strict):
     ``format``: ``json`` {"t": s, "pos": [x, y, z], "euler": [ψ, θ, φ]} (or "quat");
     ``doubles`` 7 little-endian float64 (t, x, y, z, ψ, θ, φ); ``qap1`` the 72-byte
     binary datagram (magic b"QAP1", frame, t, position, quaternion) that
-    ``quadadrc.sitl.bridge`` sends. ``bind`` is a local IPv4 address or host name: the
-    UDP pose source opens an IPv4 socket (``AF_INET``).
+    ``quadadrc.sitl.bridge`` sends. ``bind`` is a local IPv4 address, a host name, or an
+    IPv6 literal (``::1``, brackets optional), which opens an ``AF_INET6`` socket.
     """
 
     kind: Literal["udp"]
@@ -146,16 +147,18 @@ class UdpPose(_Strict):
 
     @model_validator(mode="after")
     def _bind(self):
-        host = self.bind[1:-1] if self.bind.startswith("[") and self.bind.endswith("]") else self.bind
-        if ":" in host:
-            raise PydanticCustomError("ipv4_only", "IPv6 is not supported by the UDP pose source (an IPv4 socket); "
-                                      "bind an IPv4 address such as '127.0.0.1' or '0.0.0.0'",
-                                      {"field": "bind", "value": self.bind})
-        bad = _host_problem(host, False)
+        host = self.bind_host
+        bad = _host_problem(host, ":" in host)
         if bad:
-            raise PydanticCustomError("host", "{why}; allowed: an IPv4 address or a host name",
+            raise PydanticCustomError("host", "{why}; allowed: an IPv4 address, a host name or an IPv6 literal",
                                       {"field": "bind", "value": self.bind, "why": bad})
         return self
+
+    @property
+    def bind_host(self) -> str:
+        """``bind`` without IPv6 brackets (what the socket binds)."""
+        b = self.bind
+        return b[1:-1] if b.startswith("[") and b.endswith("]") else b
 
 
 class ReplayPose(_Strict):
@@ -194,8 +197,10 @@ MAX_PAYLOAD_RANGE = (64, 4096)
 
 class _Link(_Strict):
     betaflight_version: BetaflightVersion = "4.5"
-    #: largest MSP payload the link's decoder accepts (MspSetpointSink's max_payload_bytes)
-    max_payload_bytes: Annotated[int, Field(ge=MAX_PAYLOAD_RANGE[0], le=MAX_PAYLOAD_RANGE[1])] = 512
+    #: largest MSP payload the link's decoder accepts (MspSetpointSink's max_payload_bytes;
+    #: default the codec's: Betaflight's 320-byte reply buffer)
+    max_payload_bytes: Annotated[int, Field(ge=MAX_PAYLOAD_RANGE[0], le=MAX_PAYLOAD_RANGE[1])] = \
+        DEFAULT_MAX_PAYLOAD_BYTES
 
 
 class SerialLink(_Link):

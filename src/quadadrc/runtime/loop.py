@@ -654,7 +654,7 @@ def make_pose_source(cfg: Any, *, clock: Callable[[], float] = time.monotonic) -
     if p.kind == "motioncapture":
         return poses.MotionCaptureSource(p.system, p.body, p.hostname, clock=clock)
     if p.kind == "udp":
-        return poses.UdpPoseSource(p.port, p.bind, format=p.format, clock=clock)
+        return poses.UdpPoseSource(p.port, p.bind_host, format=p.format, clock=clock)
     if p.kind == "replay":
         return poses.ReplayPoseSource.from_file(p.log, clock=clock, speed=p.speed or 1.0, latency_s=p.latency_s,
                                                 jitter_s=p.jitter_s, dropout_prob=p.dropout_prob,
