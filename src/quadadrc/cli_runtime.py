@@ -232,6 +232,8 @@ def run_betaflight_config_cmd(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     from quadadrc.runtime.betaflight_cli import betaflight_cli_lines
 
+    for line in cfg.warnings:      # on stderr: stdout is the CLI text to paste
+        sys.stderr.write(f"warning: {line}\n")
     print("\n".join(betaflight_cli_lines(cfg)))
     return EXIT_OK
 

@@ -654,7 +654,12 @@ def make_pose_source(cfg: Any, *, clock: Callable[[], float] = time.monotonic) -
     if p.kind == "motioncapture":
         return poses.MotionCaptureSource(p.system, p.body, p.hostname, clock=clock)
     if p.kind == "udp":
-        return poses.UdpPoseSource(p.port, p.bind_host, format=p.format, clock=clock)
+        try:
+            return poses.UdpPoseSource(p.port, p.bind_host, format=p.format, clock=clock)
+        except OSError as exc:
+            why = exc.strerror if exc.strerror else str(exc)
+            raise OSError(f"cannot listen for poses on UDP {p.bind} port {p.port}: {why} "
+                          "(check pose.bind and pose.port; is another program on the port?)") from None
     if p.kind == "replay":
         return poses.ReplayPoseSource.from_file(p.log, clock=clock, speed=p.speed or 1.0, latency_s=p.latency_s,
                                                 jitter_s=p.jitter_s, dropout_prob=p.dropout_prob,
@@ -670,12 +675,16 @@ def make_sink(cfg: Any, sticks: Any, *, clock: Callable[[], float] = time.monoto
     from quadadrc.runtime.sink import MspSetpointSink
 
     fc = cfg.fc
-    if fc.kind == "serial":
-        transport = SerialTransport(fc.port, fc.baud)
-    elif fc.kind == "tcp":
-        transport = TcpTransport(fc.host, fc.port_number)
-    else:
-        transport = UdpTransport(fc.host, fc.port_number, fc.local_port)
+    try:
+        if fc.kind == "serial":
+            transport = SerialTransport(fc.port, fc.baud)
+        elif fc.kind == "tcp":
+            transport = TcpTransport(fc.host, fc.port_number)
+        else:
+            transport = UdpTransport(fc.host, fc.port_number, fc.local_port)
+    except OSError as exc:
+        where = f"serial port {fc.port} (fc.port)" if fc.kind == "serial" else f"{fc.kind} {fc.address} (fc.address)"
+        raise OSError(f"cannot open the flight-controller link, {where}: {exc.strerror or exc}") from None
     aux = cfg.aux
     arm_ch, angle_ch = aux.arm + 3, aux.angle + 3
     sink = MspSetpointSink(transport, sticks, mode=cfg.mode, channel_count=max(8, arm_ch + 1, angle_ch + 1),
