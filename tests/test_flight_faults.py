@@ -507,3 +507,22 @@ def test_an_exception_inside_a_component_mid_flight_never_disarms_in_the_air(tmp
         # inputs that failed briefly: the circle goes on as if nothing happened
         assert f.states() == [S.ARMING, S.FLYING, S.DESCEND, S.DISARMED]
         assert f.deviation_from_circle(t0, 7.0) < 0.08
+
+
+def test_sighup_mid_flight_lands_under_control(tmp_path):
+    """The terminal (an SSH session) goes away mid-circle: SIGHUP lands the drone
+    instead of killing the process with its motors running on the FC's failsafe."""
+    import signal
+
+    f = Flight(tmp_path)
+    fault_when(f, 3.0, lambda fl: os.kill(os.getpid(), signal.SIGHUP))
+    r = f.loop.run(duration_s=30.0, max_s=40.0, handle_signals=True)
+    f.fc.service()
+    f._watch()
+    f.result, f.log = r, read_flight_log(f.log_path)
+    f.assert_landed_under_control()
+    assert r.exit_code == EXIT_OK and f.states() == [S.ARMING, S.FLYING, S.DESCEND, S.DISARMED]
+    land_t = f.result.events[2].t_s - f.loop.t_takeoff_s
+    assert 3.0 <= land_t < 3.02
+    assert any("SIGHUP" in e["message"] for e in f.events("note"))
+    assert signal.getsignal(signal.SIGHUP) is signal.SIG_DFL      # restored after the run

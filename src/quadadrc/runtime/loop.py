@@ -15,7 +15,8 @@ supervisor enters FLYING, so observers never integrate inputs that were not appl
 the ground. Operator commands: ``arm`` is issued automatically once the supervisor's
 preflight checks pass (``auto_arm``); ``land`` after ``duration_s`` of flight; SIGINT
 (Ctrl-C) or SIGTERM → ``kill``: the supervisor goes KILLED and disarm frames are sent at
-once (within one period), before the loop exits. The log is closed (flushed, fsynced) on
+once (within one period), before the loop exits. SIGHUP (the terminal or SSH session
+went away) → ``land``: a controlled descent, not a motor cut. The log is closed (flushed, fsynced) on
 every path; a ``kill -9`` loses at most the writer's flush interval (≤ 100 ms).
 
 Faults never disarm in the air. Every component call is guarded: a pose source that
@@ -211,6 +212,7 @@ class FlyLoop:
             if missing:
                 self._row.append(_NAN)
         self._polled_early = False
+        self._hangup_pending = False
         self.fault_counts: dict[str, int] = {}
         self._limiter = _RateLimiter(EVENT_INTERVAL_S)
         self._notes_seen = 0
@@ -228,6 +230,10 @@ class FlyLoop:
     def request_land(self) -> None:
         """Ask for a controlled landing (the supervisor's DESCEND)."""
         self._land_requested = True
+
+    def _hangup(self) -> None:
+        self._land_requested = True
+        self._hangup_pending = True
 
     # ------------------------------------------------------------------ run
 
@@ -250,6 +256,10 @@ class FlyLoop:
                 name = signal.Signals(sig).name
                 prev = signal.signal(sig, lambda s, f, n=name: self.request_kill(f"{n} (Ctrl-C / kill)"))
                 installed.append((sig, prev))
+            if hasattr(signal, "SIGHUP"):
+                # the terminal went away (an SSH session dropped): nobody asked to cut the
+                # motors, so land under control instead of dying with the default action
+                installed.append((signal.SIGHUP, signal.signal(signal.SIGHUP, lambda s, f: self._hangup())))
         sched = self.scheduler
         sched.start()
         t_start = sched.anchor_s
@@ -481,6 +491,10 @@ class FlyLoop:
     def _iterate(self, tick: Any, now: float, duration_s: float | None) -> FlightState:
         sup = self.supervisor
         sink = self.sink
+        if self._hangup_pending:
+            self._hangup_pending = False
+            log.warning("SIGHUP (terminal closed): landing")
+            self._log_event(now, "note", "SIGHUP (terminal closed): landing under control")
         pose = self._guard("pose source", self.pose_source.poll, now=now)
         if not self._polled_early:
             self._guard("sink", sink.poll, now, now=now)
