@@ -403,3 +403,40 @@ def test_fuzz_summary_json_values(tmp_path, value, keys):
         for k in keys:
             v = got[k]
             assert v is None or (not isinstance(v, bool) and isinstance(v, (int, float)) and v >= 0)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_during_the_swap_waits_until_the_new_set_is_in_place(tmp_path, monkeypatch, sig):
+    from quadadrc.outputs import Interrupted, abort_on_signals
+
+    final = tmp_path / "set"
+    with outputs.RunSet(final, "test") as rs:
+        outputs.write_text(rs.dir / "comparison.md", "old")
+        rs.commit()
+    real_swap = outputs.RunSet._swap
+
+    def swap_signalled(self):
+        os.kill(os.getpid(), sig)             # arrives between the two halves of the commit
+        return real_swap(self)
+
+    monkeypatch.setattr(outputs.RunSet, "_swap", swap_signalled)
+    rs = outputs.RunSet(final, "test")
+    with pytest.raises(Interrupted):
+        with abort_on_signals(), rs:
+            outputs.write_text(rs.dir / "comparison.md", "new")
+            rs.commit()
+    assert rs.committed and (final / "comparison.md").read_text() == "new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["set"]
+
+
+def test_a_signal_while_writing_removes_the_unfinished_set(tmp_path):
+    from quadadrc.outputs import Interrupted, abort_on_signals
+
+    final = tmp_path / "set"
+    with pytest.raises(Interrupted):
+        with abort_on_signals(), outputs.RunSet(final, "test") as rs:
+            outputs.write_text(rs.dir / "comparison.md", "new")
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1.0)                   # the handler raises here
+    assert not final.exists() and list(tmp_path.iterdir()) == []
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL

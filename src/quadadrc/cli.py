@@ -13,11 +13,9 @@ unusable output directory (nothing written), 130 / 143 interrupted by SIGINT / S
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Callable, Sequence
@@ -133,6 +131,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     """
     from quadadrc import core, outputs
     from quadadrc.flight import FLIGHT_SIGNALS
+    from quadadrc.outputs import Interrupted, abort_on_signals
     from quadadrc.scenario import (ScenarioError, check_with_core, core_config, flight_variants, is_flight,
                                    load_scenario)
 
@@ -175,7 +174,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     # 2. run and write into a temporary run set, then swap it in
     run_set = outputs.RunSet(out, "simulate", {"scenario_name": scn.name, "source": _source_note(args)})
     try:
-        with _abort_on_signals(), run_set:
+        with abort_on_signals(), run_set:
             write = _write_flight if flight else _write_paper
             done = write(args, scn, configs, run_set)
             if done is None:
@@ -418,6 +417,7 @@ def run_compare(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from quadadrc import core, metrics, outputs, plots, report
+    from quadadrc.outputs import Interrupted, abort_on_signals
 
     found = []
     for which, root in (("DIR_A", args.dir_a), ("DIR_B", args.dir_b)):
@@ -460,7 +460,7 @@ def run_compare(args: argparse.Namespace) -> int:
     notes = [f"{lab}: {r}" for r, lab in every] + [f"run id {run_set.run_id}"]
     text = report.comparison_markdown(summaries, title, notes, rows=rows)
     try:
-        with _abort_on_signals(), run_set:
+        with abort_on_signals(), run_set:
             figures = plots.write_overlay_figures(runs, series, run_set.dir / "figures", colours=colours,
                                                   run_id=run_set.run_id)
             outputs.write_text(run_set.dir / "comparison.md", text)
@@ -479,40 +479,6 @@ def run_compare(args: argparse.Namespace) -> int:
             console.print(report.comparison_table(summaries, title, rows=rows))
         console.print(f"figures in {out / 'figures'}/ ({len(figures)} files); table in {out / 'comparison.md'}")
     return EXIT_OK
-
-
-# --------------------------------------------------------------------------- signals
-
-class Interrupted(BaseException):
-    """SIGINT or SIGTERM while a run set is being written: raised in the main thread so the
-    unfinished set is removed on the way out; the exit code is 128 + the signal number."""
-
-    def __init__(self, signum: int):
-        super().__init__(signum)
-        self.signum = int(signum)
-        self.name = signal.Signals(signum).name
-
-
-@contextlib.contextmanager
-def _abort_on_signals():
-    """SIGINT and SIGTERM become :class:`Interrupted` (the first one; later ones are
-    ignored so the clean-up cannot itself be cut short). Main thread only."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    fired = []
-
-    def handler(signum, frame):
-        if not fired:
-            fired.append(signum)
-            raise Interrupted(signum)
-
-    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
 
 
 class _NoProgress:
@@ -585,12 +551,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         return int(args.func(args))
-    except Interrupted as exc:
-        _err(f"interrupted by {exc.name}")
-        return 128 + exc.signum
-    except KeyboardInterrupt:
-        _err("interrupted")
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGINT/SIGTERM as outputs.Interrupted
+        signum = getattr(exc, "signum", signal.SIGINT)
+        _err(f"interrupted by {signal.Signals(signum).name}")
+        return 128 + signum
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -36,7 +36,8 @@ import pyarrow.parquet as pq
 
 __all__ = ["signals_table", "write_timeseries", "json_safe", "write_summary", "read_summary", "read_timeseries",
            "find_runs", "OutputError", "check_name", "prepare_out_dir", "RunSet", "MANIFEST", "read_manifest",
-           "RUN_ID_KEY", "write_text", "run_set_bytes", "is_leftover", "safe_stem", "clean_leftovers", "atomic_write"]
+           "RUN_ID_KEY", "write_text", "run_set_bytes", "is_leftover", "safe_stem", "clean_leftovers", "atomic_write",
+           "Interrupted", "abort_on_signals"]
 
 #: The manifest that marks a complete run set.
 MANIFEST = "runset.json"
@@ -290,15 +291,69 @@ def write_summary(summary: Mapping[str, Any], directory: str | Path) -> Path:
 
 # --------------------------------------------------------------------------- the run set
 
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM while a run set is written (see :func:`abort_on_signals`): raised
+    in the main thread, so the unfinished set is removed on the way out. A
+    KeyboardInterrupt, so code that handles Ctrl-C handles SIGTERM alike; the CLI exits
+    with 128 + :attr:`signum`."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = int(signum)
+        self.name = signal.Signals(signum).name
+
+
+#: The signal state of :func:`abort_on_signals`: a signal that arrived inside
+#: :func:`_uninterruptible` waits there until the step is done.
+_SIGNALS = {"depth": 0, "deferred": None, "fired": False}
+
+
+def _on_signal(signum, frame) -> None:
+    if _SIGNALS["fired"]:  # a second signal cannot cut the clean-up of the first
+        return
+    _SIGNALS["fired"] = True
+    if _SIGNALS["depth"]:
+        _SIGNALS["deferred"] = signum
+    else:
+        raise Interrupted(signum)
+
+
 @contextlib.contextmanager
-def _signals_blocked() -> Iterator[None]:
-    """SIGINT and SIGTERM held back (delivered on exit) around a step that must not be cut."""
-    sigs = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+def abort_on_signals() -> Iterator[None]:
+    """Turn the first SIGINT or SIGTERM into :class:`Interrupted` (main thread only; a
+    no-op elsewhere). Inside a :class:`RunSet`'s swap or clean-up the exception waits
+    until that step is complete."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _SIGNALS.update(depth=0, deferred=None, fired=False)
+    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+@contextlib.contextmanager
+def _uninterruptible() -> Iterator[None]:
+    """A step no signal may cut: under :func:`abort_on_signals` a signal is held until the
+    step is done (the handler runs in the main thread whichever thread the kernel picks);
+    SIGINT and SIGTERM are also blocked in this thread, for callers without the handler."""
+    mask = hasattr(signal, "pthread_sigmask")
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM}) if mask else None
+    _SIGNALS["depth"] += 1
+    try:
+        yield
+    finally:
+        _SIGNALS["depth"] -= 1
+        if mask:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        if not _SIGNALS["depth"] and _SIGNALS["deferred"] is not None:
+            signum, _SIGNALS["deferred"] = _SIGNALS["deferred"], None
+            raise Interrupted(signum)
 
 
 _RENAME_EXCHANGE = 2  # linux/fs.h
@@ -373,14 +428,14 @@ class RunSet:
     def __enter__(self) -> "RunSet":
         self.final.parent.mkdir(parents=True, exist_ok=True)
         clean_leftovers(self.final)
-        with _signals_blocked():  # the directory exists only once it is known for removal
+        with _uninterruptible():  # the directory exists only once it is known for removal
             self.dir = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.quadadrc-tmp-{os.getpid()}-",
                                              dir=self.final.parent))
         return self
 
     def __exit__(self, *exc) -> bool:
         if not self.committed and self.dir is not None:
-            with _signals_blocked():
+            with _uninterruptible():
                 shutil.rmtree(self.dir, ignore_errors=True)
         return False
 
@@ -403,7 +458,7 @@ class RunSet:
                 _fsync_path(Path(root) / d, directory=True)
         _fsync_path(self.dir, directory=True)
         t0 = time.perf_counter()
-        with _signals_blocked():
+        with _uninterruptible():
             old = self._swap()
             self.committed = True
             _fsync_path(self.final.parent, directory=True)
