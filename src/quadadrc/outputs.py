@@ -142,9 +142,10 @@ def prepare_out_dir(path: str | Path, *, replace: bool = True, inputs: Sequence[
     try:
         p = Path(raw).expanduser().resolve()
         cwd = Path.cwd().resolve()
-    except (OSError, RuntimeError) as exc:
+        home = Path.home().resolve()
+    except (OSError, RuntimeError, KeyError) as exc:
         raise OutputError(f"output directory {raw}: cannot be resolved ({exc})") from None
-    if p == Path(p.anchor) or p == Path.home().resolve() or p == cwd or p in cwd.parents:
+    if p == Path(p.anchor) or p == home or p == cwd or p in cwd.parents:
         raise OutputError(f"output directory {raw}: is {p}, which holds the current directory or is the root "
                           "or home directory; a run set replaces its directory, choose one of its own")
     if len(("." + p.name + ".quadadrc-old-4294967296-12345678").encode()) > 255:
