@@ -21,8 +21,10 @@ examples:
   quadadrc fly examples/lab-paper.toml --duration 30   # land after 30 s of flight
   quadadrc fly LAB.toml --set rates.loop_hz=250 --log flights/today.qlog
 
-Ctrl-C disarms at once. Exit codes: 0 ended disarmed, 1 error (disarm was sent),
-2 invalid configuration (nothing flown, nothing written), 130 killed by Ctrl-C.
+Ctrl-C (SIGINT) or SIGTERM disarms at once; SIGHUP (the terminal went away) lands.
+Exit codes: 0 ended disarmed, 1 ended disarmed after a component failed (the failsafe
+held and landed; the log's fault events say which), 2 invalid configuration (nothing
+flown, nothing written), 130 killed by Ctrl-C or SIGTERM.
 """
 
 _REPLAY_EPILOG = """\

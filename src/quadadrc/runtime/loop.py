@@ -781,7 +781,8 @@ def run_fly(lab_config: Any, *, duration_s: float | None = None, quiet: bool = F
     Returns
     -------
     int
-        Exit code: 0 ended disarmed, 1 error (disarm sent), 2 bad configuration,
+        Exit code: 0 ended disarmed, 1 ended disarmed after faults (or the loop itself
+        failed; disarm sent), 2 bad configuration,
         130 killed (Ctrl-C).
     """
     if not quiet:
