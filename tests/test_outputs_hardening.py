@@ -440,3 +440,12 @@ def test_a_signal_while_writing_removes_the_unfinished_set(tmp_path):
             time.sleep(1.0)                   # the handler raises here
     assert not final.exists() and list(tmp_path.iterdir()) == []
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+def test_a_flight_scenario_sets_its_own_budget(tmp_path, capsys):
+    """run.memory_budget_gib works for flight scenarios too: 0.01 GiB refuses the 50 s
+    paper flight (two runs of 10,001 rows; the estimate's fixed part alone is 128 MiB)."""
+    scn = str(ROOT / "scenarios" / "paper-flight-wind.toml")
+    code = main(["simulate", scn, "--out", str(tmp_path / "o"), "-q", "--set", "run.memory_budget_gib=0.01"])
+    err = capsys.readouterr().err
+    assert code == 2 and "run.memory_budget_gib = 0.01 GiB" in err and not (tmp_path / "o").exists()

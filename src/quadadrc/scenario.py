@@ -828,6 +828,8 @@ class FlightRun(_Strict):
     transient_s: NonNegativeFloat = 0.0
     log_every: Annotated[int, Field(ge=1, le=MAX_LOG_EVERY)] = 1
     compare_without_wind: bool = False
+    #: largest memory the run's logged signals may take (GiB); above it the run is refused
+    memory_budget_gib: PositiveFloat = core.MEMORY_BUDGET_GIB
 
 
 class FlightScenario(_Strict):
