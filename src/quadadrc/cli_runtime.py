@@ -184,14 +184,14 @@ def run_plot_cmd(args: argparse.Namespace) -> int:
 
 def _plot(args: argparse.Namespace) -> int:
     from quadadrc.runtime.flightlog import FlightLogError, read_flight_log
-    from quadadrc.runtime.logtools import (FIGURE_STEMS, Interrupted, OutputError, check_output_dir,
-                                           plot_flight_log, signals_raise)
+    from quadadrc.interrupts import Interrupted, abort_on_signals
+    from quadadrc.runtime.logtools import FIGURE_STEMS, OutputError, check_output_dir, plot_flight_log
 
     log_path = Path(args.log)
     formats = ("png", "pdf") if args.pdf else ("png",)
     out = args.out or _default_figure_dir(log_path)
     try:
-        with signals_raise():
+        with abort_on_signals():
             check_output_dir(out, [f"{s}.{f}" for s in FIGURE_STEMS for f in formats], (log_path,), args.force)
             log = read_flight_log(log_path)
             for problem in log.header["reader"]["problems"]:

@@ -22,17 +22,18 @@ import math
 import os
 import re
 import shutil
-import signal
 import tempfile
 import time
 import uuid
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
+
+from quadadrc.interrupts import Interrupted, abort_on_signals, uninterruptible
 
 __all__ = ["signals_table", "write_timeseries", "json_safe", "write_summary", "read_summary", "read_timeseries",
            "find_runs", "OutputError", "check_name", "prepare_out_dir", "RunSet", "MANIFEST", "read_manifest",
@@ -292,71 +293,6 @@ def write_summary(summary: Mapping[str, Any], directory: str | Path) -> Path:
 
 # --------------------------------------------------------------------------- the run set
 
-class Interrupted(KeyboardInterrupt):
-    """SIGINT or SIGTERM while a run set is written (see :func:`abort_on_signals`): raised
-    in the main thread, so the unfinished set is removed on the way out. A
-    KeyboardInterrupt, so code that handles Ctrl-C handles SIGTERM alike; the CLI exits
-    with 128 + :attr:`signum`."""
-
-    def __init__(self, signum: int):
-        super().__init__(signum)
-        self.signum = int(signum)
-        self.name = signal.Signals(signum).name
-
-
-#: The signal state of :func:`abort_on_signals`: a signal that arrived inside
-#: :func:`_uninterruptible` waits there until the step is done.
-_SIGNALS = {"depth": 0, "deferred": None, "fired": False}
-
-
-def _on_signal(signum, frame) -> None:
-    if _SIGNALS["fired"]:  # a second signal cannot cut the clean-up of the first
-        return
-    _SIGNALS["fired"] = True
-    if _SIGNALS["depth"]:
-        _SIGNALS["deferred"] = signum
-    else:
-        raise Interrupted(signum)
-
-
-@contextlib.contextmanager
-def abort_on_signals() -> Iterator[None]:
-    """Turn the first SIGINT or SIGTERM into :class:`Interrupted` (main thread only; a
-    no-op elsewhere). Inside a :class:`RunSet`'s swap or clean-up the exception waits
-    until that step is complete."""
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    _SIGNALS.update(depth=0, deferred=None, fired=False)
-    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
-
-
-@contextlib.contextmanager
-def _uninterruptible() -> Iterator[None]:
-    """A step no signal may cut: under :func:`abort_on_signals` a signal is held until the
-    step is done (the handler runs in the main thread whichever thread the kernel picks);
-    SIGINT and SIGTERM are also blocked in this thread, for callers without the handler."""
-    mask = hasattr(signal, "pthread_sigmask")
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM}) if mask else None
-    _SIGNALS["depth"] += 1
-    try:
-        yield
-    finally:
-        _SIGNALS["depth"] -= 1
-        if mask:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
-        if not _SIGNALS["depth"] and _SIGNALS["deferred"] is not None:
-            signum, _SIGNALS["deferred"] = _SIGNALS["deferred"], None
-            raise Interrupted(signum)
-
-
 _RENAME_EXCHANGE = 2  # linux/fs.h
 
 
@@ -429,14 +365,14 @@ class RunSet:
     def __enter__(self) -> "RunSet":
         self.final.parent.mkdir(parents=True, exist_ok=True)
         clean_leftovers(self.final)
-        with _uninterruptible():  # the directory exists only once it is known for removal
+        with uninterruptible():  # the directory exists only once it is known for removal
             self.dir = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.quadadrc-tmp-{os.getpid()}-",
                                              dir=self.final.parent))
         return self
 
     def __exit__(self, *exc) -> bool:
         if not self.committed and self.dir is not None:
-            with _uninterruptible():
+            with uninterruptible():
                 shutil.rmtree(self.dir, ignore_errors=True)
         return False
 
@@ -459,7 +395,7 @@ class RunSet:
                 _fsync_path(Path(root) / d, directory=True)
         _fsync_path(self.dir, directory=True)
         t0 = time.perf_counter()
-        with _uninterruptible():
+        with uninterruptible():
             old = self._swap()
             self.committed = True
             _fsync_path(self.final.parent, directory=True)

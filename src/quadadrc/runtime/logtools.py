@@ -7,8 +7,7 @@ refuses an existing output unless forced; every file is written to a temporary f
 same directory, fsynced and renamed over the target, so a signal at any moment leaves the
 complete old file or the complete new one (never a half-written one, never a stray
 temporary file); symbolic links at a target are replaced, not followed, so nothing is
-written outside the output folder. :func:`signals_raise` turns SIGINT and SIGTERM into
-:class:`Interrupted` for the duration of an offline job.
+written outside the output folder. SIGINT and SIGTERM are :mod:`quadadrc.interrupts`' (held back while a rename runs).
 
 The figures reuse :mod:`quadadrc.plots` (3-D path, position errors, orientation) on the
 log's columns renamed to the simulator's names (:func:`quadadrc.runtime.flightlog.flight_log_signals`);
@@ -21,71 +20,28 @@ import contextlib
 import math
 import os
 import secrets
-import signal
 import stat
-import threading
 from pathlib import Path
 from typing import Iterable, Iterator, Mapping
 
 import numpy as np
 
+from quadadrc.interrupts import uninterruptible
 from quadadrc.runtime.flightlog import FlightLog, flight_log_signals, read_flight_log
 from quadadrc.runtime.types import Pose
 
 __all__ = ["plot_flight_log", "load_replay_poses", "figure_disturbances", "figure_setpoints",
-           "figure_timing", "OutputError", "Interrupted", "check_output_file", "check_output_dir",
-           "atomic_output", "signals_raise", "FIGURE_STEMS"]
+           "figure_timing", "OutputError", "check_output_file", "check_output_dir",
+           "atomic_output", "FIGURE_STEMS"]
 
 _PATH_COLUMNS = ("x_m", "y_m", "z_m", "x_ref_m", "y_ref_m", "z_ref_m", "psi_rad", "theta_rad", "phi_rad",
                  "psi_ref_rad", "theta_ref_rad", "phi_ref_rad")
 #: The figures :func:`plot_flight_log` can write (file stems).
 FIGURE_STEMS = ("trajectory_3d", "position_errors", "orientation", "disturbances", "setpoints", "timing")
-_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class OutputError(ValueError):
     """An output location that cannot or must not be written (one line: the path and why)."""
-
-
-class Interrupted(KeyboardInterrupt):
-    """SIGINT or SIGTERM arrived inside :func:`signals_raise`; ``exit_code`` is 128 + signal."""
-
-    def __init__(self, signum: int):
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-        self.exit_code = 128 + signum
-
-
-@contextlib.contextmanager
-def signals_raise() -> Iterator[None]:
-    """Raise :class:`Interrupted` on SIGINT/SIGTERM inside the block (main thread only;
-    elsewhere a no-op); the previous handlers come back on exit."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum, _frame):
-        raise Interrupted(signum)
-
-    previous = {s: signal.signal(s, handler) for s in _STOP_SIGNALS}
-    try:
-        yield
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
-
-
-@contextlib.contextmanager
-def _signals_deferred() -> Iterator[None]:
-    """Hold SIGINT/SIGTERM back while a rename or a clean-up runs (delivered after)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _same_file(a: Path, b: str | os.PathLike) -> bool:
@@ -207,14 +163,14 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     done = False
     try:
         yield tmp
-        with _signals_deferred():
+        with uninterruptible():
             _fsync_path(tmp)
             os.replace(tmp, out)
             done = True
             _fsync_path(out.parent, directory=True)
     finally:
         if not done:
-            with _signals_deferred():
+            with uninterruptible():
                 _unlink_quiet(tmp)
 
 

@@ -11,7 +11,8 @@ import numpy as np
 
 from quadadrc.core import OuterLoop
 from quadadrc.runtime.flightlog import FlightLogError, FlightLogWriter, read_flight_log
-from quadadrc.runtime.logtools import Interrupted, OutputError, atomic_output, check_output_file, signals_raise
+from quadadrc.interrupts import Interrupted, abort_on_signals
+from quadadrc.runtime.logtools import OutputError, atomic_output, check_output_file
 from quadadrc.runtime.loop import RUNTIME_FIELDS, default_outer_params
 from quadadrc.runtime.safety import STATE_CODES
 from quadadrc.runtime.types import FlightState
@@ -193,7 +194,7 @@ def run_replay(log_path: str | Path, *, out_path: str | Path | None = None,
         130 / 143 interrupted by SIGINT / SIGTERM.
     """
     try:
-        with signals_raise():
+        with abort_on_signals():
             return _run(log_path, out_path, outer_params, quiet, force)
     except Interrupted as exc:
         _error(f"replay interrupted by {exc}; --out, if given, is absent or complete")
