@@ -579,3 +579,20 @@ def test_hold_with_pose_pulls_back_to_where_it_began():
         r.pos[1] += 0.005
         d = r.step()
     assert d.override.roll_rad == pytest.approx(math.atan(1.5 / 9.81), abs=1e-3)   # saturated at 1.5 m/s²
+
+
+def test_a_supervisor_that_keeps_failing_sinks_then_disarms_after_the_longest_descent():
+    """_update raising on every call in the air: descend (armed, 90 % hover thrust, level),
+    never an idle frame in the air; after max_descent_s of failures, DISARMED."""
+    r = bring_to(S.FLYING, max_descent_s=2.0)
+
+    def broken(*a, **k):
+        raise ZeroDivisionError("bug")
+    r.sup._update = broken
+    d = r.step()
+    assert d.state is S.DESCEND and d.arm and d.override.thrust_n == pytest.approx(0.9 * HOVER)
+    r.run(1.9)
+    assert r.state is S.DESCEND and all(x.arm for x in r.decisions[-380:])
+    r.run(0.2)
+    assert r.state is S.DISARMED and "supervisor failing" in r.sup.events[-1].reason
+    assert r.sup.internal_errors > 400 and "ZeroDivisionError" in r.sup.last_internal_traceback

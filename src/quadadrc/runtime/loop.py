@@ -16,8 +16,8 @@ the ground. Operator commands: ``arm`` is issued automatically once the supervis
 preflight checks pass (``auto_arm``); ``land`` after ``duration_s`` of flight; SIGINT
 (Ctrl-C) or SIGTERM → ``kill``: the supervisor goes KILLED and disarm frames are sent at
 once (within one period), before the loop exits. SIGHUP (the terminal or SSH session
-went away) → ``land``: a controlled descent, not a motor cut. The log is closed (flushed, fsynced) on
-every path; a ``kill -9`` loses at most the writer's flush interval (≤ 100 ms).
+went away) → ``land``: a controlled descent, not a motor cut. The log is closed (flushed,
+fsynced) on every path; a ``kill -9`` loses at most the writer's flush interval (≤ 100 ms).
 
 Faults never disarm in the air. Every component call is guarded: a pose source that
 raises is a missing sample; a sink, telemetry or log call that raises is counted and

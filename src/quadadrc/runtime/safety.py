@@ -216,8 +216,8 @@ class SafetyLimits:
             problems.append(f"geofence_min_m {self.geofence_min_m} must be below geofence_max_m "
                             f"{self.geofence_max_m} on every axis")
         for name in ("pose_timeout_s", "descent_rate_mps", "descent_accel_mps2", "max_jump_m",
-                     "max_jump_rad", "pose_rate_hz", "max_speed_mps", "brake_accel_mps2", "max_rate_rad_s", "reacquire_accel_mps2",
-                     "reacquire_max_m", "pose_max_lag_s", "hover_thrust_n", "link_timeout_s",
+                     "max_jump_rad", "pose_rate_hz", "max_speed_mps", "brake_accel_mps2", "max_rate_rad_s",
+                     "reacquire_accel_mps2", "reacquire_max_m", "pose_max_lag_s", "hover_thrust_n", "link_timeout_s",
                      "arm_timeout_s", "tilt_limit_rad", "max_descent_s", "descent_kp", "descent_kd",
                      "fc_status_timeout_s"):
             v = getattr(self, name)
@@ -364,6 +364,7 @@ class SafetySupervisor:
         self.internal_errors = 0
         self.last_internal_error: str | None = None
         self.last_internal_traceback: str | None = None
+        self._failing_since: float | None = None    # first of the current run of internal errors
         self._history: collections.deque = collections.deque(maxlen=64)  # accepted (t, position)
         self._seen_frame: int | None = None        # newest frame counter received
         self._seen_source_t: float | None = None   # newest source timestamp received
@@ -415,9 +416,11 @@ class SafetySupervisor:
         SafetyDecision
         """
         try:
-            return self._update(now_s, pose, fc_status, link_ok, operator_cmd)
+            decision = self._update(now_s, pose, fc_status, link_ok, operator_cmd)
+            self._failing_since = None
+            return decision
         except Exception as exc:  # noqa: BLE001 - the supervisor must never raise in the loop
-            return self._internal_error(exc)
+            return self._internal_error(exc, now_s)
 
     def kill(self, reason: str = "operator kill (Ctrl-C)") -> None:
         """Request KILLED from outside the loop (e.g. a SIGINT handler); applied at the next update
@@ -428,24 +431,23 @@ class SafetySupervisor:
 
     def controller_fault(self, now_s: float, reason: str) -> SafetyDecision:
         """Take the outer loop out of command: it failed (raised, or gave a non-finite
-        setpoint). FLYING → HOLD (level at hover thrust) → after ``hold_duration_s``
-        DESCEND with the supervisor's own z law → DISARMED on landing; FLYING is never
+        setpoint). FLYING → HOLD (hover thrust, the supervisor's own position hold) →
+        after ``hold_duration_s`` DESCEND with its own z law → DISARMED on landing; FLYING is never
         resumed. Outside FLYING nothing changes but the flag. Returns the decision to
         send instead of the controller's setpoint this iteration. Never raises.
         """
         try:
             t = self._clean_time(now_s)
-            first = self.controller_failed is None
-            if first:
+            if self.controller_failed is None:
                 self.controller_failed = str(reason)
             self._note(t, "fault", f"controller fault: {reason}")
             self._transition_reason = None
             if self.state is FlightState.FLYING:
-                self._transition(t, FlightState.HOLD, f"controller fault ({reason}): hold level at hover "
-                                                      f"thrust, then descend")
+                self._transition(t, FlightState.HOLD, f"controller fault ({reason}): hold at hover thrust, "
+                                                      "then descend")
             return self._decide(t, None)
         except Exception as exc:  # noqa: BLE001
-            return self._internal_error(exc)
+            return self._internal_error(exc, now_s)
 
     def preflight_report(self, now_s: float | None = None) -> list[PreflightCheck]:
         """Each preflight check with pass/fail and a reason (uses the inputs seen so far)."""
@@ -539,23 +541,38 @@ class SafetySupervisor:
         if to is FlightState.DESCEND:
             self._start_descent(t)
 
-    def _internal_error(self, exc: Exception) -> SafetyDecision:
+    def _internal_error(self, exc: Exception, now_s: Any = None) -> SafetyDecision:
+        """The answer to an exception inside the supervisor: descend in the air (idle on
+        the ground); still failing after ``max_descent_s``, disarm."""
         t = self._time_or_clock()
+        try:
+            given = float(now_s)
+            if math.isfinite(given) and given >= t:
+                t = self._now = given
+        except (TypeError, ValueError):
+            pass
         msg = f"internal error in the supervisor: {type(exc).__name__}: {exc}"
         self.internal_errors += 1
         self.last_internal_error = msg
         self.last_internal_traceback = traceback.format_exc()
-        self._note(t, "error", msg)
+        lim = self.limits
         try:
-            if self.state in (FlightState.FLYING, FlightState.HOLD):
+            self._note(t, "error", msg)
+            if self._failing_since is None:
+                self._failing_since = t
+            if self.state in _AIRBORNE and t - self._failing_since > lim.max_descent_s:
+                self._transition(t, FlightState.DISARMED, f"supervisor failing for {t - self._failing_since:.1f} s "
+                                                          f"(> max_descent_s): {msg}")
+            elif self.state in (FlightState.FLYING, FlightState.HOLD):
                 self._transition(t, FlightState.DESCEND, msg)
             elif self.state in (FlightState.PREFLIGHT, FlightState.ARMING):
                 self._transition(t, FlightState.DISARMED, msg)
-            if self.state is FlightState.DESCEND:
-                sp = AttitudeSetpoint(0.0, 0.0, 0.0, self._safe_thrust(self.limits.hover_thrust_n * 0.9))
-                return SafetyDecision(self.state, True, False, sp, msg)
         except Exception:  # noqa: BLE001
             pass
+        if self.state in _AIRBORNE:
+            # open loop, from nothing but a limit: a slow sink at 90 % of hover thrust
+            return SafetyDecision(self.state, True, False, AttitudeSetpoint(0.0, 0.0, 0.0, 0.9 * lim.hover_thrust_n),
+                                  msg)
         return SafetyDecision(self.state, False, False, IDLE_SETPOINT, msg)
 
     def _clean_time(self, now_s: Any) -> float:
@@ -689,10 +706,11 @@ class SafetySupervisor:
                 self._transition(t, FlightState.DESCEND, "operator land")
             elif self.controller_failed is not None:
                 self._transition(t, FlightState.HOLD, f"controller out of command ({self.controller_failed}): "
-                                                      "hold level at hover thrust, then descend")
+                                                      "hold at hover thrust, then descend")
             elif pose_age > lim.pose_timeout_s:
                 self._transition(t, FlightState.HOLD, f"pose lost {pose_age * 1e3:.0f} ms "
-                                                      f"(> {lim.pose_timeout_s * 1e3:.0f} ms): hold level at hover thrust")
+                                                      f"(> {lim.pose_timeout_s * 1e3:.0f} ms): brake, then hold level "
+                                                      "at hover thrust")
         elif st is FlightState.HOLD:
             held = t - self._state_t
             if cmd is OperatorCommand.LAND:
