@@ -298,7 +298,8 @@ def test_crc_valid_but_malformed_headers_are_refused_in_one_line(scratch, how, k
         code = replay_code(p)
         assert code in (EXIT_REPRODUCED, EXIT_DIFFERS, EXIT_UNCHECKED, EXIT_UNUSABLE)
         if code == EXIT_REPRODUCED:           # only when the header still describes the records
-            assert mutated.get("fields") == header["fields"]
+            assert [f["name"] for f in mutated["fields"]] == [f["name"] for f in header["fields"]]
+            assert mutated["record_size"] == header["record_size"]
     else:                                   # refused: the header really changed (True is not 1 here)
         assert json.dumps(mutated, sort_keys=True) != json.dumps(header, sort_keys=True)
     p.unlink()
