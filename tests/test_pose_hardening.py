@@ -18,7 +18,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from quadadrc.runtime import pose as pose_mod
+from quadadrc.runtime.ratelimit import RateLimitedLog
 from quadadrc.runtime.pose import (POSE_MAX_ABS, POSE_MAX_ABS_TIME_S, QUAT_NORM_TOLERANCE, REJECT_REASONS,
                                    UDP_POSE_FORMATS, UDP_POSE_MAX_BYTES, MotionCaptureSource, PoseParseError,
                                    ReplayPoseSource, UdpPoseSource, euler_to_quat, pack_udp_pose, parse_udp_pose,
@@ -447,7 +447,7 @@ def test_udp_source_on_ipv6_loopback():
 def test_rate_limited_log_keeps_one_line_a_second_and_counts_the_rest(caplog):
     caplog.set_level(logging.WARNING, logger="quadadrc.runtime.pose")
     now = [0.0]
-    warn = pose_mod._RateLimitedLog("src", clock=lambda: now[0])
+    warn = RateLimitedLog(logging.getLogger("quadadrc.runtime.pose"), clock=lambda: now[0], prefix="src")
     for k in range(100):
         now[0] = k * 0.01
         warn.warning("bad %d", k)

@@ -18,6 +18,8 @@ from typing import Annotated, Any, Iterable, Mapping, Sequence, Union
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from quadadrc.files import file_kind
+
 __all__ = ["ProblemsError", "Strict", "format_value", "parse_toml_text", "read_toml_file", "TomlSyntaxError", "strictly_increasing",
            "validation_problems", "nesting_depth", "MAX_FILE_BYTES", "MAX_NESTING"]
 
@@ -35,10 +37,6 @@ MAX_FILE_BYTES = 1 << 20
 MAX_NESTING = 32
 
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
-
-_FILE_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
-               (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
-               (stat.S_ISSOCK, "a socket"))
 
 
 class ProblemsError(Exception):
@@ -73,13 +71,6 @@ def strictly_increasing(xs: Sequence[float]) -> bool:
     return all(b > a for a, b in zip(xs, xs[1:]))
 
 
-def _not_regular(mode: int) -> str:
-    for test, what in _FILE_KINDS:
-        if test(mode):
-            return what
-    return "not a regular file"
-
-
 def _read_bytes(path: Path, limit: int) -> bytes:
     """The bytes of a regular file of at most ``limit`` bytes, never blocking on open.
 
@@ -96,14 +87,14 @@ def _read_bytes(path: Path, limit: int) -> bytes:
     """
     st = os.stat(path)
     if not stat.S_ISREG(st.st_mode):
-        raise ValueError(f"is {_not_regular(st.st_mode)}, not a regular file")
+        raise ValueError(f"is {file_kind(st.st_mode)}, not a regular file")
     if st.st_size > limit:
         raise ValueError(f"is {st.st_size} bytes; a configuration file may have at most {limit} bytes")
     fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            raise ValueError(f"is {_not_regular(st.st_mode)}, not a regular file")
+            raise ValueError(f"is {file_kind(st.st_mode)}, not a regular file")
         chunks, size = [], 0
         while size <= limit:
             chunk = os.read(fd, limit + 1 - size)

@@ -43,6 +43,9 @@ from typing import Any, Callable, Iterable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
+from quadadrc.files import file_kind
+from quadadrc.runtime.ratelimit import RateLimitedLog
+
 __all__ = [
     "MAGIC", "FLIGHT_FIELDS", "SIM_COLUMNS", "FlightLogWriter", "FlightLog", "read_flight_log",
     "flight_log_signals", "flight_log_table", "write_flight_log_tables", "field_names",
@@ -181,36 +184,6 @@ def encode_chunk(tag: bytes, payload: bytes) -> bytes:
     return _CHUNK.pack(tag, len(payload), zlib.crc32(payload)) + payload
 
 
-class _RateLimitedWarning:
-    """``logging`` warnings at most once per ``interval_s`` per key, with the count suppressed."""
-
-    def __init__(self, interval_s: float = 1.0):
-        self.interval_s = interval_s
-        self._last: dict[str, float] = {}
-        self._suppressed: dict[str, int] = {}
-
-    def __call__(self, key: str, msg: str, *args: Any) -> None:
-        now = time.monotonic()
-        last = self._last.get(key)
-        if last is not None and now - last < self.interval_s:
-            self._suppressed[key] = self._suppressed.get(key, 0) + 1
-            return
-        self._last[key] = now
-        more = self._suppressed.pop(key, 0)
-        try:
-            _log.warning(msg + (f" ({more} similar since the last report)" if more else ""), *args)
-        except Exception:  # noqa: BLE001 - a broken logging handler must not reach the loop
-            pass
-
-
-def _kind(mode: int) -> str:
-    for test, name in ((stat.S_ISDIR, "directory"), (stat.S_ISFIFO, "FIFO"), (stat.S_ISCHR, "character device"),
-                       (stat.S_ISBLK, "block device"), (stat.S_ISSOCK, "socket")):
-        if test(mode):
-            return name
-    return "non-regular file"
-
-
 def _safe_text(value: Any, limit: int = 10_000) -> str:
     try:
         text = value if isinstance(value, str) else repr(value)
@@ -228,7 +201,7 @@ def _open_log_file(path: Path, overwrite: bool) -> int:
     except (OSError, ValueError) as exc:
         raise OSError(getattr(exc, "errno", None) or errno.EINVAL, f"cannot create flight log {path}: {exc}") from None
     if st is not None and not stat.S_ISREG(st.st_mode):
-        raise OSError(errno.EINVAL, f"cannot create flight log {path}: it is a {_kind(st.st_mode)}, "
+        raise OSError(errno.EINVAL, f"cannot create flight log {path}: it is {file_kind(st.st_mode)}, "
                                     "not a regular file")
     if st is not None and not overwrite:
         raise FileExistsError(errno.EEXIST, f"flight log {path} exists (pass overwrite=True to replace it)")
@@ -242,7 +215,7 @@ def _open_log_file(path: Path, overwrite: bool) -> int:
     mode = os.fstat(fd).st_mode
     if not stat.S_ISREG(mode):
         os.close(fd)
-        raise OSError(errno.EINVAL, f"cannot create flight log {path}: it is a {_kind(mode)}, not a regular file")
+        raise OSError(errno.EINVAL, f"cannot create flight log {path}: it is {file_kind(mode)}, not a regular file")
     os.set_blocking(fd, True)
     return fd
 
@@ -324,7 +297,7 @@ class FlightLogWriter:
         self.seq = 0
         self._init_counters()
         self._nan_row = [math.nan] * self.n_fields
-        self._warn = _RateLimitedWarning()
+        self._warn = RateLimitedLog(_log)
         header = {
             "format": FORMAT, "version": VERSION, "fields": self.fields, "record_size": self.record_size,
             "flush_interval_s": self.flush_interval_s,
@@ -416,7 +389,7 @@ class FlightLogWriter:
 
     def _note_error(self, key: str, exc: BaseException, what: str) -> None:
         self.last_error = f"{what}: {type(exc).__name__}: {_safe_text(exc, 300)}"
-        self._warn(key, "flight log %s: %s", self.path, self.last_error)
+        self._warn.log(logging.WARNING, key, "flight log %s: %s", self.path, self.last_error)
 
     # --- writing
 
@@ -468,7 +441,7 @@ class FlightLogWriter:
             self.file_removed = True
             self.write_errors += 1
             self.last_error = "the flight log file was removed while open"
-            self._warn("removed", "flight log %s: %s", self.path, self.last_error)
+            self._warn.log(logging.WARNING, "removed", "flight log %s: %s", self.path, self.last_error)
 
     def _submit(self, data: bytes, records: int = 0, events: int = 0) -> None:
         if self._thread is None:
@@ -486,7 +459,7 @@ class FlightLogWriter:
                 dropped = True
             self._cv.notify()
         if dropped:
-            self._warn("queue", "flight log %s: the disk is not keeping up; %d oldest rows dropped so far",
+            self._warn.log(logging.WARNING, "queue", "flight log %s: the disk is not keeping up; %d oldest rows dropped so far",
                        self.path, self.rows_dropped)
 
     def _writer(self) -> None:
@@ -543,7 +516,7 @@ class FlightLogWriter:
         except Exception:  # noqa: BLE001 - wrong length, str, None, objects …
             pass
         self.bad_rows += 1
-        self._warn("row", "flight log %s: malformed row %d logged with NaN (%d so far)", self.path, self.seq,
+        self._warn.log(logging.WARNING, "row", "flight log %s: malformed row %d logged with NaN (%d so far)", self.path, self.seq,
                    self.bad_rows)
         self._rec.pack_into(self._buf, off, float(self.seq), *self._coerce(values))
 
@@ -638,7 +611,7 @@ class FlightLogWriter:
             payload = _dumps({**base, "data_error": _safe_text(f"{type(exc).__name__}: {exc}", 500)})
         if len(payload) > MAX_EVENT_BYTES:
             self.events_truncated += 1
-            self._warn("event-size", "flight log %s: event %r of %d bytes shortened", self.path, base["kind"],
+            self._warn.log(logging.WARNING, "event-size", "flight log %s: event %r of %d bytes shortened", self.path, base["kind"],
                        len(payload))
             payload = _dumps({**base, "message": base["message"][:1000], "data_truncated_bytes": len(payload)})
         return payload
@@ -670,7 +643,7 @@ class FlightLogWriter:
         self._thread.join(self.close_timeout_s)
         if self._thread.is_alive():
             self.close_timed_out = True
-            self._warn("close", "flight log %s: the disk did not return within %.1f s; the writer thread "
+            self._warn.log(logging.WARNING, "close", "flight log %s: the disk did not return within %.1f s; the writer thread "
                        "closes the file when it does", self.path, self.close_timeout_s)
         self._thread = None
 
@@ -741,7 +714,7 @@ def _read_regular_file(path: str | os.PathLike) -> bytes:
     try:
         st = os.stat(path)
         if not stat.S_ISREG(st.st_mode):
-            raise FlightLogError(f"{path}: is a {_kind(st.st_mode)}, not a flight log file")
+            raise FlightLogError(f"{path}: is {file_kind(st.st_mode)}, not a flight log file")
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY | os.O_CLOEXEC)
     except (OSError, ValueError, TypeError) as exc:
         if isinstance(exc, FlightLogError):
@@ -750,7 +723,7 @@ def _read_regular_file(path: str | os.PathLike) -> bytes:
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            raise FlightLogError(f"{path}: is a {_kind(st.st_mode)}, not a flight log file")
+            raise FlightLogError(f"{path}: is {file_kind(st.st_mode)}, not a flight log file")
         parts, remaining = [], st.st_size
         while remaining > 0:
             part = os.read(fd, min(remaining, 1 << 24))

@@ -26,6 +26,7 @@ from typing import Iterable, Iterator, Mapping
 
 import numpy as np
 
+from quadadrc.files import file_kind
 from quadadrc.interrupts import uninterruptible
 from quadadrc.runtime.flightlog import FlightLog, flight_log_signals, read_flight_log
 from quadadrc.runtime.types import Pose
@@ -66,17 +67,9 @@ def _check_target(path: Path, inputs: Iterable[str | os.PathLike], force: bool) 
     except (OSError, ValueError) as exc:
         raise OutputError(f"{path}: cannot be checked ({exc})") from None
     if not (stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode)):
-        raise OutputError(f"{path}: exists and is a {_kind(st.st_mode)}, not a file")
+        raise OutputError(f"{path}: exists and is {file_kind(st.st_mode)}, not a file")
     if not force:
         raise OutputError(f"{path}: exists (pass --force to replace it)")
-
-
-def _kind(mode: int) -> str:
-    for test, name in ((stat.S_ISDIR, "directory"), (stat.S_ISFIFO, "FIFO"), (stat.S_ISCHR, "character device"),
-                       (stat.S_ISBLK, "block device"), (stat.S_ISSOCK, "socket")):
-        if test(mode):
-            return name
-    return "special file"
 
 
 def _check_writable_dir(d: Path, what: str) -> None:

@@ -46,6 +46,7 @@ from typing import Any, Callable, Mapping
 
 from quadadrc.core import OuterLoop, Reference
 from quadadrc.runtime.flightlog import FLIGHT_FIELDS, FlightLogWriter
+from quadadrc.runtime.ratelimit import RateLimiter
 from quadadrc.runtime.safety import IDLE_SETPOINT, STATE_CODES, FcStatus, OperatorCommand, SafetySupervisor
 from quadadrc.runtime.scheduler import PeriodicScheduler, TimingStats
 from quadadrc.runtime.types import AttitudeSetpoint, FlightState, Pose
@@ -214,7 +215,7 @@ class FlyLoop:
         self._polled_early = False
         self._hangup_pending = False
         self.fault_counts: dict[str, int] = {}
-        self._limiter = _RateLimiter(EVENT_INTERVAL_S)
+        self._limiter = RateLimiter(EVENT_INTERVAL_S, clock)
         self._notes_seen = 0
         self._failsafe_failing_since: float | None = None
         lim = supervisor.limits
@@ -615,24 +616,6 @@ class FlyLoop:
         for ev in events[self._events_logged:]:
             log.info("%.3f %s → %s: %s", ev.t_s, ev.from_state.value, ev.to_state.value, ev.reason)
         self._events_logged = len(events)
-
-
-class _RateLimiter:
-    """At most one report per key per ``interval_s``; counts the ones held back."""
-
-    def __init__(self, interval_s: float):
-        self.interval_s = interval_s
-        self._last: dict[Any, float] = {}
-        self._held: dict[Any, int] = {}
-
-    def allow(self, key: Any, now: float) -> tuple[bool, int]:
-        """(report now?, reports held back since the last one of this key)."""
-        last = self._last.get(key)
-        if last is not None and now - last < self.interval_s:
-            self._held[key] = self._held.get(key, 0) + 1
-            return False, 0
-        self._last[key] = now
-        return True, self._held.pop(key, 0)
 
 
 # ------------------------------------------------------------------ entry points

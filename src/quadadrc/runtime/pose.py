@@ -85,6 +85,7 @@ import numpy as np
 
 from quadadrc._core import ffi, lib
 from quadadrc.core import check, fill_struct
+from quadadrc.runtime.ratelimit import RateLimitedLog
 from quadadrc.runtime.types import Pose
 
 __all__ = [
@@ -200,26 +201,6 @@ class PoseSource(abc.ABC):
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-class _RateLimitedLog:
-    """Warnings of one source, at most one line per ``interval_s`` with a suppressed count."""
-
-    def __init__(self, prefix: str, interval_s: float = 1.0, clock: Callable[[], float] = time.monotonic):
-        self.prefix, self.interval_s, self._clock = prefix, float(interval_s), clock
-        self._last: float | None = None
-        self.suppressed = 0
-
-    def warning(self, fmt: str, *args: Any) -> None:
-        now = self._clock()
-        if self._last is not None and now - self._last < self.interval_s:
-            self.suppressed += 1
-            return
-        if self.suppressed:
-            log.warning("%s: " + fmt + " (%d similar suppressed)", self.prefix, *args, self.suppressed)
-        else:
-            log.warning("%s: " + fmt, self.prefix, *args)
-        self._last, self.suppressed = now, 0
 
 
 # ------------------------------------------------------------------- validation
@@ -351,7 +332,7 @@ class MotionCaptureSource(PoseSource):
         self.stats = PoseSourceStats()
         self.frames_read = 0
         self.error: BaseException | None = None
-        self._warn = _RateLimitedLog(f"motion capture {system} body {body!r}")
+        self._warn = RateLimitedLog(log, prefix=f"motion capture {system} body {body!r}")
         self._slot = _LatestSlot(self.stats)
         self._mc = module.connect(system, cfg)
         self._stop = threading.Event()
@@ -631,7 +612,7 @@ class UdpPoseSource(PoseSource):
                                        f"{error.strerror or error}") from None
         sock.setblocking(False)
         self._sock = sock
-        self._warn = _RateLimitedLog(f"UDP pose source {host}:{self.address[1]}")
+        self._warn = RateLimitedLog(log, prefix=f"UDP pose source {host}:{self.address[1]}")
 
     @property
     def address(self) -> tuple[str, int]:

@@ -33,6 +33,7 @@ from typing import Any, Callable, Literal
 from quadadrc.msp import commands as msp
 from quadadrc.msp.codec import Frame
 from quadadrc.msp.transport import MspClient, Transport
+from quadadrc.runtime.ratelimit import RateLimitedLog
 from quadadrc.runtime.types import AttitudeSetpoint, RcFrame
 
 __all__ = ["MspSetpointSink", "RateLimitedLog", "SinkTelemetry", "SinkStats", "BOX_PERMANENT_ID_MSP_OVERRIDE"]
@@ -79,43 +80,6 @@ class SinkStats:
     write_errors: int = 0
     read_errors: int = 0
     encode_errors: int = 0
-
-
-class RateLimitedLog:
-    """At most one log line per ``interval_s`` for each kind of message.
-
-    The next line of a kind after a quiet interval says how many were suppressed.
-
-    Parameters
-    ----------
-    logger : logging.Logger
-    clock : callable
-        Monotonic clock (seconds).
-    interval_s : float, optional
-        Shortest spacing of two lines of one kind (default 1 s).
-    """
-
-    def __init__(self, logger: logging.Logger, clock: Callable[[], float], interval_s: float = 1.0):
-        self.logger, self.clock, self.interval_s = logger, clock, float(interval_s)
-        self._last: dict[str, tuple[float, int]] = {}
-        #: Lines suppressed so far, all kinds together.
-        self.suppressed = 0
-
-    def log(self, level: int, kind: str, message: str, *args: Any) -> bool:
-        """Log ``message % args`` unless a line of ``kind`` went out less than ``interval_s``
-        ago; returns whether it was logged."""
-        now = self.clock()
-        last = self._last.get(kind)
-        if last is not None and now - last[0] < self.interval_s:
-            self._last[kind] = (last[0], last[1] + 1)
-            self.suppressed += 1
-            return False
-        if last is not None and last[1]:
-            message += " (%d similar suppressed)"
-            args = (*args, last[1])
-        self.logger.log(level, message, *args)
-        self._last[kind] = (now, 0)
-        return True
 
 
 @dataclass
