@@ -26,13 +26,14 @@ import tempfile
 import time
 import uuid
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from quadadrc.files import atomic_write, fsync_path
 from quadadrc.interrupts import Interrupted, abort_on_signals, uninterruptible
 
 __all__ = ["signals_table", "write_timeseries", "json_safe", "write_summary", "read_summary", "read_timeseries",
@@ -187,33 +188,9 @@ def run_set_bytes(rows: int | float, n_signals: int, n_runs: int) -> float:
 
 # --------------------------------------------------------------------------- atomic files
 
-def _fsync_path(path: Path, directory: bool = False) -> None:
-    fd = os.open(path, os.O_RDONLY | (getattr(os, "O_DIRECTORY", 0) if directory else 0))
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
-    """Write ``path`` through a temporary file beside it: ``write(tmp)``, fsync, rename
-    (a reader sees the old file or the whole new one; a failure leaves no temporary)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part")
-    try:
-        write(tmp)
-        _fsync_path(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-    return path
-
-
 def write_text(path: str | Path, text: str) -> Path:
     """Write a UTF-8 text file atomically (temporary file, fsync, rename)."""
-    return atomic_write(Path(path), lambda tmp: tmp.write_text(text, encoding="utf-8"))
+    return atomic_write(Path(path), lambda tmp: tmp.write_text(text, encoding="utf-8"), sync_dir=False)
 
 
 def signals_table(signals: Mapping[str, np.ndarray], extra: Mapping[str, np.ndarray] | None = None) -> pa.Table:
@@ -262,8 +239,9 @@ def write_timeseries(table: pa.Table, directory: str | Path,
     if metadata:
         table = table.replace_schema_metadata({**(table.schema.metadata or {}),
                                                **{k.encode(): str(v).encode() for k, v in metadata.items()}})
-    pq_path = atomic_write(d / "timeseries.parquet", lambda tmp: pq.write_table(table, tmp, compression="zstd"))
-    csv_path = atomic_write(d / "timeseries.csv", lambda tmp: pacsv.write_csv(table, tmp))
+    pq_path = atomic_write(d / "timeseries.parquet", lambda tmp: pq.write_table(table, tmp, compression="zstd"),
+                           sync_dir=False)
+    csv_path = atomic_write(d / "timeseries.csv", lambda tmp: pacsv.write_csv(table, tmp), sync_dir=False)
     return pq_path, csv_path
 
 
@@ -392,13 +370,13 @@ class RunSet:
         write_text(self.dir / MANIFEST, json.dumps(self._manifest(), indent=2) + "\n")
         for root, dirs, _ in os.walk(self.dir):
             for d in dirs:
-                _fsync_path(Path(root) / d, directory=True)
-        _fsync_path(self.dir, directory=True)
+                fsync_path(Path(root) / d, directory=True)
+        fsync_path(self.dir, directory=True)
         t0 = time.perf_counter()
         with uninterruptible():
             old = self._swap()
             self.committed = True
-            _fsync_path(self.final.parent, directory=True)
+            fsync_path(self.final.parent, directory=True)
             if old is not None:
                 shutil.rmtree(old, ignore_errors=True)
         self.swap_s = time.perf_counter() - t0

@@ -22,7 +22,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from quadadrc.metrics import (ANGLES, ANGLES_REF, DISTURBANCE_ESTIMATES, TORQUES,  # noqa: E402
                               orientation_error, position_error)
-from quadadrc.outputs import atomic_write  # noqa: E402
+from quadadrc.files import atomic_write  # noqa: E402
 
 __all__ = [
     "CONTROLLER_COLOURS", "CONTROLLER_LABELS", "CONTROLLER_STYLES", "colour", "figure_paths_3d", "figure_controls",

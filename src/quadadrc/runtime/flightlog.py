@@ -1045,7 +1045,8 @@ def write_flight_log_tables(log: FlightLog | str | os.PathLike, out_dir: str | o
     import tempfile
 
     from quadadrc.outputs import json_safe, write_timeseries
-    from quadadrc.runtime.logtools import atomic_output, check_output_dir
+    from quadadrc.files import atomic_file
+    from quadadrc.runtime.logtools import check_output_dir
 
     names = {"parquet": "timeseries.parquet", "csv": "timeseries.csv", "events": "events.json",
              "header": "header.json"}
@@ -1061,7 +1062,7 @@ def write_flight_log_tables(log: FlightLog | str | os.PathLike, out_dir: str | o
             (staging / names[key]).write_text(json.dumps(json_safe(texts[key]), indent=2, ensure_ascii=False) + "\n",
                                               encoding="utf-8", errors="backslashreplace")
         for name in names.values():
-            with atomic_output(out / name) as tmp:
+            with atomic_file(out / name) as tmp:
                 os.replace(staging / name, tmp)
     finally:
         shutil.rmtree(staging, ignore_errors=True)

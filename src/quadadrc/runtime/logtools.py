@@ -1,7 +1,7 @@
 """Offline tools for flight logs: figures like the simulator's, poses for replay, and the
 output rules every log reader follows.
 
-Output rules (:func:`check_output_file`, :func:`check_output_dir`, :func:`atomic_output`):
+Output rules (:func:`check_output_file`, :func:`check_output_dir`, :func:`quadadrc.files.atomic_file`):
 output locations are checked before any work; a reader never writes over its input and
 refuses an existing output unless forced; every file is written to a temporary file in the
 same directory, fsynced and renamed over the target, so a signal at any moment leaves the
@@ -16,24 +16,21 @@ RC µs, timing and state) are drawn here.
 """
 from __future__ import annotations
 
-import contextlib
 import math
 import os
-import secrets
 import stat
 from pathlib import Path
-from typing import Iterable, Iterator, Mapping
+from typing import Iterable, Mapping
 
 import numpy as np
 
-from quadadrc.files import file_kind
-from quadadrc.interrupts import uninterruptible
+from quadadrc.files import atomic_file, file_kind
 from quadadrc.runtime.flightlog import FlightLog, flight_log_signals, read_flight_log
 from quadadrc.runtime.types import Pose
 
 __all__ = ["plot_flight_log", "load_replay_poses", "figure_disturbances", "figure_setpoints",
            "figure_timing", "OutputError", "check_output_file", "check_output_dir",
-           "atomic_output", "FIGURE_STEMS"]
+           "FIGURE_STEMS"]
 
 _PATH_COLUMNS = ("x_m", "y_m", "z_m", "x_ref_m", "y_ref_m", "z_ref_m", "psi_rad", "theta_rad", "phi_rad",
                  "psi_ref_rad", "theta_ref_rad", "phi_ref_rad")
@@ -123,48 +120,6 @@ def check_output_dir(path: str | os.PathLike, names: Iterable[str], inputs: Iter
         raise OutputError(f"{out}: cannot create the output directory ({exc.strerror or exc})") from None
     _check_writable_dir(out, "the output directory")
     return out
-
-
-def _fsync_path(path: Path, directory: bool = False) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def _unlink_quiet(path: Path) -> None:
-    try:
-        os.unlink(path)
-    except OSError:
-        pass
-
-
-@contextlib.contextmanager
-def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside ``path`` (not yet created); when the block ends
-    normally, fsync it, rename it over ``path`` and fsync the directory; when it raises
-    (an :class:`Interrupted` included), remove it. SIGINT/SIGTERM are held back during
-    the rename and the removal, so either the old file or the new one is at ``path``."""
-    out = Path(path)
-    tmp = out.with_name(f".{out.name[:180]}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    done = False
-    try:
-        yield tmp
-        with uninterruptible():
-            _fsync_path(tmp)
-            os.replace(tmp, out)
-            done = True
-            _fsync_path(out.parent, directory=True)
-    finally:
-        if not done:
-            with uninterruptible():
-                _unlink_quiet(tmp)
 
 
 def _log(log) -> FlightLog:
@@ -290,7 +245,7 @@ def plot_flight_log(path: FlightLog | str | os.PathLike, out_dir: str | os.PathL
     :mod:`quadadrc.plots`, the run labelled ``name``), ``disturbances``, ``setpoints``,
     ``timing``. Rows without a pose yet (NaN) are left out of the path figures, which
     are drawn only when the log has the pose and reference columns. The output directory is checked (:func:`check_output_dir`) before the log is read, and
-    each figure is written atomically (:func:`atomic_output`).
+    each figure is written atomically (:func:`quadadrc.files.atomic_file`).
 
     Parameters
     ----------
@@ -354,7 +309,7 @@ def _save_figure_atomic(fig, path_stem: Path, formats: tuple[str, ...], dpi: int
     try:
         for fmt in formats:
             path = path_stem.with_name(f"{path_stem.name}.{fmt}")
-            with atomic_output(path) as tmp:
+            with atomic_file(path) as tmp:
                 fig.savefig(tmp, format=fmt, dpi=dpi)
             out.append(path)
     finally:

@@ -12,7 +12,8 @@ import numpy as np
 from quadadrc.core import OuterLoop
 from quadadrc.runtime.flightlog import FlightLogError, FlightLogWriter, read_flight_log
 from quadadrc.interrupts import Interrupted, abort_on_signals
-from quadadrc.runtime.logtools import OutputError, atomic_output, check_output_file
+from quadadrc.files import atomic_file
+from quadadrc.runtime.logtools import OutputError, check_output_file
 from quadadrc.runtime.loop import RUNTIME_FIELDS, default_outer_params
 from quadadrc.runtime.safety import STATE_CODES
 from quadadrc.runtime.types import FlightState
@@ -229,7 +230,7 @@ def _run(log_path, out_path, outer_params, quiet, force) -> int:
 
 def _replay_to(out: Path, log_path: Any, rec: np.ndarray, params: dict, header: dict) -> ReplayCheck:
     config = {"replay_of": str(log_path), "outer_params": params, "source_reader": header["reader"]}
-    with atomic_output(out) as tmp:
+    with atomic_file(out) as tmp:
         writer = FlightLogWriter(tmp, RUNTIME_FIELDS, config=config, clock=lambda: 0.0, thread=False)
         try:
             check = replay_log(rec, params, writer)
