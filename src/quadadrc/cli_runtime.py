@@ -1,4 +1,4 @@
-"""Subcommands of the real-time side: ``fly``, ``replay``, ``plot``, ``betaflight-config``.
+"""Subcommands of the real-time side: ``fly``, ``replay``, ``plot``, ``export``, ``betaflight-config``.
 
 Registered in :data:`quadadrc.cli.SUBCOMMANDS`; each handler imports its runtime module
 only when run, so ``quadadrc --help`` stays fast.
@@ -58,6 +58,23 @@ in the log (truncation, CRC failures, gaps) are printed as warnings.
 Exit codes: 0 figures written, 2 unusable log or output directory (nothing written),
 1 a figure could not be drawn or written (the others were), 130/143 interrupted by
 SIGINT/SIGTERM.
+"""
+
+_EXPORT_EPILOG = """\
+examples:
+  quadadrc export logs/lab-paper-20261215-143000.qalog --to mcap   # → logs/lab-paper-….mcap
+  quadadrc export out/paper-sim --to mcap --out paper-sim.mcap     # ADRC, CT, PID under /adrc, /ct, /pid
+  quadadrc export out/paper-flight-wind/wind --to mcap --rate 100  # at most 100 rows per second
+
+Open the file in Foxglove with the layout examples/foxglove-layout.json (3-D panel: the
+drone, the reference and its path, the fan's cone; plots of the setpoints, estimates,
+disturbance estimates, RC and timing; the safety log). Message times are the log's own
+times. A damaged or truncated log exports every record the reader recovers and lists
+what it skipped. The file is written beside itself and renamed (complete or absent).
+
+Exit codes: 0 exported, 4 exported but part of the input could not be read (listed),
+2 unusable input or output (nothing written; an existing --out needs --force),
+130/143 interrupted (nothing written). Needs pip install 'quadadrc[foxglove]'.
 """
 
 _BF_EPILOG = """\
@@ -214,6 +231,53 @@ def _plot(args: argparse.Namespace) -> int:
     return EXIT_WRITE_FAILED if failures else EXIT_OK
 
 
+def add_export(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``quadadrc export``."""
+    p = subparsers.add_parser(
+        "export", help="a flight log or simulation runs to MCAP for Foxglove",
+        description="Export a flight log (.qalog) or simulation runs (a run directory, or an output "
+                    "directory of `quadadrc simulate`) to an MCAP file with Foxglove's well-known schemas.",
+        epilog=_EXPORT_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("source", metavar="LOG_OR_RUN_DIR", help="a flight log, a run or an output directory")
+    p.add_argument("--to", choices=["mcap"], default="mcap", help="output format (default: mcap)")
+    p.add_argument("--out", "-o", type=Path, default=None, metavar="FILE",
+                   help="output file (default: LOG.mcap beside a log, DIR.mcap beside a directory)")
+    p.add_argument("--rate", type=float, default=None, metavar="HZ",
+                   help="at most HZ rows per second of log time (default: every row)")
+    p.add_argument("--force", action="store_true", help="replace an existing --out file (never the input)")
+    p.add_argument("--quiet", "-q", action="store_true", help="only warnings and errors")
+    p.set_defaults(func=run_export_cmd)
+
+
+EXIT_INCOMPLETE = 4
+
+
+def run_export_cmd(args: argparse.Namespace) -> int:
+    """Handler of ``quadadrc export``."""
+    from quadadrc.interrupts import abort_on_signals
+
+    try:
+        from quadadrc.export.mcap import ExportError, describe, export_mcap
+        with abort_on_signals():
+            report = export_mcap(args.source, args.out, force=args.force, rate_hz=args.rate)
+    except ImportError as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return EXIT_USAGE
+    except ExportError as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return EXIT_USAGE
+    except OSError as exc:
+        sys.stderr.write(f"error: writing {args.out or 'the MCAP file'}: {exc.strerror or exc}; nothing written\n")
+        return EXIT_USAGE
+    lines = describe(report)
+    for line in lines:
+        if line.startswith("warning:"):
+            sys.stderr.write(line + "\n")
+        elif not args.quiet:
+            print(line)
+    return EXIT_OK if report.complete else EXIT_INCOMPLETE
+
+
 def add_betaflight_config(subparsers: argparse._SubParsersAction) -> None:
     """Register ``quadadrc betaflight-config``."""
     p = subparsers.add_parser(
@@ -240,4 +304,4 @@ def run_betaflight_config_cmd(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-RUNTIME_SUBCOMMANDS = [add_fly, add_replay, add_plot, add_betaflight_config]
+RUNTIME_SUBCOMMANDS = [add_fly, add_replay, add_plot, add_export, add_betaflight_config]
