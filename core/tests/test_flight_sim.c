@@ -55,10 +55,10 @@ static void paper_config(qa_flight_config *c)
     paper_reference(&c->reference);
 }
 
-static double *col(double *buf, int cap, int sig) { return buf + (long)sig * cap; }
+static qa_real *col(qa_real *buf, int cap, int sig) { return buf + (long)sig * cap; }
 
 /* RMS and max of the true position error over rows with t in [t0, t1) */
-static void err_stats(double *buf, int cap, int n, double t0, double t1, double *rms, double *mx)
+static void err_stats(qa_real *buf, int cap, int n, double t0, double t1, double *rms, double *mx)
 {
     double s = 0; int m = 0, i;
     *mx = 0;
@@ -75,7 +75,7 @@ static void err_stats(double *buf, int cap, int n, double t0, double t1, double 
     *rms = m ? sqrt(s / m) : 0;
 }
 
-static double mean_over(double *buf, int cap, int n, int sig, double t0, double t1)
+static double mean_over(qa_real *buf, int cap, int n, int sig, double t0, double t1)
 {
     double s = 0; int m = 0, i;
     for (i = 0; i < n; i++) {
@@ -176,11 +176,11 @@ static void test_angle_hold(void)
     CHECK(worst_p < 1 * DEG);
 }
 
-static int run(const qa_flight_config *c, double **buf, int *cap, qa_flight_summary *s)
+static int run(const qa_flight_config *c, qa_real **buf, int *cap, qa_flight_summary *s)
 {
     int st;
     *cap = qa_flight_rows(c);
-    *buf = (double *)malloc(sizeof(double) * (size_t)QA_FS_COUNT * (size_t)*cap);
+    *buf = (qa_real *)malloc(sizeof(qa_real) * (size_t)QA_FS_COUNT * (size_t)*cap);
     st = qa_flight_run(c, *buf, *cap, s);
     return st;
 }
@@ -191,7 +191,8 @@ static void test_paper_flight_no_wind(void)
      * 5 cm, and after the circle-start transient too. */
     qa_flight_config c;
     qa_flight_summary s;
-    double *buf, rms, mx, rms2, mx2, rms3, mx3, xiz;
+    qa_real *buf;
+    double rms, mx, rms2, mx2, rms3, mx3, xiz;
     int cap;
     paper_config(&c);
     CHECK(run(&c, &buf, &cap, &s) == QA_OK);
@@ -232,7 +233,8 @@ static void test_paper_flight_fan(void)
      * farthest (x* = +0.5 m, t = 20 / 30 s), and the error stays bounded. */
     qa_flight_config c;
     qa_flight_summary s;
-    double *buf, near_xi = 0, far_xi = 0, rms, mx, hover_xi;
+    qa_real *buf;
+    double near_xi = 0, far_xi = 0, rms, mx, hover_xi;
     int cap, i, nn = 0, nf = 0;
     paper_config(&c);
     c.wind.fan_enabled = 1;
@@ -264,7 +266,8 @@ static void test_mass_error_latency(void)
      * flight stays stable: error bounded, thrust never saturated for long. */
     qa_flight_config c;
     qa_flight_summary s;
-    double *buf, rms, mx;
+    qa_real *buf;
+    double rms, mx;
     int cap, k;
     for (k = 0; k < 2; k++) {
         paper_config(&c);
@@ -307,9 +310,8 @@ static void test_divergence_flag(void)
     CHECK(qa_flight_check(&c) == QA_ERR_PARAM);
 }
 
-int main(int argc, char **argv)
+int main(void)
 {
-    (void)argc; (void)argv;
     test_hover_trim();
     test_thrust_map();
     test_angle_hold();

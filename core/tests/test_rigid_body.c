@@ -490,7 +490,7 @@ static void test_robustness(void)
     CHECK(qa_rigid_step(&p, &s, cmd, 0, QA_R(0.0), QA_RIGID_RK4) == QA_ERR_DT);
     CHECK(qa_rigid_step(&p, &s, cmd, 0, QA_R(-1e-3), QA_RIGID_RK4) == QA_ERR_DT);
     CHECK(qa_rigid_step(&p, &s, cmd, 0, QA_R(1e-3), 7) == QA_ERR_METHOD);
-    wind[0] = QA_R(1e300); wind[1] = 0;
+    wind[0] = QA_R(1e30); wind[1] = 0;   /* finite in float and double; its drag is not */
     CHECK(qa_rigid_step(&p, &s, cmd, wind, QA_R(1e-3), QA_RIGID_RK4) == QA_ERR_DIVERGED);
     CHECK(qa_rigid_step(&p, &s, 0, 0, QA_R(1e-3), QA_RIGID_RK4) == QA_ERR_NULL);
     CHECK(s.pos_m[0] == before.pos_m[0] && s.vel_m_s[0] == before.vel_m_s[0] &&
