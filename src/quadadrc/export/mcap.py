@@ -149,7 +149,7 @@ def _selected_rows(t: np.ndarray, rate_hz: float | None) -> tuple[np.ndarray, in
     ok = np.isfinite(t) & (t >= 0)
     idx = np.flatnonzero(ok)
     if rate_hz is not None and idx.size:
-        bins = np.floor(t[idx] * rate_hz)
+        bins = np.floor(t[idx] * rate_hz + 1e-6)   # 1e-6: a grid time 0.03 s is in bin 3, not 2.999…
         keep = np.concatenate(([True], bins[1:] != bins[:-1]))
         idx = idx[keep]
     return idx, int((~ok).sum())
@@ -202,8 +202,7 @@ def _event_time(ev: dict) -> float:
 
 def _publish_event(pub: Publisher, ev: dict) -> bool:
     t = _event_time(ev)
-    data = ev.get("data") if isinstance(ev.get("data"), dict) else {}
-    return math.isfinite(t) and pub.event(t, str(ev.get("kind", "")), str(ev.get("message", "")), data)
+    return math.isfinite(t) and pub.event(t, str(ev.get("kind", "")), str(ev.get("message", "")), ev)
 
 
 def _check_out(src: Path, out: Path, force: bool) -> None:
