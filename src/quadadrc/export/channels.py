@@ -219,7 +219,18 @@ class Publisher:
         t_ns = log_time_ns(t_s)
         if self.ref_path is None or t_ns is None or not points:
             return
-        poses = [self._pose(x, y, z, (psi, 0.0, 0.0))[0] for x, y, z, psi in points]
+        self.path_poses(t_s, [self.ref_pose_of(p) for p in points])
+
+    def ref_pose_of(self, point: Sequence[float]) -> Any:
+        """The ``foxglove.Pose`` of a reference point (x, y, z, ψ)."""
+        x, y, z, psi = point
+        return self._pose(x, y, z, (psi, 0.0, 0.0))[0]
+
+    def path_poses(self, t_s: float, poses: Sequence[Any]) -> None:
+        """The reference path from poses made by :meth:`ref_pose_of`."""
+        t_ns = log_time_ns(t_s)
+        if self.ref_path is None or t_ns is None or not poses:
+            return
         self.ref_path.log(self.m.PosesInFrame(timestamp=self._ts(t_ns), frame_id=self.world, poses=poses),
                           log_time=t_ns)
         self._count(self.ref_path.topic())

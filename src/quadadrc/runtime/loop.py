@@ -161,6 +161,11 @@ class FlyLoop:
         Least time after start before arming (lets telemetry and pose settle).
     operator : callable, optional
         ``operator(now_s, state) -> command or None`` for extra commands (a kill key …).
+    live : object, optional
+        A started live view (:class:`quadadrc.export.live.LiveView`): ``bind(index)`` once,
+        then every logged row and event goes to its non-blocking ``offer(t_s, row)`` /
+        ``offer_event(t_s, kind, message, data)``, each call guarded like a component
+        ("live" faults). Needs ``log`` (the row is the log's); the caller closes it.
     """
 
     def __init__(self, pose_source: Any, sink: Any, outer_params: Mapping[str, Any], reference: Any = None,
@@ -168,7 +173,7 @@ class FlyLoop:
                  reference_factory: Callable[[Pose], Any] | None = None, log: FlightLogWriter | None = None,
                  scheduler: PeriodicScheduler | None = None, clock: Callable[[], float] = time.monotonic,
                  auto_arm: bool = True, arm_delay_s: float = 0.2,
-                 operator: Callable[[float, FlightState], Any] | None = None):
+                 operator: Callable[[float, FlightState], Any] | None = None, live: Any = None):
         self.pose_source = pose_source
         self.sink = sink
         self.outer_params = dict(outer_params)
@@ -220,6 +225,15 @@ class FlyLoop:
         self._failsafe_failing_since: float | None = None
         lim = supervisor.limits
         self._failsafe_budget_s = lim.pose_timeout_s + lim.hold_duration_s + lim.max_descent_s
+        self.live = live if self._lix is not None else None
+        if live is not None and self.live is None:
+            log.warning("live view needs the flight log's row: not started")
+        if self.live is not None:
+            try:
+                self.live.bind(self._lix)
+            except Exception as exc:  # noqa: BLE001 - the view is optional; the flight is not
+                log.warning("live view not started: %s: %s", type(exc).__name__, exc)
+                self.live = None
 
     # -------------------------------------------------------------- commands
 
@@ -398,6 +412,8 @@ class FlyLoop:
                         suppressed=suppressed, **extra)
 
     def _log_event(self, t: float, kind: str, message: str, **data: Any) -> None:
+        if self.live is not None and data.get("component") != "live":   # the view's own faults: log only
+            self._guard("live", self.live.offer_event, t, kind, message, data, now=t)
         if self.log is not None:
             try:
                 self.log.event(t, kind, message, **data)
@@ -552,6 +568,8 @@ class FlyLoop:
         if self.log is not None:
             self._guard("log", self._log_row, tick, now, t_sent, held, accepted, pose is not None, ref, out,
                         setpoint, frame, latency, decision, now=now)
+            if self.live is not None:
+                self._guard("live", self.live.offer, now, self._row, now=now)
             self._log_notes(now)
         return st
 
@@ -615,6 +633,9 @@ class FlyLoop:
                 self.log.transition(ev)
         for ev in events[self._events_logged:]:
             log.info("%.3f %s → %s: %s", ev.t_s, ev.from_state.value, ev.to_state.value, ev.reason)
+            if self.live is not None:
+                self._guard("live", self.live.offer_event, ev.t_s, "transition", ev.reason,
+                            {"from_state": ev.from_state.value, "to_state": ev.to_state.value}, now=ev.t_s)
         self._events_logged = len(events)
 
 
