@@ -119,6 +119,9 @@ def add_simulate(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--set", "-s", metavar="KEY=VALUE", dest="overrides", action="append", default=[],
                    help="override a scenario value, e.g. --set run.duration_s=3 (repeatable)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar, no table (for scripts)")
+    from quadadrc.cli_runtime import add_live_option
+
+    add_live_option(p, "of the finished runs, at real-time pace (50 rows/s),")
     p.set_defaults(func=run_simulate)
 
 
@@ -131,7 +134,6 @@ def run_simulate(args: argparse.Namespace) -> int:
     """
     from quadadrc import core, outputs
     from quadadrc.flight import FLIGHT_SIGNALS
-    from quadadrc.outputs import Interrupted, abort_on_signals
     from quadadrc.scenario import (ScenarioError, check_with_core, core_config, flight_variants, is_flight,
                                    load_scenario)
 
@@ -171,7 +173,42 @@ def run_simulate(args: argparse.Namespace) -> int:
         _err(f"error: {exc}")
         return EXIT_USAGE
 
-    # 2. run and write into a temporary run set, then swap it in
+    live = None
+    if args.live is not None:
+        try:
+            from quadadrc.export.live import LiveView
+
+            live = LiveView(args.live).start()
+        except (ImportError, OSError) as exc:
+            _err(f"error: {exc}")
+            return EXIT_USAGE
+    try:
+        code = _simulate_and_write(args, scn, flight, configs, out)
+        if code == EXIT_OK and live is not None:
+            _stream_live(live, out, args.quiet)
+        return code
+    finally:
+        if live is not None:
+            live.close()
+
+
+def _stream_live(live, out: Path, quiet: bool) -> None:
+    """``simulate --live``: the run set just written, at real-time pace, to the live view."""
+    from quadadrc.export.live import STREAM_RATE_HZ, stream_runs
+
+    if not quiet:
+        print(f"live view: {live.url} (Foxglove: Open connection → Foxglove WebSocket); streaming {out} "
+              f"at real-time pace, {STREAM_RATE_HZ:g} rows/s; Ctrl-C stops (the run set is written)")
+    sent = stream_runs(out, live)
+    if not quiet:
+        print(f"live view: {sent} rows streamed")
+
+
+def _simulate_and_write(args: argparse.Namespace, scn, flight: bool, configs: dict, out: Path) -> int:
+    """Run and write into a temporary run set, then swap it in (step 2 of :func:`run_simulate`)."""
+    from quadadrc import outputs
+    from quadadrc.outputs import Interrupted, abort_on_signals
+
     run_set = outputs.RunSet(out, "simulate", {"scenario_name": scn.name, "source": _source_note(args)})
     try:
         with abort_on_signals(), run_set:

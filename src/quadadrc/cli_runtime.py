@@ -114,9 +114,27 @@ def add_fly(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="flight time before an automatic landing (default: until Ctrl-C or a failsafe)")
     p.add_argument("--log", type=Path, default=None, metavar="FILE", help="flight log (default: the config's log.path)")
+    add_live_option(p, "during the flight")
     _add_set(p)
     p.add_argument("--quiet", "-q", action="store_true", help="only warnings and errors")
     p.set_defaults(func=run_fly_cmd)
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{port} is not a port number (0-65535; 0: any free port)")
+    return port
+
+
+def add_live_option(p: argparse.ArgumentParser, when: str) -> None:
+    """``--live [PORT]``: a Foxglove WebSocket server on localhost (default port 8765)."""
+    p.add_argument("--live", nargs="?", type=_port, const=8765, default=None, metavar="PORT",
+                   help=f"serve a live view {when} to Foxglove over WebSocket on localhost:PORT (default 8765; "
+                        "needs pip install 'quadadrc[foxglove]')")
 
 
 def run_fly_cmd(args: argparse.Namespace) -> int:
@@ -129,7 +147,7 @@ def run_fly_cmd(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     from quadadrc.runtime.loop import run_fly
 
-    return run_fly(cfg, duration_s=args.duration, quiet=args.quiet, log_path=args.log)
+    return run_fly(cfg, duration_s=args.duration, quiet=args.quiet, log_path=args.log, live_port=args.live)
 
 
 def add_replay(subparsers: argparse._SubParsersAction) -> None:

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 import numpy as np
 
-from quadadrc.export.channels import GROUPS, POSE, REF, Publisher, flight_names, log_time_ns, require_sdk
+from quadadrc.export.channels import GROUPS, POSE, REF, Publisher, flight_names, require_sdk
 
 __all__ = ["ExportError", "ExportReport", "Source", "load_sources", "export_mcap", "default_out", "PATH_POINTS"]
 

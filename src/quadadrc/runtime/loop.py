@@ -722,13 +722,14 @@ def make_sink(cfg: Any, sticks: Any, *, clock: Callable[[], float] = time.monoto
 
 def build_fly_loop(cfg: Any, *, log_path: str | Path | None = None, clock: Callable[[], float] = time.monotonic,
                    pose_source: Any = None, sink: Any = None, reference: Any = None,
-                   height_m: float = 1.0) -> FlyLoop:
+                   height_m: float = 1.0, live: Any = None) -> FlyLoop:
     """A :class:`FlyLoop` from a validated :class:`~quadadrc.runtime.labconfig.LabConfig`.
 
     ``pose_source`` / ``sink`` / ``reference`` replace the configured ones (tests, SITL).
     Default reference: the LAB.toml's ``[reference]`` (:func:`lab_reference`) if it has one,
     else :func:`takeoff_reference` to ``height_m`` from the take-off pose.
     The flight log goes to ``log_path`` or ``<log_dir>/<name>-<UTC time>.qalog``.
+    ``live``: a started :class:`~quadadrc.export.live.LiveView` (see :class:`FlyLoop`).
     """
     from quadadrc.runtime import labconfig
     from quadadrc.sticks import StickMap
@@ -762,11 +763,11 @@ def build_fly_loop(cfg: Any, *, log_path: str | Path | None = None, clock: Calla
     else:
         ref_kw = {"reference_factory": lambda pose: takeoff_reference(pose, height_m)}
     return FlyLoop(pose_source, sink, outer, supervisor=supervisor, log=writer, scheduler=sched, clock=clock,
-                   **ref_kw)
+                   live=live, **ref_kw)
 
 
 def run_fly(lab_config: Any, *, duration_s: float | None = None, quiet: bool = False,
-            log_path: str | Path | None = None) -> int:
+            log_path: str | Path | None = None, live_port: int | None = None) -> int:
     """``quadadrc fly LAB.toml``: fly the outer loop in real time until disarmed.
 
     Parameters
@@ -781,6 +782,9 @@ def run_fly(lab_config: Any, *, duration_s: float | None = None, quiet: bool = F
         Only warnings and errors on the console.
     log_path : path, optional
         Flight log file (default: the config's ``log.path``).
+    live_port : int, optional
+        Serve a live view (Foxglove WebSocket, loopback) on this port during the flight;
+        a port that cannot be bound is a configuration error (nothing flown).
 
     Returns
     -------
@@ -793,17 +797,25 @@ def run_fly(lab_config: Any, *, duration_s: float | None = None, quiet: bool = F
         logging.basicConfig(level=logging.INFO, format="%(message)s")
     from quadadrc.runtime.labconfig import LabConfigError, load_lab_config
 
+    live = None
     try:
         if isinstance(lab_config, (str, Path)):
             lab_config = load_lab_config(lab_config)
         for line in getattr(lab_config, "warnings", ()):
             log.warning("warning: %s", line)
-        loop = build_fly_loop(lab_config, log_path=log_path)
+        if live_port is not None:
+            from quadadrc.export.live import LiveView
+
+            live = LiveView(live_port).start()
+            log.info("live view: %s (Foxglove: Open connection → Foxglove WebSocket)", live.url)
+        loop = build_fly_loop(lab_config, log_path=log_path, live=live)
     except LabConfigError as exc:
         log.error("%s", exc)
+        _close_live(live)
         return EXIT_CONFIG
     except (ValueError, ImportError, OSError, TimeoutError) as exc:
         log.error("cannot fly: %s", exc)
+        _close_live(live)
         return EXIT_CONFIG
     spec = getattr(lab_config, "reference", None)
     if duration_s is None and spec is not None and spec.land:
@@ -813,9 +825,20 @@ def run_fly(lab_config: Any, *, duration_s: float | None = None, quiet: bool = F
     finally:
         loop.pose_source.close()
         loop.sink.close()
+        _close_live(live)
     if not quiet:
         log.info("ended %s: %s", result.final_state.value, result.reason)
         log.info("timing: %s", result.timing.describe())
+        if live is not None:
+            log.info("live view: %s", live.describe())
         if result.log_path:
             log.info("flight log: %s", result.log_path)
     return result.exit_code
+
+
+def _close_live(live: Any) -> None:
+    if live is not None:
+        try:
+            live.close()
+        except Exception as exc:  # noqa: BLE001 - after the flight: report, never raise
+            log.warning("live view did not close cleanly: %s: %s", type(exc).__name__, exc)
