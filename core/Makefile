@@ -35,7 +35,7 @@ test: $(TESTS)
 
 # the single-precision host build: every module compiles and every C unit test runs
 float:
-	$(MAKE) BUILD=build-float CFLAGS="-O2 -DQUADADRC_FLOAT=1" lib
+	$(MAKE) BUILD=build-float CFLAGS="-O2 -DQUADADRC_FLOAT=1" test
 
 # compile every module for a Cortex-M4F in single precision (with per-function stack
 # usage, .su files beside the objects, for the resource report)

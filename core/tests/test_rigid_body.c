@@ -249,7 +249,7 @@ static void test_roll_torque(void)
     qa_rigid_state s, ds;
     qa_rigid_outputs out;
     qa_real w[4], w2[4];
-    double tau = 0.005;
+    double tau = 0.005, cancel;
     int i, clamped, k;
     CHECK(qa_rigid_params_default(&p) == QA_OK);
     CHECK(qa_rigid_state_init(&p, &s, 0, 0) == QA_OK);
@@ -258,13 +258,16 @@ static void test_roll_torque(void)
     CHECK(clamped == 0);
     for (i = 0; i < 4; i++) s.omega_rad_s[i] = QA_SQRT(w2[i]);
     CHECK(qa_rigid_derivative(&p, &s, s.omega_rad_s, 0, &ds) == QA_OK);
-    CHECK_NEAR(ds.rates_rad_s[0], tau / 5e-4, 1e-10); /* 10 rad/s² */
+    /* the roll torque is a difference of rotor thrusts near m g / 4 each: their rounding
+     * is amplified by cancel = m g arm / τ (in float; the tolerance rule of qa_test.h) */
+    cancel = (double)p.mass_kg * 9.81 * (double)p.arm_m / tau;
+    CHECK_NEAR_N(ds.rates_rad_s[0], tau / 5e-4, 1e-10, QA_TEST_OPS * cancel); /* 10 rad/s² */
     CHECK_NEAR(ds.rates_rad_s[1], 0.0, 1e-12);
     CHECK_NEAR(ds.rates_rad_s[2], 0.0, 1e-12);
     for (i = 0; i < 3; i++) CHECK_NEAR(ds.vel_m_s[i], i == 2 ? 0.0 : 0.0, 1e-12);
     CHECK(qa_rigid_outputs_eval(&p, &s, 0, &out) == QA_OK);
-    CHECK_NEAR(out.torque_body_nm[0], tau, 1e-15);
-    CHECK_NEAR(out.ang_accel_body[0], tau / 5e-4, 1e-10);
+    CHECK_NEAR_N(out.torque_body_nm[0], tau, 1e-15, QA_TEST_OPS * cancel);
+    CHECK_NEAR_N(out.ang_accel_body[0], tau / 5e-4, 1e-10, QA_TEST_OPS * cancel);
     /* integrated: after 0.1 s at constant torque (rotor speeds held) p = τ/Ixx t and
      * φ = ½ τ/Ixx t² (still a pure roll about body x) */
     for (k = 0; k < 100; k++)
@@ -272,7 +275,7 @@ static void test_roll_torque(void)
     {
         qa_real eta[3];
         CHECK(qa_quat_to_eta(s.quat, eta) == QA_OK);
-        CHECK_NEAR(s.rates_rad_s[0], 10.0 * 0.1, 1e-10);
+        CHECK_NEAR_N(s.rates_rad_s[0], 10.0 * 0.1, 1e-10, QA_TEST_OPS * cancel);
         CHECK_NEAR(eta[2], 0.5 * 10.0 * 0.01, 1e-10);
         CHECK_NEAR(eta[1], 0.0, 1e-12);
     }
@@ -318,6 +321,9 @@ static int torque_free_run(qa_real dt, int method, double *dL_rel, double *dE_re
     return 1;
 }
 
+/* in float, the 2·10⁴ steps of a neutral (not restoring) invariant each round it once:
+ * n·u relative (0 in double) */
+#define DRIFT_FLOAT (QA_TEST_SINGLE ? 2e4 * QA_TEST_U : 0.0)
 static void test_torque_free_conservation(void)
 {
     double dL, dE, dL2, dE2, w[3], w2[3];
@@ -326,13 +332,17 @@ static void test_torque_free_conservation(void)
      * over 2e4 steps (~1e-14). 1e-12 relative is 100× that floor, and 1e4× below
      * what any first-order error (e.g. a wrong gyroscopic sign, or Euler: 6e-4) gives. */
     CHECK(torque_free_run(QA_R(1e-4), QA_RIGID_RK4, &dL, &dE, w));
-    CHECK(dL <= 1e-12);
-    CHECK(dE <= 1e-12);
+    printf("torque-free RK4 at dt = 1e-4: relative drift of |L| %.3g, of E %.3g\n", dL, dE);
+    CHECK(dL <= 1e-12 + DRIFT_FLOAT);
+    CHECK(dE <= 1e-12 + DRIFT_FLOAT);
     /* the body did tumble (the test is not vacuous): Ω moved in body axes */
     CHECK(fabs(w[0] - 3.0) > 0.1 && fabs(w[1] + 2.0) > 0.1);
     /* order of accuracy: halving dt shrinks the RK4 drift 2⁴ = 16×, the Euler drift 2× */
-    CHECK(torque_free_run(QA_R(1e-2), QA_RIGID_RK4, &dL, &dE, w));
-    CHECK(torque_free_run(QA_R(5e-3), QA_RIGID_RK4, &dL2, &dE2, w2));
+    /* (in float at dt = 1e-2 the RK4 drift, 2.3e-8, is below the round-off: the order
+     * is measured at dt = 0.1 and 0.05 there, where it is ~2e-4, above it) */
+    CHECK(torque_free_run(QA_TEST_SINGLE ? QA_R(0.1) : QA_R(1e-2), QA_RIGID_RK4, &dL, &dE, w));
+    CHECK(torque_free_run(QA_TEST_SINGLE ? QA_R(0.05) : QA_R(5e-3), QA_RIGID_RK4, &dL2, &dE2, w2));
+    printf("RK4 drift ratio for dt halved: %.3g\n", dL / dL2);
     CHECK(dL / dL2 > 13.0 && dL / dL2 < 19.0);
     CHECK(torque_free_run(QA_R(1e-3), QA_RIGID_EULER, &dL, &dE, w));
     CHECK(torque_free_run(QA_R(5e-4), QA_RIGID_EULER, &dL2, &dE2, w2));
@@ -360,7 +370,8 @@ static void test_quaternion_unit_long_spin(void)
             d = fabs(qnorm(s.quat) - 1.0);
             if (d > maxdev) maxdev = d;
         }
-        CHECK(maxdev < 1e-14);
+        /* renormalised: four squares, a sum, a square root and a division from 1 */
+        CHECK(maxdev < 1e-14 + (QA_TEST_SINGLE ? 8.0 * QA_TEST_U : 0.0));
     }
     /* pure yaw spin r = 10 rad/s for 100 s (principal axis: steady): ψ = r t mod 2π.
      * RK4 phase error per step ≈ (r dt/2)^5/120 ≈ 3e-14 → ~3e-9 over 10^5 steps. */
@@ -371,7 +382,8 @@ static void test_quaternion_unit_long_spin(void)
     {
         qa_real eta[3];
         CHECK(qa_quat_to_eta(s.quat, eta) == QA_OK);
-        CHECK_NEAR(eta[0], qa_wrap_pi(QA_R(1000.0)), 1e-7);
+        /* in float each of the 10^5 steps rounds the phase once: n = 10^5 */
+        CHECK_NEAR_N(eta[0], qa_wrap_pi(QA_R(1000.0)), 1e-7, 1e5);
         CHECK_NEAR(eta[1], 0.0, 1e-12);
         CHECK_NEAR(eta[2], 0.0, 1e-12);
         CHECK_NEAR(s.rates_rad_s[2], 10.0, 1e-12);
@@ -445,13 +457,16 @@ static void test_drag_terminal_velocity(void)
         if (qa_rigid_step(&p, &s, cmd, wind, QA_R(1e-2), QA_RIGID_RK4) != QA_OK) { CHECK(0); break; }
     m = p.mass_kg; dl = p.drag_lin[2]; dq = p.drag_quad[2];
     vt = (-dl + sqrt(dl * dl + 4.0 * dq * m * 9.81)) / (2.0 * dq);
-    CHECK_NEAR(s.vel_m_s[0], 3.0, 1e-6);
-    CHECK_NEAR(s.vel_m_s[1], -1.0, 1e-6);
-    CHECK_NEAR(s.vel_m_s[2], -vt, 1e-6);
+    /* at a stable equilibrium each step's rounding (u |v|) is undone at the rate dt/τ:
+     * the float error settles at u |v| τ/dt, n = τ/dt = 3.4 s / 10 ms steps */
+    CHECK_NEAR_N(s.vel_m_s[0], 3.0, 1e-6, 3.4 / 1e-2);
+    CHECK_NEAR_N(s.vel_m_s[1], -1.0, 1e-6, 3.4 / 1e-2);
+    CHECK_NEAR_N(s.vel_m_s[2], -vt, 1e-6, 3.4 / 1e-2);
     CHECK(vt > 15.0 && vt < 20.0); /* ≈ 17.2 m/s with the defaults */
     /* falling at terminal speed, the accelerometer reads the drag: m g / m = g up */
     CHECK(qa_rigid_outputs_eval(&p, &s, wind, &out) == QA_OK);
-    CHECK_NEAR(out.specific_force_body[2], 9.81, 1e-5);
+    /* inherits the velocity's error times ∂(drag/m)/∂v · v/g ≈ 2 */
+    CHECK_NEAR_N(out.specific_force_body[2], 9.81, 1e-5, 2.0 * 3.4 / 1e-2);
     CHECK_NEAR(out.thrust_n, 0.0, 1e-15);
     /* hovering in wind at rest: drag = −(D_lin + D_quad |w|) (0 − w) along +x */
     CHECK(qa_rigid_state_hover(&p, &s, 0, 0) == QA_OK);

@@ -99,6 +99,11 @@ static void test_link_stats(void)
     qa_real v[4] = { 0, 0, 0, 0 }, init[4] = { 1500, 1500, 1000, 1500 };
     double s = 0, s2 = 0, mn = 1, mx = 0, m, sd;
     int k, n = 100000, got = 0, order_ok = 1, last_seq = -1;
+    /* time stamps up to n · 20 ms = 2000 s: sent time, delay, arrival, poll time and a
+     * difference of two of them round 4 times, u · 2000 s each in float, and the link
+     * delivers within its own slack of 8 ε (1 + t) = 16 u (1 + t) (sensing.c time_slack):
+     * 20 roundings of 2000 s (1e-12 in double) */
+    const double t_tol = qa_test_tol(1e-12, 20, n * 0.02);
     qa_link_params_default(&p);
     p.seed = 9;
     CHECK(qa_link_init(&l, &p, init) == QA_OK);
@@ -119,7 +124,7 @@ static void test_link_stats(void)
                 if (d > mx) mx = d;
                 order_ok &= pk.seq > last_seq && pk.v[0] == (qa_real)pk.seq;
                 /* delivered at the first poll at or after its arrival */
-                order_ok &= tp >= pk.t_arrive_s - 1e-12 && tp - pk.t_arrive_s < 1.0 / 4000 + 1e-12;
+                order_ok &= tp >= pk.t_arrive_s - t_tol && tp - pk.t_arrive_s < 1.0 / 4000 + t_tol;
                 last_seq = pk.seq;
             }
         }
@@ -129,7 +134,7 @@ static void test_link_stats(void)
            m, sd, 0.006 / sqrt(12.0), mn, mx, (double)l.lost / n);
     CHECK(fabs(m - 0.015) < 0.01 * 0.015);
     CHECK(fabs(sd / (0.006 / sqrt(12.0)) - 1) < 0.05);
-    CHECK(mn >= 0.012 - 1e-12 && mx < 0.018);
+    CHECK(mn >= 0.012 - t_tol && mx < 0.018 + t_tol);
     CHECK(fabs((double)l.lost / n - 0.015) < 4 * sqrt(0.015 * 0.985 / n));
     CHECK(got == n - l.lost);
     CHECK(order_ok);

@@ -92,7 +92,9 @@ static void test_cone(void)
     }
     printf("cone: r(3 m) %.3f m, largest step between samples 1.5 mm apart %.4f m/s\n", r, maxjump);
     CHECK(mono);
-    CHECK(maxjump < 2.5 * 1.5 * (2 * r / 2000) / h + 1e-9); /* smoothstep slope <= 1.5 / h */
+    /* smoothstep slope <= 1.5 / h; in float the positions (|pos| < 4 m) carry their
+     * rounding into the radius, times the same slope */
+    CHECK(maxjump < 2.5 * 1.5 * (2 * r / 2000) / h + qa_test_tol(1e-9, QA_TEST_OPS, 2.5 * 1.5 / h * 4.0));
 }
 
 static void test_uniform_and_turbulence(void)
