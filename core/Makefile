@@ -96,7 +96,8 @@ mcu: $(MCU)/quadadrc-m4f.elf
 # and the firmware example; the output is what tests/test_mcu_qemu.py compares
 $(MCU)/qemu.out: $(MCU)/quadadrc-m4f.elf
 	@command -v $(QEMU) >/dev/null 2>&1 || { echo "$(QEMU) not found: install qemu-system-arm"; exit 1; }
-	timeout 300 $(QEMU) $(QEMU_FLAGS) -kernel $< > $@.tmp; rc=$$?; \
+	@echo "$(QEMU) $(QEMU_FLAGS) -kernel $<"; \
+	  timeout 300 $(QEMU) $(QEMU_FLAGS) -kernel $< > $@.tmp; rc=$$?; \
 	  grep -E '^(SUITE|PAPER |FW_|CALIB|RESULT|[^RF ].*checks)' $@.tmp || true; \
 	  if [ $$rc -ne 0 ] || ! tail -n 1 $@.tmp | grep -q '^RESULT PASS'; then \
 	    echo "QEMU run failed (exit $$rc); output kept in $@.tmp"; exit 1; fi

@@ -5,7 +5,19 @@
  * here), fills it once with qa_fw_task_init, then on every tick passes the newest pose
  * (motion capture, or the EKF's estimate) and the reference of that instant, and gets
  * the setpoints an angle-mode inner loop takes: roll and pitch angles, a yaw rate and a
- * collective thrust. Build with -DQUADADRC_FLOAT=1 on a Cortex-M4F. */
+ * collective thrust. Build with -DQUADADRC_FLOAT=1 on a Cortex-M4F.
+ *
+ * In an ESP-IDF (FreeRTOS) task, for instance:
+ *     qa_fw_task ctl;                                 (the task's own, or a static of the caller)
+ *     qa_fw_task_init(&ctl, &params, first_pose.pos_m);
+ *     for (;;) {
+ *         vTaskDelayUntil(&wake, pdMS_TO_TICKS(5));   (200 Hz)
+ *         mocap_latest(&pose);  trajectory_at(now, &ref);
+ *         qa_fw_task_tick(&ctl, &pose, &ref, &sp);
+ *         send_angle_setpoint(&sp);                    (MSP_SET_RAW_RC, CRSF, ...)
+ *     }
+ * A Betaflight-style scheduler calls qa_fw_task_tick from a task registered at 200 Hz.
+ * core/mcu/mcu_main.c runs it under QEMU on the paper run's poses. */
 #ifndef QA_FW_TASK_H
 #define QA_FW_TASK_H
 #include "quadadrc/outer_loop.h"
