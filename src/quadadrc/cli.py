@@ -176,9 +176,9 @@ def run_simulate(args: argparse.Namespace) -> int:
     live = None
     if args.live is not None:
         try:
-            from quadadrc.export.live import LiveView
+            from quadadrc.export.live import LiveServer
 
-            live = LiveView(args.live).start()
+            live = LiveServer(args.live)
         except (ImportError, OSError) as exc:
             _err(f"error: {exc}")
             return EXIT_USAGE

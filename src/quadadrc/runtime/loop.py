@@ -162,7 +162,8 @@ class FlyLoop:
     operator : callable, optional
         ``operator(now_s, state) -> command or None`` for extra commands (a kill key …).
     live : object, optional
-        A started live view (:class:`quadadrc.export.live.LiveView`): ``bind(index)`` once,
+        A started live view (:class:`quadadrc.export.live.LiveView`): ``bind(index)`` once
+        (name → position in the row),
         then every logged row and event goes to its non-blocking ``offer(t_s, row)`` /
         ``offer_event(t_s, kind, message, data)``, each call guarded like a component
         ("live" faults). Needs ``log`` (the row is the log's); the caller closes it.
@@ -806,7 +807,7 @@ def run_fly(lab_config: Any, *, duration_s: float | None = None, quiet: bool = F
         if live_port is not None:
             from quadadrc.export.live import LiveView
 
-            live = LiveView(live_port).start()
+            live = LiveView(live_port).start([f["name"] for f in RUNTIME_FIELDS])
             log.info("live view: %s (Foxglove: Open connection → Foxglove WebSocket)", live.url)
         loop = build_fly_loop(lab_config, log_path=log_path, live=live)
     except LabConfigError as exc:
