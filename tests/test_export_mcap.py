@@ -222,3 +222,24 @@ def test_rigid_body_run_shows_the_fans_cone_only_with_wind(tmp_path):
     wind = msgs["/wind/wind"]
     assert set(wind[0][1]) == {"t_s", "wind_x_mps", "wind_y_mps", "wind_z_mps"}
     assert len(msgs["/wind/rc"]) == len(wind) and "roll_us" in msgs["/wind/rc"][0][1]
+
+
+def test_the_shipped_foxglove_layout_plots_only_fields_the_export_writes():
+    from quadadrc.export.channels import GROUPS
+
+    layout = json.loads((ROOT / "examples/foxglove-layout.json").read_text(encoding="utf-8"))
+    fields = {topic: {f for f, _ in group} | {"t_s"} | ({"state"} if topic == "/state" else set())
+              for topic, group in GROUPS.items()}
+    pose_paths = {f"{t}.pose.position.{a}" for t in ("/drone/pose", "/reference/pose") for a in "xyz"}
+    paths = [p["value"] for cfg in layout["configById"].values() for p in cfg.get("paths", [])]
+    assert len(paths) > 15
+    for path in paths:
+        topic, _, field = path.partition(".")
+        assert path in pose_paths or field in fields.get(topic, ()), path
+    panels = set(layout["configById"])
+
+    def leaves(node):
+        return {node} if isinstance(node, str) else leaves(node["first"]) | leaves(node["second"])
+
+    assert leaves(layout["layout"]) == panels
+    assert layout["configById"]["RosOut!log"]["topicToRender"] == "/log"
