@@ -64,6 +64,11 @@ indices of thrust, θ*/φ* and the disturbance estimates), runs overlaid.
 --set takes a dotted key and a TOML value (a bare word is taken as a string); list
 entries are addressed by index. Keys are checked like the file's.
 
+--live [PORT] serves a Foxglove WebSocket on localhost:PORT (default 8765) and, once
+the run set is written, streams its runs at real-time pace, 50 rows per second (the
+core computes a run in one call); Ctrl-C ends the stream, the run set stays written.
+`quadadrc export DIR --to mcap` writes the same channels to a file.
+
 examples:
   quadadrc simulate scenarios/paper-sim.toml --controller all
   quadadrc simulate scenarios/paper-sim.toml --controller adrc \\

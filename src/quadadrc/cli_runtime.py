@@ -20,6 +20,11 @@ examples:
   quadadrc fly examples/lab-paper.toml                 # fly until Ctrl-C or a failsafe
   quadadrc fly examples/lab-paper.toml --duration 30   # land after 30 s of flight
   quadadrc fly LAB.toml --set rates.loop_hz=250 --log flights/today.qlog
+  quadadrc fly LAB.toml --live                         # watch in Foxglove: ws://127.0.0.1:8765
+
+--live [PORT] serves the flight to Foxglove over WebSocket on localhost (its own
+process, fed without blocking: rows it cannot take are dropped and counted, never
+waited for); a port that cannot be bound is exit 2 before anything is flown.
 
 Ctrl-C (SIGINT) or SIGTERM disarms at once; SIGHUP (the terminal went away) lands.
 Exit codes: 0 ended disarmed, 1 ended disarmed after a component failed (the failsafe
