@@ -281,3 +281,20 @@ def test_simulate_live_streams_the_runs_at_real_time_pace(tmp_path):
     assert sum(slept) == pytest.approx(2.0) and max(slept) == pytest.approx(0.02)
     counts = live.publishers["adrc"].counts
     assert counts["/adrc/drone/pose"] == counts["/adrc/setpoint"] == counts["/adrc/tf"] == 101
+
+
+def test_the_server_process_outlives_ctrl_c_and_ends_when_the_loop_closes_it():
+    live = LiveView(port=0).start(NAMES)
+    try:
+        os.kill(live.pid, signal.SIGINT)       # Ctrl-C reaches the whole process group
+        os.kill(live.pid, signal.SIGHUP)       # so does a dropped SSH session
+        time.sleep(0.3)
+        live.bind({n: i for i, n in enumerate(NAMES)})
+        live.offer(1.0, [float("nan")] * len(NAMES))
+        pid = live.pid
+        stats = live.close()
+    finally:
+        live.close()
+    assert stats["sent"] == 1 and stats["dropped"] == 0
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)

@@ -120,6 +120,13 @@ class LiveServer:
 
 def _serve(sock: Any, names: list[str], port: int, host: str, fan: Any, conn: Any) -> None:
     """The child process of :class:`LiveView`: serve until the loop's end of ``sock`` closes."""
+    import signal
+
+    # Ctrl-C and a dropped SSH session reach the whole process group: the flight decides
+    # (kill, land), and this process ends when the loop closes its end of the socket
+    for sig in (signal.SIGINT, getattr(signal, "SIGHUP", None)):
+        if sig is not None:
+            signal.signal(sig, signal.SIG_IGN)
     try:
         server = LiveServer(port, host, fan=fan)
     except BaseException as exc:  # noqa: BLE001 - reported to the parent, one line
