@@ -279,3 +279,43 @@ def test_run_fly_from_a_lab_config_over_loopback_tcp(tmp_path):
     logs = list(Path(tmp_path).glob("lab-sitl-*.qalog"))
     assert len(logs) == 1 and read_flight_log(logs[0]).header["config"]["lab"]["mode"] == "rx_msp"
     assert run_fly(tmp_path / "missing.toml", quiet=True) == 2
+
+
+def test_a_console_that_stops_reading_never_blocks_the_loop():
+    """A handler stuck like a paused pipe: 5,000 warnings from the loop thread return at
+    once (bounded queue, the rest dropped and counted), and leaving the context is bounded
+    by its drain timeout; the handlers are back afterwards."""
+    import logging
+
+    from quadadrc.runtime.loop import console_logging_off_the_loop
+
+    release = threading.Event()
+
+    class Stuck(logging.Handler):
+        def __init__(self):
+            super().__init__()
+            self.lines = []
+
+        def emit(self, record):
+            release.wait(5.0)                  # the terminal stopped reading
+            self.lines.append(record.getMessage())
+
+    stuck = Stuck()
+    root = logging.getLogger()
+    root.addHandler(stuck)
+    try:
+        with console_logging_off_the_loop(max_records=100, drain_timeout_s=0.2) as front:
+            t0 = time.monotonic()
+            for k in range(5000):
+                logging.getLogger("quadadrc.runtime.loop").warning("fault %d", k)
+            elapsed = time.monotonic() - t0
+            assert front.dropped >= 5000 - 101
+        t_exit = time.monotonic() - t0
+        assert elapsed < 1.0 and t_exit < elapsed + 1.0
+        assert stuck in root.handlers and front not in root.handlers
+        release.set()
+        time.sleep(0.1)
+        assert stuck.lines[0] == "fault 0"    # what was queued still gets written, in order
+    finally:
+        release.set()
+        root.removeHandler(stuck)

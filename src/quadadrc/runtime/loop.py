@@ -34,15 +34,17 @@ itself failing for longer than hold + the longest descent ends a flight in the a
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import queue
 import signal
 import threading
 import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
 from quadadrc.core import OuterLoop, Reference
 from quadadrc.runtime.flightlog import FLIGHT_FIELDS, FlightLogWriter
@@ -643,6 +645,66 @@ class FlyLoop:
 # ------------------------------------------------------------------ entry points
 
 
+class _DroppingQueueHandler(logging.Handler):
+    """Hands records to a bounded queue without ever waiting; a full queue drops them."""
+
+    def __init__(self, records: queue.Queue):
+        super().__init__()
+        self.records = records
+        self.dropped = 0
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            record.msg, record.args = record.getMessage(), None   # format now, in the caller's state
+            self.records.put_nowait(record)
+        except queue.Full:
+            self.dropped += 1
+        except Exception:  # noqa: BLE001 - a record that cannot be formatted is dropped too
+            self.dropped += 1
+
+
+@contextlib.contextmanager
+def console_logging_off_the_loop(max_records: int = 1000, drain_timeout_s: float = 1.0) -> Iterator[Any]:
+    """Route the root logger's handlers through a bounded queue drained by a thread, so
+    a terminal or pipe that stops reading (``fly … | less`` paused, a stuck ``tee``) can
+    never block the fly loop: beyond ``max_records`` waiting lines, lines are dropped and
+    counted. On exit the thread gets ``drain_timeout_s`` to write what is queued; the
+    handlers are restored either way."""
+    root = logging.getLogger()
+    handlers = list(root.handlers)
+    records: queue.Queue = queue.Queue(max_records)
+    front = _DroppingQueueHandler(records)
+    stop = threading.Event()
+
+    def drain() -> None:
+        while not (stop.is_set() and records.empty()):
+            try:
+                record = records.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            for h in handlers:
+                if record.levelno >= h.level:
+                    with contextlib.suppress(Exception):
+                        h.handle(record)
+
+    for h in handlers:
+        root.removeHandler(h)
+    root.addHandler(front)
+    thread = threading.Thread(target=drain, name="console-log", daemon=True)
+    thread.start()
+    try:
+        yield front
+    finally:
+        if front.dropped:   # through the queue too: a stuck console must not hold the exit either
+            log.warning("%d console log lines were dropped during the flight (the terminal did not keep up); "
+                        "the flight log has every transition and fault", front.dropped)
+        root.removeHandler(front)
+        stop.set()
+        thread.join(drain_timeout_s)
+        for h in handlers:
+            root.addHandler(h)
+
+
 def takeoff_reference(pose: Pose, height_m: float = 1.0, duration_s: float = 3.0) -> Reference:
     """Smooth climb from a pose to ``height_m`` above the world origin's floor, then hold.
 
@@ -822,7 +884,8 @@ def run_fly(lab_config: Any, *, duration_s: float | None = None, quiet: bool = F
     if duration_s is None and spec is not None and spec.land:
         duration_s = spec.phases()["end"]
     try:
-        result = loop.run(duration_s)
+        with console_logging_off_the_loop():
+            result = loop.run(duration_s)
     finally:
         loop.pose_source.close()
         loop.sink.close()
