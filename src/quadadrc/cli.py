@@ -558,8 +558,10 @@ def _progress(console, quiet: bool):
 
 #: Every subcommand's registration function, in the order ``--help`` lists them.
 from quadadrc.cli_runtime import RUNTIME_SUBCOMMANDS  # noqa: E402
+from quadadrc.study.cli import STUDY_SUBCOMMANDS  # noqa: E402
 
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate, add_compare, *RUNTIME_SUBCOMMANDS]
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_simulate, add_compare, *RUNTIME_SUBCOMMANDS,
+                                                                   *STUDY_SUBCOMMANDS]
 
 
 def build_parser() -> argparse.ArgumentParser:
