@@ -17,6 +17,10 @@ all: lib
 
 lib: $(BUILD)/libquadadrc.a
 
+# the data-parallel batch: -O3 vectorises its lane loops; no errno and no FP traps let the
+# compiler if-convert and vectorise them (values are unchanged: no -ffast-math)
+$(BUILD)/obj/sim_batch.o: CFLAGS += -O3 -fno-math-errno -fno-trapping-math
+
 $(BUILD)/obj/%.o: src/%.c $(wildcard include/quadadrc/*.h)
 	@mkdir -p $(dir $@)
 	$(CC) $(WARN) $(CFLAGS) $(INC) -c $< -o $@
@@ -39,7 +43,8 @@ float:
 
 # compile every module for a Cortex-M4F in single precision (with per-function stack
 # usage, .su files beside the objects, for the resource report)
-ARM_OBJS = $(patsubst src/%.c,$(BUILD)/arm/%.o,$(SRCS))
+# sim_batch.c (the host's data-parallel batch) is not part of the embedded build
+ARM_OBJS = $(patsubst src/%.c,$(BUILD)/arm/%.o,$(filter-out src/sim_batch.c,$(SRCS)))
 arm: $(ARM_OBJS)
 
 $(BUILD)/arm/%.o: src/%.c $(wildcard include/quadadrc/*.h)
@@ -51,7 +56,7 @@ $(BUILD)/arm/%.o: src/%.c $(wildcard include/quadadrc/*.h)
 PYTHON ?= ../.venv/bin/python
 QEMU ?= qemu-system-arm
 MCU = $(BUILD)/mcu
-SUITES = $(patsubst tests/%.c,%,$(sort $(wildcard tests/test_*.c)))
+SUITES = $(patsubst tests/%.c,%,$(filter-out tests/test_sim_batch.c,$(sort $(wildcard tests/test_*.c))))
 FW = ../examples/firmware
 MCU_CFLAGS = $(WARN) -O2 -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -DQUADADRC_FLOAT=1 \
   -ffunction-sections -fdata-sections $(INC)

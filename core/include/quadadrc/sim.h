@@ -100,4 +100,17 @@ int qa_sim_run(const qa_sim_config *c, qa_real *out, int capacity, qa_sim_summar
 int qa_sim_run_batch(const qa_sim_config *c, int n, qa_real *out, int capacity,
                      qa_sim_summary *summaries);
 
+/* The data-parallel batch (sim_batch.c, host builds only; the embedded build has the scalar
+ * path above): the summaries qa_sim_run_batch gives without a log, for vehicles run
+ * QA_SIM_BLOCK at a time in structure-of-arrays form. Vehicles that qa_sim_simd_eligible
+ * rejects (not ADRC + attitude ADRC, not Euler, observers of order r != 1, or an invalid
+ * configuration) run through qa_sim_run; each summary equals qa_sim_run's to round-off (the
+ * polynomial sin, cos and atan below differ from libm by a few units in the last place). */
+#define QA_SIM_BLOCK 8
+int qa_sim_simd_eligible(const qa_sim_config *c);
+int qa_sim_run_batch_simd(const qa_sim_config *c, int n, qa_sim_summary *summaries);
+/* The block's kernels, exposed for their tests: sin and cos, and atan, of QA_SIM_BLOCK values. */
+void qa_sim_vsincos(const qa_real x[QA_SIM_BLOCK], qa_real sn[QA_SIM_BLOCK], qa_real cs[QA_SIM_BLOCK]);
+void qa_sim_vatan(const qa_real x[QA_SIM_BLOCK], qa_real y[QA_SIM_BLOCK]);
+
 #endif
