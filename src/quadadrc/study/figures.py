@@ -25,7 +25,8 @@ def _pivot(df, x: str, y: str, value: str, agg: str):
 
 
 def _label(key: str) -> str:
-    return key.rsplit(".", 2)[-2] + "." + key.rsplit(".", 1)[-1] if key.count(".") >= 2 else key
+    """The dotted key, its last three parts when long."""
+    return key if len(key) <= 32 else "…" + ".".join(key.split(".")[-3:])
 
 
 def heatmap(df, x: str, y: str, value: str = "position_error_rms_m", agg: str = "mean", title: str | None = None,

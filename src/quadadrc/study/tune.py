@@ -5,8 +5,8 @@ design constraints a control engineer expects, and, when they hold, runs the ens
 (``--robust`` runs of the ``--random`` draws, seeds 0 … N−1 of the study seed, one core
 batch call) through the sweep machinery. The objective is the ensemble mean of an index.
 
-Constraints (each a number, feasible when <= 0; Optuna's TPE takes them as constraints,
-CMA-ES sees the penalty):
+Constraints (each a number, feasible when <= 0; given to Optuna with
+``Trial.set_constraint`` for TPE; CMA-ES sees the penalty):
 
 * observer faster than the controller: slowest observer pole >= margin × fastest
   controller pole (s² + k1 s + k0), per axis;
@@ -179,15 +179,11 @@ def _objective(setup: TuneSetup, trial) -> float:
         value = math.nan
     violation = sum(max(v, 0.0) for v in cons.values())
     feasible = violation == 0 and math.isfinite(value)
-    trial.set_user_attr("constraints", [max(v, 0.0) if k not in ("saturation", "divergence") else v
-                                        for k, v in cons.items()])
-    trial.set_user_attr("constraint_names", list(cons))
-    trial.set_user_attr("feasible", feasible)
+    for name, v in cons.items():
+        trial.set_constraint(name, float(v))
+    trial.set_user_attr("constraints", {k: float(v) for k, v in cons.items()})
+    trial.set_user_attr("feasible", bool(feasible))
     return value if feasible else PENALTY * (1.0 + violation)
-
-
-def _constraints_func(trial) -> list[float]:
-    return trial.user_attrs.get("constraints", [1.0])
 
 
 def _study(setup: TuneSetup, out: Path, sampler: str, seed: int):
@@ -197,7 +193,7 @@ def _study(setup: TuneSetup, out: Path, sampler: str, seed: int):
     if sampler == "cmaes":
         smp = optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
     else:
-        smp = optuna.samplers.TPESampler(seed=seed, constraints_func=_constraints_func, n_startup_trials=8,
+        smp = optuna.samplers.TPESampler(seed=seed, n_startup_trials=8,
                                          multivariate=True)
     storage = f"sqlite:///{(out / 'tune.sqlite3').resolve()}"
     name = f"quadadrc-tune-{setup.digest()[:16]}"
@@ -226,7 +222,7 @@ def trials_frame(study):
     rows = []
     for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
         row = {"number": t.number, "value": t.value, "feasible": bool(t.user_attrs.get("feasible", False)), **t.params}
-        for k, v in zip(t.user_attrs.get("constraint_names", []), t.user_attrs.get("constraints", [])):
+        for k, v in t.user_attrs.get("constraints", {}).items():
             row[f"c_{k}"] = v
         rows.append(row)
     return pd.DataFrame(rows)
