@@ -19,7 +19,7 @@ from quadadrc.cli import main
 from quadadrc.scenario import ScenarioError
 from quadadrc.study import sweep
 from quadadrc.study.spec import StudySpec, parse_grid, parse_random
-from quadadrc.study.sweep import run_study
+from quadadrc.study.runner import run_study
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = str(ROOT / "scenarios" / "paper-sim.toml")
@@ -202,15 +202,38 @@ def test_a_short_tune_improves_a_deliberately_poor_start_on_held_out_seeds(tmp_p
     assert (out / "figures" / "tuning_history.png").exists()
     # resuming: asking for 12 trials adds two, the ten stay
     args[args.index("--trials") + 1] = "12"
-    assert main(args) == 0
-    assert json.loads((out / "tune.json").read_text())["trials"] == 12
+    assert main([*args, "--workers", "2"]) == 0  # two processes share the SQLite study
+    resumed = json.loads((out / "tune.json").read_text())
+    assert resumed["trials"] in (12, 13)  # each worker may finish the trial it started
+    assert resumed["best_value"] <= rep["best_value"]  # the ensemble objective can only improve
 
 
 def test_tune_constraints_flag_an_observer_slower_than_the_controller():
-    from quadadrc.study.tune import constraints
+    from quadadrc.study.tuning import constraints
 
     spec = StudySpec.from_file(PAPER, fixed=["controller.adrc.observer.x.wn=5", "controller.adrc.position.k0xy=9"])
     c = constraints(spec.base(), margin=3.0, reach=0.5)
     assert c["observer_margin_x"] > 0 and c["observer_margin_z"] <= 0 and c["pole_reach"] <= 0
     c = constraints(StudySpec.from_file(PAPER, fixed=["controller.adrc.observer.z.wn=600"]).base(), 3.0, 0.5)
     assert c["pole_reach"] > 0
+
+
+def test_tune_with_cma_es_runs_and_reports_from_the_api(tmp_path):
+    pytest.importorskip("cmaes")
+    from quadadrc.study import tune
+
+    rep = tune(PAPER, tmp_path / "cma", params={"controller.adrc.position.k0xy": (0.5, 20),
+                                                "controller.adrc.position.k1xy": (0.5, 20)},
+               robust=2, trials=4, held_out=2, sampler="cmaes", seed=3,
+               set=["run.duration_s=2", "run.transient_s=1"], random=["plant.mass_kg=uniform(0.9, 1.1)"])
+    assert rep["trials"] == 4 and len(rep["trials_frame"]) == 4 and rep["sampler"] == "cmaes"
+    assert set(rep["held_out_frame"]["gains"]) <= {"start", "tuned"} and "start" in rep
+
+
+def test_the_api_names_stay_functions_once_every_study_module_is_loaded():
+    import quadadrc.study as study
+    import quadadrc.study.figures  # noqa: F401
+    import quadadrc.study.runner  # noqa: F401
+    import quadadrc.study.tuning  # noqa: F401
+
+    assert callable(study.sweep) and callable(study.tune) and callable(study.load)

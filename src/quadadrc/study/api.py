@@ -51,7 +51,7 @@ def sweep(scenario: str | os.PathLike, grid: Mapping[str, Any] | Sequence[str] |
         A bad key, value or distribution (nothing run or written).
     """
     from quadadrc.study.spec import StudySpec, parse_grid, parse_random
-    from quadadrc.study.sweep import run_study
+    from quadadrc.study.runner import run_study
 
     if isinstance(grid, Mapping):
         grid = [f"{k}={','.join(map(repr, v)) if isinstance(v, (list, tuple)) else v}" for k, v in grid.items()]
@@ -70,15 +70,15 @@ def tune(scenario: str | os.PathLike, out: str | os.PathLike, params: Mapping[st
          random: Mapping[str, str] | Sequence[str] | None = None, set: Mapping[str, Any] | Sequence[str] | None = None,
          seed: int = 0, sampler: str = "tpe", margin: float = 3.0, pole_reach: float = 0.5, workers: int = 1,
          controller: str = "adrc") -> dict:
-    """Tune gains over an ensemble (see :mod:`quadadrc.study.tune`); the report as a dict
+    """Tune gains over an ensemble (see :mod:`quadadrc.study.tuning`); the report as a dict
     (``trials_frame`` and ``held_out_frame`` are DataFrames).
 
     ``params``: ``{"controller.adrc.position.k0xy": (0.5, 50), ...}`` (log-uniform ranges);
-    default :func:`quadadrc.study.tune.default_params`.
+    default :func:`quadadrc.study.tuning.default_params`.
     """
     from quadadrc.study.spec import StudySpec, parse_random
-    from quadadrc.study.tune import TuneSetup, default_params
-    from quadadrc.study.tune import tune as run
+    from quadadrc.study.tuning import TuneSetup, default_params
+    from quadadrc.study.tuning import tune as run
 
     base = StudySpec.from_file(scenario, fixed=_items(set), draws=[parse_random(r) for r in _items(random)],
                                seed=seed, controller=controller)
@@ -91,6 +91,6 @@ def tune(scenario: str | os.PathLike, out: str | os.PathLike, params: Mapping[st
 
 def load(out: str | os.PathLike):
     """A finished study's runs (``OUT/runs.parquet``) as a DataFrame."""
-    from quadadrc.study.sweep import read_results
+    from quadadrc.study.runner import read_results
 
     return read_results(out)

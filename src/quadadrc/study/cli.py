@@ -144,7 +144,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     from quadadrc import outputs
     from quadadrc.interrupts import Interrupted, abort_on_signals
     from quadadrc.scenario import ScenarioError
-    from quadadrc.study.sweep import StudyError, run_study
+    from quadadrc.study.runner import StudyError, run_study
 
     try:
         spec = build_spec(args)
@@ -203,7 +203,7 @@ def _sweep_figures(spec, df, out: Path, index: str) -> list[Path]:
 
 def add_tune(subparsers: argparse._SubParsersAction) -> None:
     """Register ``quadadrc tune``."""
-    from quadadrc.study.tune import TUNE_EPILOG
+    from quadadrc.study.tuning import TUNE_EPILOG
 
     p = subparsers.add_parser(
         "tune", help="gain optimisation over a disturbance ensemble (Optuna; resumable SQLite study)",
@@ -228,7 +228,7 @@ def add_tune(subparsers: argparse._SubParsersAction) -> None:
 
 def run_tune_cli(args: argparse.Namespace) -> int:
     """Handler of ``quadadrc tune``."""
-    from quadadrc.study.tune import run_tune_command
+    from quadadrc.study.tuning import run_tune_command
 
     return run_tune_command(args)
 

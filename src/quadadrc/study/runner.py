@@ -177,7 +177,7 @@ def open_study(spec: StudySpec, out: Path) -> list[int]:
         raise StudyError(f"--out {out}: not empty and not a study directory")
     else:
         flight = spec.flight()
-        body = {"kind": "quadadrc.study.sweep", "digest": digest, "spec": spec.as_dict(), "source": spec.source,
+        body = {"kind": "quadadrc.sweep", "digest": digest, "spec": spec.as_dict(), "source": spec.source,
                 "runs": spec.runs, "chunks": spec.chunks, "flight": flight,
                 "columns": _schema(spec, flight).names}
         atomic_write(manifest, lambda p: p.write_text(json.dumps(body, indent=1, default=str)))

@@ -17,7 +17,8 @@ Constraints (each a number, feasible when <= 0; given to Optuna with
 An infeasible trial's value is 1000 × (1 + its violations), so it never ranks above a
 feasible one. The study lives in ``OUT/tune.sqlite3``: a rerun resumes it, and several
 ``quadadrc tune`` processes (``--workers``) share it until it holds ``--trials`` trials.
-The report compares the starting and the tuned gains on ``--held-out`` runs drawn from a
+Trial 0 is the starting gains (clipped to the ranges), so the best trial is never worse
+than the start on the tuning ensemble. The report compares the starting and the tuned gains on ``--held-out`` runs drawn from a
 different seed (study seed + 1 000 003), never seen while tuning.
 """
 from __future__ import annotations
@@ -154,7 +155,7 @@ def constraints(scn, margin: float, reach: float) -> dict:
 
 def evaluate(setup: TuneSetup, gains: dict, held_out: int | None = None):
     """Run the ensemble of ``gains``; the runs' DataFrame (rows as in a sweep)."""
-    from quadadrc.study.sweep import run_chunk
+    from quadadrc.study.runner import run_chunk
 
     spec = setup.spec(gains, held_out)
     return run_chunk(spec.as_dict(), 0).to_pandas()
@@ -252,8 +253,15 @@ def tune(setup: TuneSetup, out: str | os.PathLike, trials: int = 40, held_out: i
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    if workers > 1:
-        with ProcessPoolExecutor(workers) as pool:
+    start = setup.start()
+    first = _study(setup, out, sampler, seed)
+    if not first.trials:  # trial 0 is the start (clipped to the ranges): tuning can only improve on it
+        first.enqueue_trial({k: min(max(start[k], lo), hi) for k, lo, hi in setup.params})
+    if workers > 1:  # spawned, not forked: each worker opens its own connection to the SQLite study
+        import multiprocessing
+
+        del first
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             for f in [pool.submit(_work, setup, out, sampler, seed + i, trials) for i in range(workers)]:
                 f.result()
     else:
@@ -261,7 +269,6 @@ def tune(setup: TuneSetup, out: str | os.PathLike, trials: int = 40, held_out: i
     study = _study(setup, out, sampler, seed)
     frame = trials_frame(study)
     feasible = frame[frame["feasible"]]
-    start = setup.start()
     tuned = ({k: float(feasible.sort_values(["value", "number"]).iloc[0][k]) for k, _, _ in setup.params}
              if len(feasible) else None)
     reports, held = {}, []
@@ -276,7 +283,8 @@ def tune(setup: TuneSetup, out: str | os.PathLike, trials: int = 40, held_out: i
                           "saturated_runs": int(df["saturated"].fillna(False).sum()),
                           "margins": constraints(setup.spec(gains).scenario_for({}), setup.margin, setup.reach)}
     report = {"objective": setup.objective, "robust": setup.robust, "held_out": held_out, "trials": len(frame),
-              "feasible_trials": int(len(feasible)), "sampler": sampler, **reports,
+              "feasible_trials": int(len(feasible)), "sampler": sampler,
+              "best_value": float(feasible["value"].min()) if len(feasible) else None, **reports,
               "improvement": (1 - reports["tuned"]["mean"] / reports["start"]["mean"]) if tuned else None}
     held_df = pd.concat(held, ignore_index=True)
     atomic_write(out / "tune.json", lambda p: p.write_text(json.dumps(report, indent=1)))
@@ -306,7 +314,7 @@ def run_tune_command(args: argparse.Namespace) -> int:
         base = build_spec(args)
         params = [parse_param(p) for p in args.param] or default_params(base.flight())
         setup = TuneSetup(base, params, args.objective, args.robust, args.margin, args.pole_reach)
-        from quadadrc.study.sweep import summary_columns
+        from quadadrc.study.runner import summary_columns
 
         if args.objective not in summary_columns(base.flight()):
             raise ScenarioError([f"--objective {args.objective}: not an index; allowed: "
