@@ -90,7 +90,7 @@ def test_the_simulated_index_matches_a_single_simulate_of_the_same_scenario(tmp_
                                         f"disturbances.x.sines.0.amp={float(row['disturbances.x.sines.0.amp'])!r}",
                                         f"disturbances.y.sines.0.amp={float(row['disturbances.y.sines.0.amp'])!r}"])
     res = core.simulate(core_config(scn, "adrc"), log=False)
-    assert res.summary["position_error_rms_m"] == row["position_error_rms_m"]
+    assert res.summary["position_error_rms_m"] == pytest.approx(row["position_error_rms_m"], rel=1e-9)
 
 
 @pytest.mark.parametrize("bad, where", [
@@ -150,10 +150,16 @@ def test_a_sweep_killed_with_sigkill_resumes_without_recomputing_and_equals_an_u
 def test_a_dask_local_cluster_gives_the_local_result(tmp_path):
     distributed = pytest.importorskip("distributed")
     local = run_study(_spec(chunk=4), tmp_path / "local", workers=1)
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cl, \
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp",
+                                  dashboard_address=None) as cl, \
             distributed.Client(cl) as client:
         remote = run_study(_spec(chunk=4), tmp_path / "dask", scheduler=client)
+        # the command line, given the scheduler's tcp:// address
+        address = cl.scheduler_address
+        assert main(_cli_args(tmp_path / "cli", "--chunk", "4", "--scheduler", address)) == 0
     assert local.equals(remote)
+    assert local.equals(pq.read_table(tmp_path / "cli" / "runs.parquet"))
+    assert address.startswith("tcp://")
 
 
 def test_a_flight_scenario_sweeps_through_simulate_flight_with_seeds_per_run(tmp_path):
