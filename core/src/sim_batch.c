@@ -32,7 +32,7 @@
 /* sin and cos of W angles. x = n π/2 + r with |r| <= π/4 (Cody–Waite), then the Taylor
  * series of sin r to r^17 and of cos r to r^16, whose truncation errors (< 1e-19) are below
  * double round-off on |r| <= π/4; the quadrant n mod 4 picks ±sin r or ±cos r. */
-static void vsincos(const qa_real *x, qa_real *sn, qa_real *cs)
+static void vsincos(const qa_real *restrict x, qa_real *restrict sn, qa_real *restrict cs)
 {
     int l;
     for (l = 0; l < W; l++) {
@@ -60,10 +60,12 @@ static void vsincos(const qa_real *x, qa_real *sn, qa_real *cs)
         pc = pc * z + QA_R(1.0) / QA_R(24.0);
         cr = (QA_R(1.0) - QA_R(0.5) * z) + z * z * pc;
         /* quadrant 0: (sr, cr), 1: (cr, −sr), 2 (f = ±2): (−sr, −cr), 3 (f = −1): (−cr, sr) */
-        sw_s = (QA_FABS(f) == QA_R(1.0)) ? cr : sr;
-        sw_c = (QA_FABS(f) == QA_R(1.0)) ? sr : cr;
-        sn[l] = (f < QA_R(0.0) || f > QA_R(1.5)) ? -sw_s : sw_s;
-        cs[l] = (f > QA_R(0.5) || f < QA_R(-1.5)) ? -sw_c : sw_c;
+        sw_s = (f * f == QA_R(1.0)) ? cr : sr;
+        sw_c = (f * f == QA_R(1.0)) ? sr : cr;
+        sw_s = (f < QA_R(-0.5)) ? -sw_s : sw_s;
+        sn[l] = (f > QA_R(1.5)) ? -sw_s : sw_s;
+        sw_c = (f > QA_R(0.5)) ? -sw_c : sw_c;
+        cs[l] = (f < QA_R(-1.5)) ? -sw_c : sw_c;
     }
     for (l = 0; l < W; l++)
         if (!(QA_FABS(x[l]) <= TRIG_LIMIT)) { sn[l] = QA_SIN(x[l]); cs[l] = QA_COS(x[l]); }
@@ -71,7 +73,7 @@ static void vsincos(const qa_real *x, qa_real *sn, qa_real *cs)
 
 /* atan of W values: three halvings atan x = 2 atan(x / (1 + sqrt(1 + x²))) bring |x| below
  * tan(π/16) ≈ 0.199, where the Taylor series to x^25 is exact to double round-off. */
-static void vatan(const qa_real *x, qa_real *y)
+static void vatan(const qa_real *restrict x, qa_real *restrict y)
 {
     int l;
     for (l = 0; l < W; l++) {
@@ -133,7 +135,9 @@ typedef struct {
     qa_real rp[3][W], rv[3][W], ra[3][W], ryaw[W];
     /* summary accumulators */
     qa_real acc_e2[W], acc_o2[W], acc_f2[W], acc_t2[W], max_e[W], diverged_at[W];
-    int active[W], steps[W], n_stat[W], sat_f[W], sat_a[W];
+    /* counters and flags as reals (exact integers to 2^53 in double, 2^24 in float): the
+     * compiler vectorises a loop whose lanes are all of one type */
+    qa_real active[W], steps[W], n_stat[W], sat_f[W], sat_a[W];
 } block;
 
 static void copy_obs(obs_lanes *o, int l, const qa_gpio *g)
@@ -227,7 +231,7 @@ static void reference_lanes(block *b, qa_real t)
 }
 
 /* qa_gpio_step for r = 1 (finite inputs: the clamps keep every active lane finite) */
-static void obs_step(obs_lanes *o, const qa_real *y, const qa_real *u)
+static void obs_step(obs_lanes *restrict o, const qa_real *restrict y, const qa_real *restrict u)
 {
     qa_real xn[3][W];
     int i, l;
@@ -237,8 +241,8 @@ static void obs_step(obs_lanes *o, const qa_real *y, const qa_real *u)
             s += o->ad[i * 3 + 0][l] * o->x[0][l];
             s += o->ad[i * 3 + 1][l] * o->x[1][l];
             s += o->ad[i * 3 + 2][l] * o->x[2][l];
-            s = qa_clamp(s, -OBS_LIMIT, OBS_LIMIT);
-            xn[i][l] = (s - s == s - s) ? s : QA_R(0.0);
+            /* gpio.c also zeroes a NaN here; an active lane has none (its state is bounded) */
+            xn[i][l] = qa_clamp(s, -OBS_LIMIT, OBS_LIMIT);
         }
     for (i = 0; i < 3; i++)
         for (l = 0; l < W; l++) o->x[i][l] = xn[i][l];
@@ -248,7 +252,7 @@ static void obs_step(obs_lanes *o, const qa_real *y, const qa_real *u)
 typedef struct {
     qa_real sps[W], cps[W], sth[W], cth[W], sph[W], cph[W];
     qa_real thrust[W], tau[3][W], u[3][W], e_att[3][W], theta_ref[W], phi_ref[W];
-    int sat_f[W], sat_a[W];
+    qa_real sat_f[W], sat_a[W];        /* 1 or 0 */
 } controls;
 
 /* qa_outer_step (eqs. (12), (23)–(25)) on every lane; advances the position observers */
@@ -266,7 +270,7 @@ static void outer_lanes(block *b, controls *u)
         f = b->zm[l] * uz / c;                                   /* eq. (12) */
         thrust = qa_clamp(f, b->fmin[l], b->fmax[l]);
         u->thrust[l] = thrust;
-        u->sat_f[l] = (thrust != f);
+        u->sat_f[l] = (thrust != f) ? QA_R(1.0) : QA_R(0.0);
         u->u[2][l] = c * thrust / b->zm[l];
         ux[l] = b->ra[0][l] - b->k1[0][l] * (b->obs[0].x[1][l] - b->rv[0][l])
                 - b->k0[0][l] * (b->s[QA_S_X][l] - b->rp[0][l]) - b->obs[0].x[2][l]; /* eq. (23) */
@@ -284,14 +288,15 @@ static void outer_lanes(block *b, controls *u)
     for (l = 0; l < W; l++) {
         qa_real ths = qa_clamp(th[l], -b->amax[l], b->amax[l]);
         qa_real phs = qa_clamp(ph[l], -b->amax[l], b->amax[l]);
-        u->sat_a[l] = (ths != th[l]) | (phs != ph[l]);
+        u->sat_a[l] = (ths != th[l]) ? QA_R(1.0) : QA_R(0.0);
+        u->sat_a[l] = (phs != ph[l]) ? QA_R(1.0) : u->sat_a[l];
         u->theta_ref[l] = ths;
         u->phi_ref[l] = phs;
         u->u[0][l] = ux[l];
         u->u[1][l] = uy[l];
     }
     for (l = 0; l < W; l++)
-        if (u->sat_a[l]) { /* eq. (13) at the saturated angles: rare, scalar */
+        if (u->sat_a[l] != 0) { /* eq. (13) at the saturated angles: rare, scalar */
             qa_real ta = QA_TAN(u->theta_ref[l]), tb = QA_TAN(u->phi_ref[l]) / QA_COS(u->theta_ref[l]);
             u->u[0][l] = uzg[l] * (u->cps[l] * ta + u->sps[l] * tb);
             u->u[1][l] = uzg[l] * (u->sps[l] * ta - u->cps[l] * tb);
@@ -326,6 +331,7 @@ static void attitude_lanes(block *b, controls *u)
 
 static void statistics(block *b, const controls *u, int in_window)
 {
+    const qa_real window = in_window ? QA_R(1.0) : QA_R(0.0);
     int l;
     for (l = 0; l < W; l++) {
         qa_real ex = b->s[0][l] - b->rp[0][l], ey = b->s[1][l] - b->rp[1][l], ez = b->s[2][l] - b->rp[2][l];
@@ -334,15 +340,16 @@ static void statistics(block *b, const controls *u, int in_window)
                      + u->e_att[2][l] * u->e_att[2][l];
         qa_real t2 = u->tau[0][l] * u->tau[0][l] + u->tau[1][l] * u->tau[1][l] + u->tau[2][l] * u->tau[2][l];
         qa_real e = QA_SQRT(e2);
-        int on = b->active[l] & in_window;
-        b->acc_e2[l] += on ? e2 : QA_R(0.0);
-        b->acc_o2[l] += on ? o2 : QA_R(0.0);
-        b->acc_f2[l] += on ? u->thrust[l] * u->thrust[l] : QA_R(0.0);
-        b->acc_t2[l] += on ? t2 : QA_R(0.0);
-        b->max_e[l] = (on && e > b->max_e[l]) ? e : b->max_e[l];
+        qa_real on = window * b->active[l];
+        b->acc_e2[l] += (on != 0) ? e2 : QA_R(0.0);
+        b->acc_o2[l] += (on != 0) ? o2 : QA_R(0.0);
+        b->acc_f2[l] += (on != 0) ? u->thrust[l] * u->thrust[l] : QA_R(0.0);
+        b->acc_t2[l] += (on != 0) ? t2 : QA_R(0.0);
+        e = (on != 0) ? e : QA_R(0.0);
+        b->max_e[l] = (e > b->max_e[l]) ? e : b->max_e[l];
         b->n_stat[l] += on;
-        b->sat_f[l] += b->active[l] & u->sat_f[l];
-        b->sat_a[l] += b->active[l] & u->sat_a[l];
+        b->sat_f[l] += b->active[l] * u->sat_f[l];
+        b->sat_a[l] += b->active[l] * u->sat_a[l];
     }
 }
 
@@ -398,16 +405,15 @@ static void attitude_trig(const block *b, controls *u)
 /* 1 while some lane is still flying; lanes whose state left the bounds stop here */
 static int check_lanes(block *b, qa_real t_next)
 {
+    qa_real bad[W];
     int i, l, any = 0;
+    for (l = 0; l < W; l++) bad[l] = 0;
+    for (i = 0; i < QA_STATE_N; i++) /* state_ok of sim.c: false for NaN, ±inf and |v| > 1e6 */
+        for (l = 0; l < W; l++) bad[l] = (QA_FABS(b->s[i][l]) <= QA_R(1e6)) ? bad[l] : QA_R(1.0);
     for (l = 0; l < W; l++) {
-        int ok = 1;
-        for (i = 0; i < QA_STATE_N; i++) {
-            qa_real v = b->s[i][l];
-            ok &= (v - v == v - v) && QA_FABS(v) <= QA_R(1e6);
-        }
-        if (b->active[l] && !ok) { b->active[l] = 0; b->diverged_at[l] = t_next; }
-        if (!b->active[l]) for (i = 0; i < QA_STATE_N; i++) b->s[i][l] = 0; /* keep dead lanes finite */
-        any |= b->active[l];
+        if (b->active[l] != 0 && bad[l] != 0) { b->active[l] = 0; b->diverged_at[l] = t_next; }
+        if (b->active[l] == 0) for (i = 0; i < QA_STATE_N; i++) b->s[i][l] = 0; /* keep dead lanes finite */
+        any |= (b->active[l] != 0);
     }
     return any;
 }
@@ -461,12 +467,12 @@ static void write_summary(const block *b, int l, qa_sim_summary *sum)
     qa_real n = (qa_real)b->n_stat[l];
     sum->status = QA_OK;
     sum->samples = 0;
-    sum->steps = b->steps[l];
-    sum->diverged = !b->active[l];
+    sum->steps = (int)b->steps[l];
+    sum->diverged = (b->active[l] == 0);
     sum->diverged_at_s = b->diverged_at[l];
     sum->max_position_error_m = b->max_e[l];
-    sum->thrust_saturated_steps = b->sat_f[l];
-    sum->angle_saturated_steps = b->sat_a[l];
+    sum->thrust_saturated_steps = (int)b->sat_f[l];
+    sum->angle_saturated_steps = (int)b->sat_a[l];
     sum->position_error_rms_m = 0; sum->orientation_error_rms_rad = 0;
     sum->thrust_rms_n = 0; sum->torque_rms = 0;
     if (b->n_stat[l] > 0) {

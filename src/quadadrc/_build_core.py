@@ -44,7 +44,12 @@ ffibuilder.set_source(
     '#include "quadadrc/quadadrc.h"\n',
     sources=[str(p.relative_to(ROOT)) for p in sorted((CORE / "src").glob("*.c"))],
     include_dirs=[str(CORE / "include")],
-    extra_compile_args=["-std=c99", "-O2", "-fno-math-errno", "-Wall", "-Wextra", "-Wno-unused-parameter"],
+    # -O3 vectorises the lane loops of sim_batch.c with the baseline SIMD of the target
+    # (SSE2 on x86-64: no -march, so the wheel runs on any x86-64); -fno-trapping-math lets
+    # the compiler if-convert their selects. Neither changes a value (no -ffast-math, and
+    # -std=c99 keeps -ffp-contract=off: no fused multiply-adds).
+    extra_compile_args=["-std=c99", "-O3", "-fno-math-errno", "-fno-trapping-math", "-Wall", "-Wextra",
+                        "-Wno-unused-parameter"],
     libraries=["m"],
 )
 

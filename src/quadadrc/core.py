@@ -806,7 +806,8 @@ def simulate_batch(configs: Sequence[Mapping[str, Any] | Any], log: bool = False
         buf = np.empty((n, lib.QA_SIG_COUNT, rows), dtype=np.float64)
         check(lib.qa_sim_run_batch(arr, n, ffi.cast("qa_real *", buf.ctypes.data), rows, sums), "simulate_batch")
     else:
-        check(lib.qa_sim_run_batch(arr, n, ffi.NULL, 0, sums), "simulate_batch")
+        # summaries only: the data-parallel stepper (vehicles it does not cover run scalar)
+        check(lib.qa_sim_run_batch_simd(arr, n, sums), "simulate_batch")
     out = []
     for i in range(n):
         m = sums[i].samples
