@@ -1,0 +1,160 @@
+"""Batch cost of the paper closed loop: scalar batch, data-parallel batch and NumPy, side by side.
+
+Scenario: the paper's simulation (§7): paper model + ADRC position loop + attitude ADRC,
+forward Euler, dt = Ts = 1 ms. Prints nanoseconds per vehicle-step, all measured in this
+one process, for
+
+* ``qa_sim_run_batch``: the scalar stepper, one vehicle after the other,
+* ``qa_sim_run_batch_simd``: the data-parallel stepper (core/src/sim_batch.c), which
+  ``simulate_batch(..., log=False)`` calls,
+* the same equations as a NumPy step loop vectorised over the vehicles (bench_core.py),
+* the data-parallel batch on two cores: two threads on disjoint halves of the vehicles
+  (cffi releases the GIL during the call) and two processes,
+* the rigid-body flight chain (``qa_flight_run``, paper-flight.toml: Betaflight-like loop at
+  4 kHz, RK4 rigid body, outer ADRC every 5 ms), one vehicle after the other, per vehicle
+  and inner step and per vehicle and outer tick; one and two threads,
+
+with the ratios, and the largest relative difference of the batch summaries from the scalar
+ones. The machine may be shared: each figure is the best of --repeat runs.
+Issue 11 targets: <= 50 ns per vehicle-step on one core, >= 10x the NumPy loop.
+
+Usage: ``.venv/bin/python benchmarks/bench_batch.py [--batch 1000] [--seconds 4] [--repeat 3]``
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_core import best_of, numpy_loop  # noqa: E402
+from paper_config import paper_sim_config  # noqa: E402
+
+from quadadrc.core import ffi, lib, new_sim_config  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+FIELDS = ("position_error_rms_m", "max_position_error_m", "orientation_error_rms_rad", "thrust_rms_n",
+          "torque_rms")
+
+
+def paper(seconds: float) -> dict:
+    """The §7 configuration for `seconds`, statistics over its last three quarters (at most
+    from 15 s, the paper's transient)."""
+    return paper_sim_config("adrc", "adrc", duration_s=seconds, transient_s=min(15.0, seconds / 4))
+
+
+def config_array(cfg: dict, n: int):
+    one = new_sim_config(cfg)
+    arr = ffi.new("qa_sim_config[]", n)
+    for i in range(n):
+        arr[i] = one[0]
+    return arr
+
+
+def run_threads(fn, arr, sums, n: int, threads: int) -> None:
+    """fn(arr + lo, count, sums + lo) on `threads` disjoint ranges at once."""
+    cuts = [n * k // threads for k in range(threads + 1)]
+    work = [threading.Thread(target=fn, args=(arr + lo, hi - lo, sums + lo))
+            for lo, hi in zip(cuts[:-1], cuts[1:])]
+    for t in work:
+        t.start()
+    for t in work:
+        t.join()
+
+
+def _process_part(args: tuple) -> float:
+    seconds, n = args
+    arr = config_array(paper(seconds), n)
+    sums = ffi.new("qa_sim_summary[]", n)
+    t0 = time.perf_counter()
+    lib.qa_sim_run_batch_simd(arr, n, sums)
+    return time.perf_counter() - t0
+
+
+def flight_figures(n: int, seconds: float, repeat: int) -> tuple[float, float, float, int]:
+    from quadadrc.flight import new_flight_config
+    from quadadrc.scenario import flight_config, load_scenario
+    cfg = flight_config(load_scenario(ROOT / "scenarios" / "paper-flight.toml", check=False))
+    cfg["duration_s"] = seconds
+    one = new_flight_config(cfg)
+    arr = ffi.new("qa_flight_config[]", n)
+    for i in range(n):
+        arr[i] = one[0]
+    sums = ffi.new("qa_flight_summary[]", n)
+
+    def run(a, count, s):
+        for i in range(count):
+            lib.qa_flight_run(a + i, ffi.NULL, 0, s + i)
+
+    t1 = best_of(lambda: run(arr, n, sums), repeat)
+    t2 = best_of(lambda: run_threads(run, arr, sums, n, 2), repeat)
+    return t1, t2, sums[0].inner_steps, sums[0].steps
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--batch", type=int, default=1000, help="vehicles (default 1000)")
+    ap.add_argument("--seconds", type=float, default=4.0, help="simulated seconds per vehicle (default 4)")
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many runs (default 3)")
+    ap.add_argument("--flight-batch", type=int, default=16, help="vehicles of the flight chain (default 16)")
+    args = ap.parse_args()
+    n, rep = args.batch, args.repeat
+    cfg = paper(args.seconds)
+    steps = int(round(args.seconds / cfg["dt_s"]))
+    arr = config_array(cfg, n)
+    s_scalar = ffi.new("qa_sim_summary[]", n)
+    s_simd = ffi.new("qa_sim_summary[]", n)
+
+    t_scalar = best_of(lambda: lib.qa_sim_run_batch(arr, n, ffi.NULL, 0, s_scalar), rep)
+    t_simd = best_of(lambda: lib.qa_sim_run_batch_simd(arr, n, s_simd), rep)
+    t_simd2 = best_of(lambda: run_threads(lib.qa_sim_run_batch_simd, arr, s_simd, n, 2), rep)
+    t_scalar2 = best_of(lambda: run_threads(lambda a, c, s: lib.qa_sim_run_batch(a, c, ffi.NULL, 0, s),
+                                            arr, s_scalar, n, 2), rep)
+    with ProcessPoolExecutor(2) as pool:
+        list(pool.map(_process_part, [(0.01, 8)] * 2))  # start the workers
+        t_proc2 = min(max(pool.map(_process_part, [(args.seconds, n // 2), (args.seconds, n - n // 2)]))
+                      for _ in range(rep))
+    np_steps = 500
+    t_np = best_of(lambda: numpy_loop(cfg, n, np_steps), max(1, rep - 1))
+    worst = max(abs(getattr(s_simd[i], f) - getattr(s_scalar[i], f)) / abs(getattr(s_scalar[i], f))
+                for i in range(n) for f in FIELDS if getattr(s_scalar[i], f))
+    t_fl1, t_fl2, inner, outer = flight_figures(args.flight_batch, min(args.seconds, 4.0), rep)
+
+    per = steps * n
+    ns = {
+        "scalar batch (qa_sim_run_batch), 1 core": t_scalar / per,
+        "scalar batch, 2 threads": t_scalar2 / per,
+        "SIMD batch (qa_sim_run_batch_simd), 1 core": t_simd / per,
+        "SIMD batch, 2 threads": t_simd2 / per,
+        "SIMD batch, 2 processes": t_proc2 / per,
+        f"numpy loop vectorised over {n}": t_np / (np_steps * n),
+    }
+    print(f"paper scenario, ADRC + attitude ADRC, Euler, dt = 1 ms, {n} vehicles x {steps} steps,"
+          f" best of {rep}; {os.cpu_count()} CPUs")
+    for name, sec in ns.items():
+        print(f"  {name:<46s} {sec * 1e9:9.1f} ns / vehicle-step")
+    s1, s2 = ns["SIMD batch (qa_sim_run_batch_simd), 1 core"], ns["SIMD batch, 2 threads"]
+    print(f"ratio scalar batch / SIMD batch:      {ns['scalar batch (qa_sim_run_batch), 1 core'] / s1:6.1f}x")
+    print(f"ratio numpy / SIMD batch (1 core):    {ns[f'numpy loop vectorised over {n}'] / s1:6.1f}x")
+    print(f"ratio numpy / scalar batch (1 core):  "
+          f"{ns[f'numpy loop vectorised over {n}'] / ns['scalar batch (qa_sim_run_batch), 1 core']:6.1f}x")
+    print(f"2-core scaling of the SIMD batch:     threads {s1 / s2:4.2f}x, processes "
+          f"{s1 / ns['SIMD batch, 2 processes']:4.2f}x (ideal 2)")
+    print(f"SIMD vs scalar summaries: largest relative difference {worst:.1e}")
+    print(f"rigid-body flight chain (qa_flight_run, {args.flight_batch} vehicles, {inner} inner steps at 4 kHz,"
+          f" {outer} outer ticks each):")
+    for label, t in (("1 core", t_fl1), ("2 threads", t_fl2)):
+        print(f"  {label:<10s} {t / (args.flight_batch * inner) * 1e9:8.1f} ns / vehicle inner step,"
+              f" {t / (args.flight_batch * outer) * 1e6:7.2f} us / vehicle outer tick,"
+              f" {t / (args.flight_batch * inner / 4) * 1e9:8.1f} ns / vehicle-ms")
+    print(f"target <= 50 ns / vehicle-step on one core: {'met' if s1 <= 50e-9 else 'MISSED'};"
+          f" >= 10x numpy: {'met' if ns[f'numpy loop vectorised over {n}'] / s1 >= 10 else 'MISSED'}")
+
+
+if __name__ == "__main__":
+    main()
