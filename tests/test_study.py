@@ -172,6 +172,7 @@ def test_a_flight_scenario_sweeps_through_simulate_flight_with_seeds_per_run(tmp
 def test_grid_and_distribution_parsing():
     assert parse_grid("run.log_every=1:3:3").values == (1, 2, 3)
     assert parse_grid("plant.mass_kg=1:2:3").values == (1.0, 1.5, 2.0)
+    assert parse_grid("plant.mass_kg=0.7:1.3:7").values == (0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3)
     assert parse_grid("plant.mass_kg=0.5,0.7").values == (0.5, 0.7)
     for bad in ("plant.mass_kg=1:2:0", "plant.mass_kg=1,1", "plant.mass_kg=a:b:2", "=1:2:3"):
         with pytest.raises(ScenarioError):

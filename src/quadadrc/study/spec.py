@@ -90,8 +90,9 @@ class Draw:
 
 
 def parse_grid(item: str) -> Axis:
-    """``KEY=START:STOP:N`` (N values, ends included; integers stay integers when every
-    value is whole and START and STOP are written as integers) or ``KEY=v1,v2,...``."""
+    """``KEY=START:STOP:N`` (N evenly spaced values, ends included, to 12 significant
+    digits; integers stay integers when every value is whole and START and STOP are
+    written as integers) or ``KEY=v1,v2,...``."""
     key, raw = _key(item, "--grid")
     what = f"--grid {key}"
     if ":" in raw:
@@ -106,7 +107,7 @@ def parse_grid(item: str) -> Axis:
         if isinstance(start, int) and isinstance(stop, int) and all(float(v).is_integer() for v in vals):
             values = tuple(int(v) for v in vals)
         else:
-            values = tuple(float(v) for v in vals)
+            values = tuple(float(f"{v:.12g}") for v in vals)  # 0.8, not linspace's 0.7999999999999999
     else:
         values = tuple(_number(v, what) for v in raw.split(","))
     if len(set(values)) != len(values):
