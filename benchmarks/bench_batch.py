@@ -5,7 +5,9 @@ forward Euler, dt = Ts = 1 ms. Prints nanoseconds per vehicle-step, all measured
 one process, for
 
 * ``qa_sim_run_batch``: the scalar stepper, one vehicle after the other,
-* ``qa_sim_run_batch_simd``: the data-parallel stepper (core/src/sim_batch.c), which
+* ``qa_sim_run_batch_simd``: the data-parallel stepper (core/src/sim_batch.c) as the core
+  builds it (SSE2, the x86-64 baseline), and ``qa_host_sim_batch``: the same code built for
+  AVX2 and chosen at run time when the CPU has it (src/quadadrc/_batch_host.c), which
   ``simulate_batch(..., log=False)`` calls,
 * the same equations as a NumPy step loop vectorised over the vehicles (bench_core.py),
 * the data-parallel batch on two cores: two threads on disjoint halves of the vehicles
@@ -72,7 +74,7 @@ def _process_part(args: tuple) -> float:
     arr = config_array(paper(seconds), n)
     sums = ffi.new("qa_sim_summary[]", n)
     t0 = time.perf_counter()
-    lib.qa_sim_run_batch_simd(arr, n, sums)
+    lib.qa_host_sim_batch(arr, n, sums)
     return time.perf_counter() - t0
 
 
@@ -111,8 +113,9 @@ def main() -> None:
     s_simd = ffi.new("qa_sim_summary[]", n)
 
     t_scalar = best_of(lambda: lib.qa_sim_run_batch(arr, n, ffi.NULL, 0, s_scalar), rep)
-    t_simd = best_of(lambda: lib.qa_sim_run_batch_simd(arr, n, s_simd), rep)
-    t_simd2 = best_of(lambda: run_threads(lib.qa_sim_run_batch_simd, arr, s_simd, n, 2), rep)
+    t_base = best_of(lambda: lib.qa_sim_run_batch_simd(arr, n, s_simd), rep)
+    t_simd = best_of(lambda: lib.qa_host_sim_batch(arr, n, s_simd), rep)
+    t_simd2 = best_of(lambda: run_threads(lib.qa_host_sim_batch, arr, s_simd, n, 2), rep)
     t_scalar2 = best_of(lambda: run_threads(lambda a, c, s: lib.qa_sim_run_batch(a, c, ffi.NULL, 0, s),
                                             arr, s_scalar, n, 2), rep)
     with ProcessPoolExecutor(2) as pool:
@@ -126,10 +129,12 @@ def main() -> None:
     t_fl1, t_fl2, inner, outer = flight_figures(args.flight_batch, min(args.seconds, 4.0), rep)
 
     per = steps * n
+    width = "AVX2" if lib.qa_host_simd_avx2() else "baseline"
     ns = {
         "scalar batch (qa_sim_run_batch), 1 core": t_scalar / per,
         "scalar batch, 2 threads": t_scalar2 / per,
-        "SIMD batch (qa_sim_run_batch_simd), 1 core": t_simd / per,
+        "SIMD batch, baseline build (SSE2), 1 core": t_base / per,
+        f"SIMD batch (qa_host_sim_batch, {width}), 1 core": t_simd / per,
         "SIMD batch, 2 threads": t_simd2 / per,
         "SIMD batch, 2 processes": t_proc2 / per,
         f"numpy loop vectorised over {n}": t_np / (np_steps * n),
@@ -138,7 +143,7 @@ def main() -> None:
           f" best of {rep}; {os.cpu_count()} CPUs")
     for name, sec in ns.items():
         print(f"  {name:<46s} {sec * 1e9:9.1f} ns / vehicle-step")
-    s1, s2 = ns["SIMD batch (qa_sim_run_batch_simd), 1 core"], ns["SIMD batch, 2 threads"]
+    s1, s2 = ns[f"SIMD batch (qa_host_sim_batch, {width}), 1 core"], ns["SIMD batch, 2 threads"]
     print(f"ratio scalar batch / SIMD batch:      {ns['scalar batch (qa_sim_run_batch), 1 core'] / s1:6.1f}x")
     print(f"ratio numpy / SIMD batch (1 core):    {ns[f'numpy loop vectorised over {n}'] / s1:6.1f}x")
     print(f"ratio numpy / scalar batch (1 core):  "

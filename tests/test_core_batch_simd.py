@@ -1,7 +1,7 @@
 """The data-parallel batch (core/src/sim_batch.c) against the scalar stepper, per vehicle.
 
 ``simulate_batch(..., log=False)`` runs ADRC + attitude ADRC vehicles with Euler through
-``qa_sim_run_batch_simd``; each summary must equal ``qa_sim_run``'s (``simulate``) to
+``qa_host_sim_batch`` (``qa_sim_run_batch_simd`` at the CPU's vector width); each summary must equal ``qa_sim_run``'s (``simulate``) to
 round-off: the batch evaluates sin, cos and atan with its own polynomials (within a few
 units in the last place of libm), and every other operation as the scalar path does.
 """
@@ -102,3 +102,16 @@ def test_invalid_vehicle_reports_its_error_and_the_others_still_run():
     assert sums[1].status == lib.QA_ERR_DT
     assert sums[0].status == 0 and sums[2].status == 0 and sums[0].steps == sums[2].steps == 1000
     assert lib.qa_sim_run_batch_simd(ffi.NULL, 0, sums) == lib.QA_ERR_NULL
+
+
+def test_the_cpu_dispatch_gives_the_baseline_build_bit_for_bit():
+    """qa_host_sim_batch (AVX2 where the CPU has it) and the baseline build of the same code."""
+    fleet = _fleet()[:10]
+    arr = ffi.new("qa_sim_config[]", len(fleet))
+    for i, c in enumerate(fleet):
+        arr[i] = new_sim_config(c)[0]
+    base = ffi.new("qa_sim_summary[]", len(fleet))
+    host = ffi.new("qa_sim_summary[]", len(fleet))
+    assert lib.qa_sim_run_batch_simd(arr, len(fleet), base) == lib.qa_host_sim_batch(arr, len(fleet), host)
+    assert bytes(ffi.buffer(base)) == bytes(ffi.buffer(host))
+    assert lib.qa_host_simd_avx2() in (0, 1)

@@ -806,8 +806,9 @@ def simulate_batch(configs: Sequence[Mapping[str, Any] | Any], log: bool = False
         buf = np.empty((n, lib.QA_SIG_COUNT, rows), dtype=np.float64)
         check(lib.qa_sim_run_batch(arr, n, ffi.cast("qa_real *", buf.ctypes.data), rows, sums), "simulate_batch")
     else:
-        # summaries only: the data-parallel stepper (vehicles it does not cover run scalar)
-        check(lib.qa_sim_run_batch_simd(arr, n, sums), "simulate_batch")
+        # summaries only: the data-parallel stepper at the CPU's vector width (vehicles it
+        # does not cover run scalar)
+        check(lib.qa_host_sim_batch(arr, n, sums), "simulate_batch")
     out = []
     for i in range(n):
         m = sums[i].samples
