@@ -121,6 +121,7 @@ typedef struct {
     int ref_shared;                               /* every lane has the same reference */
     int sine_shared[QA_CH_N][QA_DIST_SINES];      /* every lane has the same (ω, phase) */
     int sine_used[QA_CH_N][QA_DIST_SINES];        /* some lane has amp != 0 */
+    int sine_same[QA_CH_N][QA_DIST_SINES];        /* first shared sine with the same (ω, phase) */
     /* outer and attitude laws */
     qa_real zm[W], k0z[W], k1z[W], fmin[W], fmax[W], tilt[W];
     qa_real k0[2][W], k1[2][W], amax[W], uzmin[W];
@@ -217,6 +218,20 @@ static void find_shared(block *b)
                 if (d->amp[k] != 0) b->sine_used[ch][k] = 1;
             }
         }
+    /* the §7 defaults share sin t across four channels: evaluate each distinct sine once */
+    for (ch = 0; ch < QA_CH_N * QA_DIST_SINES; ch++) {
+        const qa_disturbance *d = c0->plant.dist;
+        int j, c = ch / QA_DIST_SINES, i = ch % QA_DIST_SINES;
+        b->sine_same[c][i] = ch;
+        for (j = 0; j < ch && b->sine_shared[c][i]; j++)
+            if (b->sine_shared[j / QA_DIST_SINES][j % QA_DIST_SINES] &&
+                b->sine_used[j / QA_DIST_SINES][j % QA_DIST_SINES] &&
+                d[j / QA_DIST_SINES].freq[j % QA_DIST_SINES] == d[c].freq[i] &&
+                d[j / QA_DIST_SINES].phase[j % QA_DIST_SINES] == d[c].phase[i]) {
+                b->sine_same[c][i] = j;
+                break;
+            }
+    }
 }
 
 static void reference_lanes(block *b, qa_real t)
@@ -364,7 +379,9 @@ static void plant_euler(block *b, const controls *u, qa_real t, qa_real dt)
                 for (l = 0; l < W; l++) sv[ch][k][l] = 0;
             } else if (b->sine_shared[ch][k]) {
                 const qa_disturbance *d = &b->cfg[0]->plant.dist[ch];
-                qa_real v = QA_SIN(d->freq[k] * t + d->phase[k]);
+                int same = b->sine_same[ch][k];
+                qa_real v = (same < ch * QA_DIST_SINES + k) ? sv[same / QA_DIST_SINES][same % QA_DIST_SINES][0]
+                                                            : QA_SIN(d->freq[k] * t + d->phase[k]);
                 for (l = 0; l < W; l++) sv[ch][k][l] = v;
             } else {
                 for (l = 0; l < W; l++) {
