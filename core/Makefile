@@ -12,7 +12,7 @@ TESTS = $(patsubst tests/%.c,$(BUILD)/tests/%,$(sort $(wildcard tests/test_*.c))
 ARM_CC ?= arm-none-eabi-gcc
 ARM_FLAGS = -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -DQUADADRC_FLOAT=1 -Wdouble-promotion -fsingle-precision-constant
 
-.PHONY: all lib test arm float mcu mcu-run mcu-report clean
+.PHONY: all lib test arm float mcu mcu-run mcu-report mcu-suites clean
 all: lib
 
 lib: $(BUILD)/libquadadrc.a
@@ -56,6 +56,7 @@ $(BUILD)/arm/%.o: src/%.c $(wildcard include/quadadrc/*.h)
 PYTHON ?= ../.venv/bin/python
 QEMU ?= qemu-system-arm
 MCU = $(BUILD)/mcu
+# the C test suites the image runs: all of them but the host-only batch's
 SUITES = $(patsubst tests/%.c,%,$(filter-out tests/test_sim_batch.c,$(sort $(wildcard tests/test_*.c))))
 FW = ../examples/firmware
 MCU_CFLAGS = $(WARN) -O2 -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -DQUADADRC_FLOAT=1 \
@@ -116,3 +117,7 @@ mcu-report: $(MCU)/qemu.out
 
 clean:
 	rm -rf build build-float
+
+# the suite list, for tests/test_mcu_qemu.py (one source of truth)
+mcu-suites:
+	@echo $(SUITES)

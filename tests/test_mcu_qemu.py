@@ -86,7 +86,10 @@ def position_bounds(host):
 
 def test_every_c_unit_test_suite_passes_in_single_precision_on_the_m4f(mcu):
     suites = [line.split() for line in mcu["lines"] if line.startswith("SUITE ")]
-    assert len(suites) == len(list((ROOT / "core" / "tests").glob("test_*.c")))
+    expected = subprocess.run(["make", "-s", "--no-print-directory", "-C", str(ROOT / "core"), "mcu-suites"],
+                              capture_output=True, text=True, check=True).stdout.split()
+    assert len(expected) >= 7 and set(expected) <= {p.stem for p in (ROOT / "core" / "tests").glob("test_*.c")}
+    assert [name for _, name, _ in suites] == expected
     assert all(verdict == "PASS" for _, _, verdict in suites), suites
     assert mcu["lines"][-1] == "RESULT PASS"
 
