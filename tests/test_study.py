@@ -244,3 +244,23 @@ def test_the_api_names_stay_functions_once_every_study_module_is_loaded():
     import quadadrc.study.tuning  # noqa: F401
 
     assert callable(study.sweep) and callable(study.tune) and callable(study.load)
+
+
+def test_a_temporary_part_left_by_a_dead_writer_is_removed_on_resume(tmp_path):
+    """kill -9 between a part's write and its rename leaves `.part-….tmp`: the next run
+    removes it (its writer is gone) and recomputes that chunk; a live writer's is kept."""
+    import subprocess as sp
+
+    from quadadrc.study.runner import open_study
+
+    spec = _spec(chunk=4)
+    out = tmp_path / "s"
+    open_study(spec, out)
+    dead = sp.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = out / "parts" / f".part-000001.parquet.{dead.pid}.0123abcd.tmp"
+    live = out / "parts" / f".part-000002.parquet.{os.getpid()}.0123abcd.tmp"
+    stale.write_bytes(b"half a parquet")
+    live.write_bytes(b"being written")
+    todo = open_study(spec, out)
+    assert not stale.exists() and live.exists() and 1 in todo

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import secrets
 import stat
 from pathlib import Path
@@ -12,7 +13,7 @@ from typing import Callable, Iterator
 
 from quadadrc.interrupts import uninterruptible
 
-__all__ = ["file_kind", "fsync_path", "atomic_file", "atomic_write"]
+__all__ = ["file_kind", "fsync_path", "atomic_file", "atomic_write", "pid_alive", "remove_stale_temporaries"]
 
 _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
           (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
@@ -75,3 +76,32 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], None], *, sync
     with atomic_file(out, sync_dir=sync_dir) as tmp:
         write(tmp)
     return out
+
+
+#: The temporary name :func:`atomic_file` gives: ``.<name>.<pid>.<8 hex>.tmp``.
+_TEMPORARY = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.[0-9a-f]{8}\.tmp$")
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists (one we may not signal counts as alive)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return pid != 0
+
+
+def remove_stale_temporaries(directory: str | os.PathLike) -> list[Path]:
+    """Remove the :func:`atomic_file` temporaries in ``directory`` whose writer is gone
+    (a ``kill -9`` between write and rename leaves one); return them."""
+    removed = []
+    with contextlib.suppress(OSError):
+        for e in Path(directory).iterdir():
+            m = _TEMPORARY.match(e.name)
+            if m and e.is_file() and not pid_alive(int(m["pid"])):
+                with contextlib.suppress(OSError):
+                    e.unlink()
+                    removed.append(e)
+    return removed

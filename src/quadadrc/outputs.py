@@ -33,7 +33,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from quadadrc.files import atomic_write, fsync_path
+from quadadrc.files import atomic_write, fsync_path, pid_alive
 from quadadrc.interrupts import Interrupted, abort_on_signals, uninterruptible
 
 __all__ = ["signals_table", "write_timeseries", "json_safe", "write_summary", "read_summary", "read_timeseries",
@@ -290,23 +290,13 @@ def _exchange(a: Path, b: Path) -> bool:
     raise OSError(err, os.strerror(err), str(b))
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return pid != 0
-
-
 def clean_leftovers(final: Path) -> list[Path]:
     """Remove the hidden siblings of ``final`` whose writing process is gone; return them."""
     removed = []
     with contextlib.suppress(OSError):
         for e in final.parent.iterdir():
             m = _SIBLING.match(e.name)
-            if m and m["name"] == final.name and not _pid_alive(int(m["pid"])):
+            if m and m["name"] == final.name and not pid_alive(int(m["pid"])):
                 shutil.rmtree(e, ignore_errors=True)
                 removed.append(e)
     return removed

@@ -15,18 +15,16 @@ from __future__ import annotations
 
 import json
 import os
-import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
-import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from quadadrc import core
 from quadadrc._core import ffi
-from quadadrc.files import atomic_write
+from quadadrc.files import atomic_write, remove_stale_temporaries
 from quadadrc.scenario import ScenarioError, core_config, flight_config, is_flight
 from quadadrc.study.spec import StudySpec
 
@@ -182,6 +180,7 @@ def open_study(spec: StudySpec, out: Path) -> list[int]:
                 "columns": _schema(spec, flight).names}
         atomic_write(manifest, lambda p: p.write_text(json.dumps(body, indent=1, default=str)))
     (out / PARTS).mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(out / PARTS)      # a part a killed run was writing: recomputed
     return [i for i in range(spec.chunks) if not (out / PARTS / _part_name(i)).exists()]
 
 
