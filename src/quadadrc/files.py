@@ -13,7 +13,7 @@ from typing import Callable, Iterator
 
 from quadadrc.interrupts import uninterruptible
 
-__all__ = ["file_kind", "fsync_path", "atomic_file", "atomic_write", "pid_alive", "remove_stale_temporaries"]
+__all__ = ["file_kind", "NotRegularFile", "read_regular_file", "fsync_path", "atomic_file", "atomic_write", "pid_alive", "remove_stale_temporaries"]
 
 _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
           (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
@@ -27,6 +27,56 @@ def file_kind(mode: int) -> str:
             return what
     return "a special file"
 
+
+
+class NotRegularFile(ValueError):
+    """A path that is not a regular file; :attr:`kind` says what it is."""
+
+    def __init__(self, kind: str):
+        super().__init__(f"is {kind}, not a regular file")
+        self.kind = kind
+
+
+def read_regular_file(path: str | os.PathLike, limit: int | None = None, what: str = "file") -> bytes:
+    """The bytes of a regular file, never blocking on open.
+
+    The path is checked with ``stat`` first; the file is opened ``O_NONBLOCK`` (a FIFO
+    swapped in after the check cannot hang the open) and checked again on the open
+    descriptor; with ``limit``, at most ``limit + 1`` bytes are read.
+
+    Raises
+    ------
+    OSError
+        The file cannot be read.
+    NotRegularFile
+        A directory, FIFO, device or socket.
+    ValueError
+        Larger than ``limit`` (the message names ``what``).
+    """
+    st = os.stat(path)
+    if not stat.S_ISREG(st.st_mode):
+        raise NotRegularFile(file_kind(st.st_mode))
+    if limit is not None and st.st_size > limit:
+        raise ValueError(f"is {st.st_size} bytes; a {what} may have at most {limit} bytes")
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0)
+                 | getattr(os, "O_CLOEXEC", 0))
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise NotRegularFile(file_kind(st.st_mode))
+        cap = st.st_size if limit is None else limit + 1
+        chunks, size = [], 0
+        while size < cap:
+            chunk = os.read(fd, min(cap - size, 1 << 24))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+    finally:
+        os.close(fd)
+    if limit is not None and size > limit:
+        raise ValueError(f"grew beyond {limit} bytes while being read")
+    return b"".join(chunks)
 
 def fsync_path(path: str | os.PathLike, directory: bool = False) -> None:
     """fsync a file (an error raises) or a directory (where the filesystem allows it)."""

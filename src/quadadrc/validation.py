@@ -7,9 +7,7 @@ as a :class:`ProblemsError` subclass that the CLI turns into exit code 2.
 from __future__ import annotations
 
 import math
-import os
 import re
-import stat
 import tomllib
 import types
 import typing
@@ -18,7 +16,7 @@ from typing import Annotated, Any, Iterable, Mapping, Sequence, Union
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from quadadrc.files import file_kind
+from quadadrc.files import read_regular_file
 
 __all__ = ["ProblemsError", "Strict", "format_value", "parse_toml_text", "read_toml_file", "TomlSyntaxError", "strictly_increasing",
            "validation_problems", "nesting_depth", "MAX_FILE_BYTES", "MAX_NESTING"]
@@ -69,44 +67,6 @@ class Strict(BaseModel):
 def strictly_increasing(xs: Sequence[float]) -> bool:
     """Whether every entry is larger than the one before (tables, breakpoints)."""
     return all(b > a for a, b in zip(xs, xs[1:]))
-
-
-def _read_bytes(path: Path, limit: int) -> bytes:
-    """The bytes of a regular file of at most ``limit`` bytes, never blocking on open.
-
-    The path is checked with ``stat`` first; the file is opened ``O_NONBLOCK`` (a FIFO
-    swapped in after the check cannot hang the open) and checked again on the open
-    descriptor; at most ``limit + 1`` bytes are read.
-
-    Raises
-    ------
-    OSError
-        The file cannot be read.
-    ValueError
-        Not a regular file, or larger than ``limit``; the message says which.
-    """
-    st = os.stat(path)
-    if not stat.S_ISREG(st.st_mode):
-        raise ValueError(f"is {file_kind(st.st_mode)}, not a regular file")
-    if st.st_size > limit:
-        raise ValueError(f"is {st.st_size} bytes; a configuration file may have at most {limit} bytes")
-    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise ValueError(f"is {file_kind(st.st_mode)}, not a regular file")
-        chunks, size = [], 0
-        while size <= limit:
-            chunk = os.read(fd, limit + 1 - size)
-            if not chunk:
-                break
-            chunks.append(chunk)
-            size += len(chunk)
-    finally:
-        os.close(fd)
-    if size > limit:
-        raise ValueError(f"grew beyond {limit} bytes while being read")
-    return b"".join(chunks)
 
 
 def nesting_depth(value: Any) -> int:
@@ -172,7 +132,7 @@ def read_toml_file(path: Path, error: type[ProblemsError], max_bytes: int = MAX_
     """
     shown = str(path) if str(path).isprintable() else repr(str(path))  # a file name with a newline stays one line
     try:
-        raw = _read_bytes(Path(path), max_bytes)
+        raw = read_regular_file(Path(path), max_bytes, "configuration file")
         return parse_toml_text(_decode(raw))
     except OSError as exc:
         raise error([f"cannot read {shown}: {exc.strerror or exc}"], shown) from None

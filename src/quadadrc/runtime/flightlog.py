@@ -43,7 +43,7 @@ from typing import Any, Callable, Iterable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from quadadrc.files import file_kind
+from quadadrc.files import NotRegularFile, file_kind, read_regular_file
 from quadadrc.runtime.ratelimit import RateLimitedLog
 
 __all__ = [
@@ -712,30 +712,11 @@ __all__.append("FlightLogError")
 def _read_regular_file(path: str | os.PathLike) -> bytes:
     """The bytes of a regular file, opened without blocking (a FIFO is refused, not opened)."""
     try:
-        st = os.stat(path)
-        if not stat.S_ISREG(st.st_mode):
-            raise FlightLogError(f"{path}: is {file_kind(st.st_mode)}, not a flight log file")
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY | os.O_CLOEXEC)
+        return read_regular_file(path)
+    except NotRegularFile as exc:
+        raise FlightLogError(f"{path}: is {exc.kind}, not a flight log file") from None
     except (OSError, ValueError, TypeError) as exc:
-        if isinstance(exc, FlightLogError):
-            raise
         raise FlightLogError(f"{path}: cannot read ({getattr(exc, 'strerror', None) or exc})") from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise FlightLogError(f"{path}: is {file_kind(st.st_mode)}, not a flight log file")
-        parts, remaining = [], st.st_size
-        while remaining > 0:
-            part = os.read(fd, min(remaining, 1 << 24))
-            if not part:
-                break
-            parts.append(part)
-            remaining -= len(part)
-        return b"".join(parts)
-    except OSError as exc:
-        raise FlightLogError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    finally:
-        os.close(fd)
 
 
 def _parse_header(data: bytes, path: Any) -> tuple[dict, int]:
