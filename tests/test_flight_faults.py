@@ -34,6 +34,7 @@ from quadadrc.runtime.safety import STATE_CODES, PoseStatus, SafetyLimits, Safet
 from quadadrc.runtime.scheduler import PeriodicScheduler
 from quadadrc.runtime.sink import MspSetpointSink
 from quadadrc.runtime.types import FlightState, Pose
+from test_runtime_loop import VClock
 
 S = FlightState
 R_CIRCLE, OMEGA = 0.3, 2.0 * math.pi / 5.0
@@ -44,14 +45,6 @@ CIRCLE = [{"kind": "poly", "p0": [0, 0, 0], "p1": [0, 0, 1.0], "duration": 1.5},
           {"kind": "circle", "t_begin": 2.5, "p0": [-R_CIRCLE, 0, 1.0], "radius": R_CIRCLE, "omega": OMEGA,
            "phase0": 0.0}]
 LANDED_Z = 0.15       # a disarm with the true body higher than this is a disarm in the air
-
-
-class VClock:
-    def __init__(self, t=100.0):
-        self.t = t
-
-    def __call__(self):
-        return self.t
 
 
 class Flight:

@@ -17,18 +17,11 @@ import pytest
 pytest.importorskip("foxglove")
 websockets = pytest.importorskip("websockets")
 
-from quadadrc.core import Reference  # noqa: E402
 from quadadrc.export.live import LiveServer, LiveView, LiveViewError, stream_runs  # noqa: E402
-from quadadrc.msp.fake_fc import FakeFlightController  # noqa: E402
-from quadadrc.msp.transport import FdTransport  # noqa: E402
-from quadadrc.runtime.flightlog import FlightLogWriter, read_flight_log  # noqa: E402
-from quadadrc.runtime.loop import EXIT_ERROR, EXIT_OK, RUNTIME_FIELDS, FlyLoop, default_outer_params  # noqa: E402
-from quadadrc.runtime.pose import SimPoseSource, sim_stick_map  # noqa: E402
-from quadadrc.runtime.safety import SafetyLimits, SafetySupervisor  # noqa: E402
-from quadadrc.runtime.scheduler import PeriodicScheduler  # noqa: E402
-from quadadrc.runtime.sink import MspSetpointSink  # noqa: E402
+from quadadrc.runtime.flightlog import read_flight_log  # noqa: E402
+from quadadrc.runtime.loop import EXIT_ERROR, EXIT_OK, RUNTIME_FIELDS  # noqa: E402
 from quadadrc.runtime.types import FlightState  # noqa: E402
-from test_runtime_loop import TAKEOFF, VClock  # noqa: E402
+from test_runtime_loop import VClock, build  # noqa: E402
 
 EXPECTED = {"/tf": "foxglove.FrameTransforms", "/drone/pose": "foxglove.PoseInFrame",
             "/reference/pose": "foxglove.PoseInFrame", "/reference/path": "foxglove.PosesInFrame",
@@ -110,22 +103,6 @@ def stalled_client(url: str, stall_s: float, results) -> None:
         time.sleep(stall_s)
 
 
-def build(tmp_path, clock, sleep=None, live=None, fc_thread=False):
-    a, b = os.openpty()
-    fc = FakeFlightController(FdTransport(b), clock=clock)
-    sm = sim_stick_map()
-    sim = SimPoseSource(lambda: fc.rc_channels_us, armed_input=lambda: fc.armed, stick_map=sm, clock=clock)
-    sink = MspSetpointSink(FdTransport(a), sm, clock=clock)
-    if fc_thread:
-        fc.start(0.001)
-        sink.setup(2.0)
-    sched = PeriodicScheduler(0.005, clock=clock, **({} if sleep is None else {"sleep": sleep, "busy_wait_s": 0}))
-    log = FlightLogWriter(tmp_path / "flight.qalog", RUNTIME_FIELDS, clock=clock, overwrite=True)
-    loop = FlyLoop(sim, sink, default_outer_params(), Reference(TAKEOFF), SafetySupervisor(SafetyLimits(), clock),
-                   log=log, scheduler=sched, clock=clock, live=live)
-    return loop, fc
-
-
 def fly_virtual(tmp_path, live=None, pace_s=0.0, duration_s=2.0):
     """A virtual-time flight (deterministic); ``pace_s`` of real sleep per period lets a
     client watch it."""
@@ -138,7 +115,7 @@ def fly_virtual(tmp_path, live=None, pace_s=0.0, duration_s=2.0):
         if pace_s:
             time.sleep(pace_s)
 
-    loop, fc = build(tmp_path, clk, sleep, live)
+    loop, fc, _, _ = build(tmp_path, clk, fc_thread=False, sleep=sleep, live=live)
     holder["fc"] = fc
     result = loop.run(duration_s=duration_s, max_s=20.0, handle_signals=False)
     fc.service()
@@ -231,7 +208,7 @@ def test_real_time_loop_keeps_its_period_with_a_stalled_client(tmp_path):
     client = mp.Process(target=stalled_client, args=(live.url, 30.0, results), daemon=True)
     client.start()
     try:
-        loop, fc = build(tmp_path, time.monotonic, live=live, fc_thread=True)
+        loop, fc, _, _ = build(tmp_path, time.monotonic, fc_thread=True, live=live)
         result = loop.run(duration_s=2.0, max_s=8.0, handle_signals=False)
         stats = live.close()
         received = results.get(timeout=5.0)

@@ -36,7 +36,7 @@ class VClock:
         return self.t
 
 
-def build(tmp_path, clock, *, fc_thread, sleep=None, pose_wrapper=None, limits=None):
+def build(tmp_path, clock, *, fc_thread, sleep=None, pose_wrapper=None, limits=None, live=None):
     a, b = os.openpty()
     fc = FakeFlightController(FdTransport(b), clock=clock)
     sm = sim_stick_map()
@@ -50,7 +50,8 @@ def build(tmp_path, clock, *, fc_thread, sleep=None, pose_wrapper=None, limits=N
     log = FlightLogWriter(tmp_path / "flight.qalog", RUNTIME_FIELDS, clock=clock,
                           config={"outer_params": default_outer_params()})
     loop = FlyLoop(source, sink, default_outer_params(), Reference(TAKEOFF),
-                   SafetySupervisor(limits or SafetyLimits(), clock), log=log, scheduler=sched, clock=clock)
+                   SafetySupervisor(limits or SafetyLimits(), clock), log=log, scheduler=sched, clock=clock,
+                   live=live)
     return loop, fc, sim, sm
 
 
