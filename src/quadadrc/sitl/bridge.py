@@ -46,7 +46,7 @@ import time
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from quadadrc.sitl.launcher import (
+from quadadrc.sitl.packets import (
     FDM_TIMESTAMP_STEP_S,
     MOTOR_PACKET_SIZE,
     SITL_PWM_UDP_PORT,
