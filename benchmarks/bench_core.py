@@ -45,14 +45,15 @@ def numpy_loop(cfg: dict, n_vehicles: int, n_steps: int) -> np.ndarray:
     dist = cfg["plant"]["dist"]
     ref = cfg["reference"][0]
     amp, frq, off = (np.array(ref[k]) for k in ("amp", "freq", "offset"))
+    ol = cfg["outer_loop"]
     obs_mats = []
-    for o in cfg["obs_pos"] + cfg["obs_att"]:
-        gp = GPIO(o["lambda"], dt, cfg["observer_method"])
+    for o in ol["obs"] + cfg["obs_att"]:
+        gp = GPIO(o["lambda"], dt, ol["observer_method"])
         obs_mats.append((gp.transition, np.array([gp._o.bd[i] for i in range(3)]),
                          np.array([gp._o.ld[i] for i in range(3)])))
-    k0z, k1z = cfg["z"]["k0z"], cfg["z"]["k1z"]
-    k0, k1 = np.array(cfg["xy"]["k0"]), np.array(cfg["xy"]["k1"])
-    amax, fmax = cfg["xy"]["angle_max_rad"], cfg["z"]["thrust_max_n"]
+    k0z, k1z = ol["z"]["k0z"], ol["z"]["k1z"]
+    k0, k1 = np.array(ol["xy"]["k0"]), np.array(ol["xy"]["k1"])
+    amax, fmax = ol["xy"]["angle_max_rad"], ol["z"]["thrust_max_n"]
     att = cfg["att"]
     s = np.tile(np.array(cfg["x0"], dtype=float), (n_vehicles, 1))  # (N, 12)
     xo = np.zeros((6, n_vehicles, 3))
@@ -64,10 +65,10 @@ def numpy_loop(cfg: dict, n_vehicles: int, n_steps: int) -> np.ndarray:
         ph = frq * t
         rp, rv, ra = off + amp * np.sin(ph), amp * frq * np.cos(ph), -amp * frq**2 * np.sin(ph)
         th, phi, psi = s[:, 4], s[:, 5], s[:, 3]
-        c = np.maximum(np.cos(th) * np.cos(phi), cfg["z"]["tilt_cos_min"])
+        c = np.maximum(np.cos(th) * np.cos(phi), ol["z"]["tilt_cos_min"])
         uz = ra[2] - k1z * (xo[2, :, 1] - rv[2]) - k0z * (s[:, 2] - rp[2]) - xo[2, :, 2]
-        F = np.clip(m * uz / c, cfg["z"]["thrust_min_n"], fmax)
-        uza = np.maximum(c * F / m, cfg["xy"]["u_z_min"])
+        F = np.clip(m * uz / c, ol["z"]["thrust_min_n"], fmax)
+        uza = np.maximum(c * F / m, ol["xy"]["u_z_min"])
         ux = ra[0] - k1[0] * (xo[0, :, 1] - rv[0]) - k0[0] * (s[:, 0] - rp[0]) - xo[0, :, 2]
         uy = ra[1] - k1[1] * (xo[1, :, 1] - rv[1]) - k0[1] * (s[:, 1] - rp[1]) - xo[1, :, 2]
         cp, sp = np.cos(psi), np.sin(psi)

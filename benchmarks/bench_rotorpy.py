@@ -90,8 +90,8 @@ def circle_config(step: float, seconds: float) -> dict:
     bf = {k: min(v, 0.4 * loop_hz) for k, v in _BF_CUTOFFS.items()}
     return dict(
         pos0_m=[1.0, 0.0, 1.0], ground_enabled=0, body_method="rk4",
-        bf=dict(loop_hz=loop_hz, **bf), outer_period_s=outer, duration_s=seconds,
-        obs=[dict(r=1, zeta=1.0, wn=20.0)] * 3,
+        bf=dict(loop_hz=loop_hz, **bf), duration_s=seconds,
+        outer_loop=dict(period_s=outer, obs=[dict(r=1, zeta=1.0, wn=20.0)] * 3),
         reference=[dict(kind="circle", t_begin=0.0, p0=[0, 0, 1.0], radius=1.0, omega=omega)],
         mocap=dict(rate_hz=min(200.0, 1.0 / step), latency_s=0.0, pos_noise_m=0.0, ang_noise_rad=0.0,
                    drop_prob=0.0),

@@ -33,9 +33,9 @@ def _fleet():
         cfg["plant"]["dist"] = dist
         cfg["att"] = [{**a, "k0": 400.0 + 10 * i} for a in cfg["att"]]
         if i == 4:
-            cfg["xy"] = {**cfg["xy"], "angle_max_rad": 0.05}   # angle saturation
+            cfg["outer_loop"]["xy"] = {**cfg["outer_loop"]["xy"], "angle_max_rad": 0.05}   # angle saturation
         if i == 9:
-            cfg["z"] = {**cfg["z"], "thrust_max_n": 10.5}      # thrust saturation
+            cfg["outer_loop"]["z"] = {**cfg["outer_loop"]["z"], "thrust_max_n": 10.5}      # thrust saturation
         if i == 11:
             cfg["reference"] = [{**cfg["reference"][0], "amp": [2.0, 1.0, 0.5]}]
         out.append(cfg)

@@ -9,10 +9,17 @@ from quadadrc.core import simulate, simulate_batch
 
 
 def _with(cfg, **parts):
-    """cfg with some fields of its sub-tables replaced (deep, one level)."""
+    """cfg with some fields of its sub-tables replaced (deep: nested tables merge)."""
     for key, fields in parts.items():
-        cfg[key] = {**cfg[key], **fields}
+        cfg[key] = _merged(cfg[key], fields)
     return cfg
+
+
+def _merged(base, over):
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
 
 
 def _window(res, t0, t1):
@@ -79,7 +86,9 @@ def test_time_varying_yaw_adrc_only():
 
 
 def test_plant_step_finer_than_controller_period_and_rk4():
-    res = simulate(paper_sim_config(dt_s=2.5e-4, ts_s=1e-3, integrator="rk4", observer_method="zoh"), log=False)
+    cfg = paper_sim_config(dt_s=2.5e-4, integrator="rk4")
+    cfg["outer_loop"].update(period_s=1e-3, observer_method="zoh")
+    res = simulate(cfg, log=False)
     assert res.summary["position_error_rms_m"] < 0.01 and res.summary["steps"] == 40000
 
 
@@ -100,7 +109,7 @@ def test_logging_decimation():
 
 
 def test_saturation_is_reported_and_respected():
-    res = simulate(_with(paper_sim_config(duration_s=3.0), z={"thrust_max_n": 10.5}, xy={"angle_max_rad": 0.05}))
+    res = simulate(_with(paper_sim_config(duration_s=3.0), outer_loop={"z": {"thrust_max_n": 10.5}, "xy": {"angle_max_rad": 0.05}}))
     assert res.summary["thrust_saturated_steps"] > 0 and res.summary["angle_saturated_steps"] > 0
     assert np.all(res["thrust_n"] <= 10.5 + 1e-12)
     assert np.all(np.abs(res["theta_ref_rad"]) <= 0.05 + 1e-12)
@@ -109,7 +118,7 @@ def test_saturation_is_reported_and_respected():
 
 def test_divergence_is_reported_not_raised():
     # a wildly wrong model (10x mass) with the thrust limit forces a fall; the run ends cleanly
-    res = simulate(_with(paper_sim_config(duration_s=2.0), plant={"mass_kg": 100.0}, z={"thrust_max_n": 20.0}))
+    res = simulate(_with(paper_sim_config(duration_s=2.0), plant={"mass_kg": 100.0}, outer_loop={"z": {"thrust_max_n": 20.0}}))
     assert res.summary["steps"] == 2000 and np.all(np.isfinite(res["z_m"]))
     assert res["z_m"][-1] < -10  # it fell: the numbers say so rather than hiding it
 

@@ -29,13 +29,13 @@ PAPER_REFERENCE = [
 def paper_config(**over) -> dict:
     cfg = dict(
         body=dict(mass_kg=0.45), pos0_m=[0, 0, 0.05], ground_enabled=1, ground_z_m=0.05,
-        bf=dict(loop_hz=4000.0), outer_period_s=0.005, duration_s=50.0, reference=PAPER_REFERENCE,
-        z=dict(mass_kg=0.45, k1z=6.0, k0z=9.0), xy=dict(k1=[3.0, 3.0], k0=[2.25, 2.25]),
-        observer_method="rk4", obs=[dict(r=1, zeta=4.0, wn=35.0)] * 3,
+        bf=dict(loop_hz=4000.0), duration_s=50.0, reference=PAPER_REFERENCE,
+        outer_loop=dict(period_s=0.005, z=dict(mass_kg=0.45, k1z=6.0, k0z=9.0),
+                        xy=dict(k1=[3.0, 3.0], k0=[2.25, 2.25]), observer_method="rk4",
+                        obs=[dict(r=1, zeta=4.0, wn=35.0)] * 3, k_psi=1.0, yaw_rate_max=1.0),
         mocap=dict(rate_hz=200.0, latency_s=0.005, pos_noise_m=0.0005, ang_noise_rad=0.0035,
                    drop_prob=0.01, seed=11),
         link=dict(latency_s=0.012, jitter_s=0.006, loss_prob=0.015, seed=12),
-        k_psi=1.0, yaw_rate_max_rad_s=1.0,
     )
     for k, v in over.items():
         cfg[k] = dict(cfg[k], **v) if isinstance(v, dict) and isinstance(cfg.get(k), dict) else v
@@ -65,10 +65,12 @@ def test_signals_named_with_units():
 
 def test_defaults_are_the_papers():
     d = default_flight_config()
-    lam = d["obs"][2]["lambda"]
+    ol = d["outer_loop"]
+    lam = ol["obs"][2]["lambda"]
     assert lam[:3] == pytest.approx([42875.0, 11025.0, 315.0])
-    assert (d["z"]["k1z"], d["z"]["k0z"], d["xy"]["k1"], d["xy"]["k0"]) == (6.0, 9.0, [3.0, 3.0], [2.25, 2.25])
-    assert d["z"]["mass_kg"] == 0.45 and d["outer_period_s"] == 0.005 and d["pos0_m"][2] == 0.05
+    assert (ol["z"]["k1z"], ol["z"]["k0z"], ol["xy"]["k1"], ol["xy"]["k0"]) == (6.0, 9.0, [3.0, 3.0], [2.25, 2.25])
+    assert ol["z"]["mass_kg"] == 0.45 and ol["period_s"] == 0.005 and d["pos0_m"][2] == 0.05
+    assert (ol["estimator_form"], ol["observer_input"], ol["inner_lag_s"]) == (0, 0, 0.0)   # the paper's loop
 
 
 @pytest.mark.parametrize("d, v", [(1, 4.5), (2, 3.4), (3, 2.5), (4, 1.7), (5, 1.0)])
@@ -165,7 +167,7 @@ def test_fan_disturbance_grows_nearest_the_fan():
 
 @pytest.mark.parametrize("ctrl_mass", [0.36, 0.54])
 def test_mass_error_and_link_latency_stay_stable(ctrl_mass):
-    r = simulate_flight(paper_config(z=dict(mass_kg=ctrl_mass), link=dict(latency_s=0.030)))
+    r = simulate_flight(paper_config(outer_loop=dict(z=dict(mass_kg=ctrl_mass)), link=dict(latency_s=0.030)))
     s = r.summary
     assert not s["diverged"]
     assert pos_err(r)[window(r, 2, 20)].max() < 0.10
@@ -179,9 +181,9 @@ def test_config_errors():
     with pytest.raises(ConfigError):
         new_flight_config(dict(body_method="leapfrog"))
     with pytest.raises(CoreError):
-        simulate_flight(dict(outer_period_s=0.0051))   # not a multiple of 1/4000
+        simulate_flight(dict(outer_loop=dict(period_s=0.0051)))   # not a multiple of 1/4000
     with pytest.raises(CoreError):
-        simulate_flight(dict(z=dict(thrust_max_n=100.0)))  # beyond what the stick map can send
+        simulate_flight(dict(outer_loop=dict(z=dict(thrust_max_n=100.0))))  # beyond what the stick map can send
 
 
 def test_flight_log_buffer_over_the_budget_is_refused_before_running():

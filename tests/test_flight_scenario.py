@@ -61,8 +61,8 @@ def test_every_reconstructed_number_is_tagged():
 
 def test_flight_config_reaches_the_core(wind):
     c = new_flight_config(flight_config(wind))
-    assert c.bf.loop_hz == 4000.0 and c.outer_period_s == 0.005 and c.wind.fan_enabled == 1
-    lam = [getattr(c.obs[2], "lambda")[i] for i in range(3)]
+    assert c.bf.loop_hz == 4000.0 and c.outer_loop.period_s == 0.005 and c.wind.fan_enabled == 1
+    lam = [getattr(c.outer_loop.obs[2], "lambda")[i] for i in range(3)]
     np.testing.assert_allclose(lam, gpio_gains_hurwitz(1, 4.0, 35.0, 35.0))
     assert lam[:2] == pytest.approx([42875.0, 11025.0])
     assert c.body.inertia_kgm2[1][1] == 6.0e-4 and c.body.mass_kg == 0.45 and c.ground_enabled == 1
@@ -77,8 +77,8 @@ def test_measured_thrust_table_and_curve(tmp_path):
     tab = load_scenario(FLIGHT, ['inner_loop.sticks.thrust={source="table", us=[1050, 1500, 2000], '
                                  'thrust_n=[0.4, 4.5, 18.0]}'])
     c = new_flight_config(flight_config(tab))
-    assert c.bf.sticks.thrust_table_len == 3 and c.z.thrust_max_n == pytest.approx(0.8 * 18.0)
-    assert c.z.thrust_min_n == pytest.approx(0.4)
+    assert c.bf.sticks.thrust_table_len == 3 and c.outer_loop.z.thrust_max_n == pytest.approx(0.8 * 18.0)
+    assert c.outer_loop.z.thrust_min_n == pytest.approx(0.4)
     cur = load_scenario(FLIGHT, ['inner_loop.sticks.thrust={source="curve", max_n=18.4, gamma=2.0, offset=0.15}'])
     c = new_flight_config(flight_config(cur))
     assert c.bf.sticks.thrust_table_len == 0 and c.bf.sticks.thrust_max_n == 18.4

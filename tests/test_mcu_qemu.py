@@ -80,7 +80,8 @@ def host():
 def position_bounds(host):
     """bound_axis = eps · max|q_axis| · 2/(ω_axis dt), ω = √k0 of each axis (module docstring)."""
     cfg = paper_sim_config("adrc", "adrc")
-    k0 = {"x_m": cfg["xy"]["k0"][0], "y_m": cfg["xy"]["k0"][1], "z_m": cfg["z"]["k0z"]}
+    ol = cfg["outer_loop"]
+    k0 = {"x_m": ol["xy"]["k0"][0], "y_m": ol["xy"]["k0"][1], "z_m": ol["z"]["k0z"]}
     return {ax: EPS32 * float(np.max(np.abs(host[ax]))) * 2.0 / (math.sqrt(k0[ax]) * cfg["dt_s"]) for ax in k0}
 
 
@@ -138,8 +139,7 @@ def test_firmware_example_gives_the_double_outer_loops_setpoints_on_the_same_pos
     scale (angle limit, yaw-rate limit, thrust limit) cannot reach the flight controller:
     that is the tolerance. It still fails on a wrong pose order, sign, unit or gain."""
     cfg = paper_sim_config("adrc", "adrc")
-    params = {"period_s": 0.005, "observer_method": cfg["observer_method"], "obs": cfg["obs_pos"],
-              "z": cfg["z"], "xy": cfg["xy"], "k_psi": 2.0, "yaw_rate_max": 3.0, "g": cfg["plant"]["g"]}
+    params = {**cfg["outer_loop"], "period_s": 0.005, "k_psi": 2.0, "yaw_rate_max": 3.0}
     sig = mcu["signals"]
     poses = np.column_stack([sig[n] for n in ("x_m", "y_m", "z_m", "psi_rad", "theta_rad", "phi_rad")])
     ref = Reference(cfg["reference"])
@@ -151,8 +151,8 @@ def test_firmware_example_gives_the_double_outer_loops_setpoints_on_the_same_pos
     want = np.array(want)
     got = mcu["fw"]
     assert got.shape == want.shape == (8001, 4)
-    full_scale = (cfg["xy"]["angle_max_rad"], cfg["xy"]["angle_max_rad"], params["yaw_rate_max"],
-                  cfg["z"]["thrust_max_n"])
+    full_scale = (params["xy"]["angle_max_rad"], params["xy"]["angle_max_rad"], params["yaw_rate_max"],
+                  params["z"]["thrust_max_n"])
     for col, name in enumerate(("roll", "pitch", "yaw rate", "thrust")):
         diff = float(np.max(np.abs(got[:, col] - want[:, col])))
         print(f"firmware {name}: max |M4F − host| = {diff:.3g}, tolerance {1e-3 * full_scale[col]:.3g}")

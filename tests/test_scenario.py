@@ -50,7 +50,7 @@ def test_every_reconstructed_number_is_tagged_with_its_source():
 
 def test_core_config_observer_gains_come_from_the_core(paper):
     cfg = core_config(paper, "adrc")
-    np.testing.assert_allclose(cfg["obs_pos"][2]["lambda"], gpio_gains_hurwitz(1, 1.0, 30.0))
+    np.testing.assert_allclose(cfg["outer_loop"]["obs"][2]["lambda"], gpio_gains_hurwitz(1, 1.0, 30.0))
     np.testing.assert_allclose(cfg["obs_att"][0]["lambda"], gpio_gains_hurwitz(1, 1.0, 60.0))
     assert cfg["outer"] == cfg["attitude"] == "adrc"
     assert cfg["x0"][:3] == [0.2, -0.2, 0.0] and len(cfg["x0"]) == 12
@@ -58,13 +58,13 @@ def test_core_config_observer_gains_come_from_the_core(paper):
 
 def test_experiment_observer_reproduces_the_surviving_numbers():
     scn = load_scenario(PAPER, ["controller.adrc.observer.z.zeta=4", "controller.adrc.observer.z.wn=35"])
-    lam = core_config(scn, "adrc")["obs_pos"][2]["lambda"]
+    lam = core_config(scn, "adrc")["outer_loop"]["obs"][2]["lambda"]
     assert lam[0] == pytest.approx(42875) and lam[1] == pytest.approx(11025) and lam[2] == pytest.approx(315)
 
 
 def test_bandwidth_tuning_is_offered():
     scn = load_scenario(PAPER, ["controller.adrc.observer.z={tuning = 'bandwidth', r = 2, wo = 30.0}"])
-    lam = core_config(scn, "adrc")["obs_pos"][2]["lambda"]
+    lam = core_config(scn, "adrc")["outer_loop"]["obs"][2]["lambda"]
     np.testing.assert_allclose(lam, [30.0**4, 4 * 30.0**3, 6 * 30.0**2, 4 * 30.0])
 
 

@@ -75,16 +75,10 @@ static int run_paper(qa_real **buf, int *rows)
 static void fw_params(qa_outer_params *p)
 {
     qa_sim_config cfg = QA_PAPER_SIM_CONFIG;
-    int i;
-    memset(p, 0, sizeof *p);
+    *p = cfg.outer_loop;
     p->period_s = QA_R(0.005);
-    p->observer_method = cfg.observer_method;
-    for (i = 0; i < 3; i++) p->obs[i] = cfg.obs_pos[i];
-    p->z = cfg.z;
-    p->xy = cfg.xy;
     p->k_psi = QA_R(2.0);          /* [ours] 1/s, heading error → yaw rate */
     p->yaw_rate_max = QA_R(3.0);   /* [ours] rad/s */
-    p->g = cfg.plant.g;
 }
 
 static int run_firmware(const qa_real *buf, int rows)

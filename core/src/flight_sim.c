@@ -85,30 +85,34 @@ int qa_flight_config_default(qa_flight_config *c)
         s->kind = QA_REF_HOLD;
         for (i = 0; i < 3; i++) s->p0[i] = c->pos0_m[i];
     }
-    c->outer_period_s = QA_R(0.005);                 /* §8: 5 ms */
+    c->outer_loop.period_s = QA_R(0.005);                 /* §8: 5 ms */
     c->duration_s = QA_R(50.0);                      /* §8 timeline */
     c->transient_s = QA_R(0.0);
     c->log_every = 1;
-    c->z.mass_kg = QA_R(0.45);                       /* §8 */
-    c->z.k1z = QA_R(6.0);
-    c->z.k0z = QA_R(9.0);
+    c->outer_loop.z.mass_kg = QA_R(0.45);                       /* §8 */
+    c->outer_loop.z.k1z = QA_R(6.0);
+    c->outer_loop.z.k0z = QA_R(9.0);
     /* thrust the link can carry: from throttle 0 to 80 % of full (headroom for the mixer) */
-    c->z.thrust_min_n = qa_stick_us_to_thrust(&c->bf.sticks, c->bf.sticks.min_check_us, 0);
-    c->z.thrust_max_n = QA_R(0.8) * qa_stick_us_to_thrust(&c->bf.sticks, c->bf.sticks.us_max, 0);
-    c->z.tilt_cos_min = QA_R(0.5);
-    for (i = 0; i < 2; i++) { c->xy.k1[i] = QA_R(3.0); c->xy.k0[i] = QA_R(2.25); }
-    c->xy.angle_max_rad = QA_R(0.35);
-    c->xy.u_z_min = QA_R(1.0);
-    c->observer_method = QA_DISC_RK4;                /* §8: ode4 */
+    c->outer_loop.z.thrust_min_n = qa_stick_us_to_thrust(&c->bf.sticks, c->bf.sticks.min_check_us, 0);
+    c->outer_loop.z.thrust_max_n = QA_R(0.8) * qa_stick_us_to_thrust(&c->bf.sticks, c->bf.sticks.us_max, 0);
+    c->outer_loop.z.tilt_cos_min = QA_R(0.5);
+    for (i = 0; i < 2; i++) { c->outer_loop.xy.k1[i] = QA_R(3.0); c->outer_loop.xy.k0[i] = QA_R(2.25); }
+    c->outer_loop.xy.angle_max_rad = QA_R(0.35);
+    c->outer_loop.xy.u_z_min = QA_R(1.0);
+    c->outer_loop.observer_method = QA_DISC_RK4;                /* §8: ode4 */
     if ((st = qa_gpio_gains_hurwitz(1, QA_R(4.0), QA_R(35.0), QA_R(0.0), lam)) != QA_OK) return st;
     for (i = 0; i < 3; i++) {
         int j;
-        c->obs[i].r = 1;
-        for (j = 0; j < QA_GPIO_MAX_N; j++) c->obs[i].lambda[j] = lam[j];
+        c->outer_loop.obs[i].r = 1;
+        for (j = 0; j < QA_GPIO_MAX_N; j++) c->outer_loop.obs[i].lambda[j] = lam[j];
     }
     c->observer_init_from_state = 1;
-    c->k_psi = QA_R(1.0);  /* 3 limit-cycles with the default Betaflight yaw PID on this plant */
-    c->yaw_rate_max_rad_s = QA_R(1.0);
+    c->outer_loop.k_psi = QA_R(1.0);  /* 3 limit-cycles with the default Betaflight yaw PID on this plant */
+    c->outer_loop.yaw_rate_max = QA_R(1.0);
+    c->outer_loop.g = QA_G;
+    c->outer_loop.estimator_form = QA_FORM_PREDICTOR;   /* the paper's loop; see outer_loop.h */
+    c->outer_loop.observer_input = QA_OBS_INPUT_COMMANDED;
+    c->outer_loop.inner_lag_s = 0;
     c->divergence_error_m = QA_R(20.0); /* a drone 20 m off its reference is lost */
     return QA_OK;
 }
@@ -117,16 +121,15 @@ int qa_flight_check(const qa_flight_config *c)
 {
     qa_rigid_params body;
     qa_bf bf;
-    qa_gpio tmp;
     long n_in, n_out;
-    int i, st;
+    int st;
     if (!c) return QA_ERR_NULL;
     body = c->body;
     if ((st = qa_rigid_params_init(&body)) != QA_OK) return st;
     if (c->body_method != QA_RIGID_EULER && c->body_method != QA_RIGID_RK4) return QA_ERR_METHOD;
     if (!qa_all_finite(c->pos0_m, 3) || !qa_isfinite(c->yaw0_rad) || !qa_isfinite(c->ground_z_m) ||
-        !qa_isfinite(c->outer_period_s) || !qa_isfinite(c->duration_s) || !qa_isfinite(c->transient_s) ||
-        !qa_isfinite(c->k_psi) || !qa_isfinite(c->yaw_rate_max_rad_s) || !qa_isfinite(c->divergence_error_m))
+        !qa_isfinite(c->outer_loop.period_s) || !qa_isfinite(c->duration_s) || !qa_isfinite(c->transient_s) ||
+        !qa_isfinite(c->divergence_error_m))
         return QA_ERR_NONFINITE;
     if (c->ground_enabled && c->pos0_m[2] < c->ground_z_m) return QA_ERR_PARAM;
     if ((st = qa_wind_check(&c->wind)) != QA_OK) return st;
@@ -134,23 +137,19 @@ int qa_flight_check(const qa_flight_config *c)
     if ((st = qa_mocap_check(&c->mocap)) != QA_OK) return st;
     if ((st = qa_link_check(&c->link)) != QA_OK) return st;
     if ((st = qa_reference_check(&c->reference)) != QA_OK) return st;
-    n_in = fs_multiple(c->outer_period_s, qa_bf_dt(&bf));
-    n_out = fs_multiple(c->duration_s, c->outer_period_s);
+    n_in = fs_multiple(c->outer_loop.period_s, qa_bf_dt(&bf));
+    n_out = fs_multiple(c->duration_s, c->outer_loop.period_s);
     if (n_in < 1 || n_out < 1) return QA_ERR_DT;
     if (n_out > 2000000000L / n_in) return QA_ERR_PARAM;
     if (c->log_every < 1) return QA_ERR_PARAM;
     /* frames and packets in flight must fit the fixed buffers */
-    if ((c->link.latency_s + c->link.jitter_s) / c->outer_period_s > (qa_real)(QA_LINK_QUEUE - 2))
+    if ((c->link.latency_s + c->link.jitter_s) / c->outer_loop.period_s > (qa_real)(QA_LINK_QUEUE - 2))
         return QA_ERR_CAPACITY;
-    if ((st = qa_adrc_z_check(&c->z)) != QA_OK) return st;
-    if ((st = qa_adrc_xy_check(&c->xy)) != QA_OK) return st;
+    if ((st = qa_outer_check(&c->outer_loop)) != QA_OK) return st;
     /* the law's thrust range must be what the stick map can send */
-    if (c->z.thrust_max_n > qa_stick_us_to_thrust(&c->bf.sticks, c->bf.sticks.us_max, 0) * (1 + QA_R(1e-6)))
+    if (c->outer_loop.z.thrust_max_n > qa_stick_us_to_thrust(&c->bf.sticks, c->bf.sticks.us_max, 0) * (1 + QA_R(1e-6)))
         return QA_ERR_PARAM;
-    for (i = 0; i < 3; i++)
-        if ((st = qa_gpio_init(&tmp, c->obs[i].r, c->obs[i].lambda, c->outer_period_s, c->observer_method)) != QA_OK)
-            return st;
-    if (!(c->k_psi >= 0) || !(c->yaw_rate_max_rad_s > 0) || c->divergence_error_m < 0) return QA_ERR_PARAM;
+    if (!(c->outer_loop.yaw_rate_max > 0) || c->divergence_error_m < 0) return QA_ERR_PARAM;
     return QA_OK;
 }
 
@@ -158,7 +157,7 @@ int qa_flight_rows(const qa_flight_config *c)
 {
     long n;
     if (!c || c->log_every < 1) return 0;
-    n = fs_multiple(c->duration_s, c->outer_period_s);
+    n = fs_multiple(c->duration_s, c->outer_loop.period_s);
     if (n < 1) return 0;
     return (int)(n / c->log_every + 1);
 }
@@ -310,24 +309,15 @@ int qa_flight_run(const qa_flight_config *c, qa_real *out, int capacity, qa_flig
     qa_link_init(&w.link, &c->link, initial);
     qa_wind_init(&w.wind, &c->wind);
     {
-        qa_outer_params op;
         qa_real zero[3] = { 0 };
-        op.period_s = c->outer_period_s;
-        op.observer_method = c->observer_method;
-        for (i = 0; i < 3; i++) op.obs[i] = c->obs[i];
-        op.z = c->z;
-        op.xy = c->xy;
-        op.k_psi = c->k_psi;
-        op.yaw_rate_max = c->yaw_rate_max_rad_s;
-        op.g = QA_G;
-        qa_outer_init(&w.outer, &op, c->pos0_m, zero);
+        qa_outer_init(&w.outer, &c->outer_loop, c->pos0_m, zero);
         if (!c->observer_init_from_state) {
             qa_real x0[QA_GPIO_MAX_N] = { 0 };
             for (i = 0; i < 3; i++) qa_gpio_set_state(&w.outer.obs[i], x0);
         }
     }
-    n_in = fs_multiple(c->outer_period_s, dt);
-    n_out = fs_multiple(c->duration_s, c->outer_period_s);
+    n_in = fs_multiple(c->outer_loop.period_s, dt);
+    n_out = fs_multiple(c->duration_s, c->outer_loop.period_s);
     n_total = n_in * n_out;
     {
         fs_tick zero = { 0 };
@@ -408,7 +398,7 @@ int qa_flight_run(const qa_flight_config *c, qa_real *out, int capacity, qa_flig
         sum->yaw_error_rms_rad = QA_SQRT(acc_y2 / (qa_real)n_stat);
         sum->thrust_rms_n = QA_SQRT(acc_f2 / (qa_real)n_stat);
     }
-    sum->longest_thrust_saturation_s = (qa_real)sat_run_max * c->outer_period_s;
+    sum->longest_thrust_saturation_s = (qa_real)sat_run_max * c->outer_loop.period_s;
     sum->mocap_captured = w.mocap.captured;
     sum->mocap_dropped = w.mocap.dropped;
     sum->link_sent = w.link.sent;

@@ -292,7 +292,7 @@ int qa_gpio_init(qa_gpio *o, int r, const qa_real lambda[], qa_real dt, int meth
     o->r = r; o->n = n; o->method = method; o->dt = dt;
     for (i = 0; i < QA_GPIO_MAX_N; i++) {
         o->lambda[i] = (i < n) ? lambda[i] : QA_R(0.0);
-        o->bd[i] = 0; o->ld[i] = 0; o->x[i] = 0;
+        o->bd[i] = 0; o->ld[i] = 0; o->md[i] = 0; o->x[i] = 0;
         for (j = 0; j < QA_GPIO_MAX_N; j++) o->ad[i * QA_GPIO_MAX_N + j] = 0;
     }
     for (i = 0; i < n; i++) {
@@ -306,7 +306,24 @@ int qa_gpio_init(qa_gpio *o, int r, const qa_real lambda[], qa_real dt, int meth
     st = qa_gpio_error_charpoly(o, cp);
     if (st != QA_OK) return st;
     if (qa_poly_is_schur(n, cp) != QA_OK) return QA_ERR_UNSTABLE;
+    /* current-estimator gain md: Φm md = ld, Φm = ad + ld e1ᵀ */
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++) aug[i * n + j] = o->ad[i * QA_GPIO_MAX_N + j];
+        aug[i * n + 0] += o->ld[i];
+        o->md[i] = o->ld[i];
+    }
+    if (solve(n, aug, o->md) != QA_OK) return QA_ERR_UNSTABLE;
+    for (i = 0; i < n; i++) if (!qa_isfinite(o->md[i])) return QA_ERR_NONFINITE;
     return QA_OK;
+}
+
+void qa_gpio_current(const qa_gpio *o, qa_real y, qa_real xc[])
+{
+    int i;
+    qa_real e;
+    if (!o || !xc) return;
+    e = qa_isfinite(y) ? y - o->x[0] : QA_R(0.0);
+    for (i = 0; i < o->n; i++) xc[i] = o->x[i] + o->md[i] * e;
 }
 
 void qa_gpio_set_state(qa_gpio *o, const qa_real x[])

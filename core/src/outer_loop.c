@@ -11,6 +11,11 @@ static int outer_design(const qa_outer_params *p, qa_gpio obs[3])
         return QA_ERR_NONFINITE;
     if (p->period_s <= 0) return QA_ERR_DT;
     if (p->k_psi < 0 || p->yaw_rate_max < 0 || p->g < 0) return QA_ERR_PARAM;
+    if (p->estimator_form != QA_FORM_PREDICTOR && p->estimator_form != QA_FORM_CURRENT) return QA_ERR_METHOD;
+    if (p->observer_input != QA_OBS_INPUT_COMMANDED && p->observer_input != QA_OBS_INPUT_ATTITUDE)
+        return QA_ERR_METHOD;
+    if (!qa_isfinite(p->inner_lag_s)) return QA_ERR_NONFINITE;
+    if (p->inner_lag_s < 0 || p->inner_lag_s > QA_R(1.0)) return QA_ERR_PARAM;
     for (i = 0; i < 3; i++)
         if ((st = qa_gpio_init(&obs[i], p->obs[i].r, p->obs[i].lambda, p->period_s, p->observer_method)) != QA_OK)
             return st;
@@ -31,6 +36,7 @@ int qa_outer_init(qa_outer *c, const qa_outer_params *p, const qa_real pos[3], c
     if (!c || !p) return QA_ERR_NULL;
     if ((st = outer_design(p, obs)) != QA_OK) return st; /* each observer designed once */
     c->p = *p;
+    c->u_model[0] = c->u_model[1] = 0;
     for (i = 0; i < 3; i++) {
         qa_real x[QA_GPIO_MAX_N] = {0};
         c->obs[i] = obs[i];
@@ -47,30 +53,58 @@ void qa_outer_step(qa_outer *c, const qa_real pose[6], int fresh, const qa_ref_s
 {
     qa_adrc_z_out zo;
     qa_adrc_xy_out xo;
-    qa_real zr[3], vel_hat[2], xi_hat[2], psi = qa_isfinite(pose[3]) ? pose[3] : QA_R(0.0);
+    qa_real zr[3], vel_hat[2], xi_hat[2], acc_ref[2], u_att[2], u_feed[2], est[QA_GPIO_MAX_N];
+    qa_real psi = qa_isfinite(pose[3]) ? pose[3] : QA_R(0.0), tau = c->p.inner_lag_s;
     qa_real yaw_err, rate;
-    int i;
+    int i, j, attitude_input;
     for (i = 0; i < 3; i++) {
-        out->pos_hat[i] = c->obs[i].x[0];
-        out->vel_hat[i] = c->obs[i].x[1];
-        out->xi_hat[i] = c->obs[i].x[2];
+        if (c->p.estimator_form == QA_FORM_CURRENT && fresh) qa_gpio_current(&c->obs[i], pose[i], est);
+        else for (j = 0; j < c->obs[i].n; j++) est[j] = c->obs[i].x[j];
+        out->pos_hat[i] = est[0];
+        out->vel_hat[i] = est[1];
+        out->xi_hat[i] = est[2];
     }
     zr[0] = r->pos[2]; zr[1] = r->vel[2]; zr[2] = r->acc[2];
     qa_adrc_z(&c->p.z, zr, pose[2], out->vel_hat[2], out->xi_hat[2], pose[4], pose[5], &zo);
-    for (i = 0; i < 2; i++) { vel_hat[i] = out->vel_hat[i]; xi_hat[i] = out->xi_hat[i]; }
-    qa_adrc_xy(&c->p.xy, r->pos, r->vel, r->acc, pose, vel_hat, xi_hat, zo.u_z_applied, psi, &xo);
+    for (i = 0; i < 2; i++) { vel_hat[i] = out->vel_hat[i]; xi_hat[i] = out->xi_hat[i]; acc_ref[i] = r->acc[i]; }
+    /* (13) at the measured attitude and the applied thrust: the acceleration the drone has */
+    attitude_input = c->p.observer_input == QA_OBS_INPUT_ATTITUDE && qa_isfinite(pose[4]) && qa_isfinite(pose[5]);
+    if (attitude_input) qa_xy_accel_from_angles(pose[4], pose[5], psi, zo.u_z_applied, &u_att[0], &u_att[1]);
+    if (tau > 0) {
+        /* lead by the inner loop's τ: u + τ u̇, u̇ = j* − k1 (â − a*) − k0 (v̂ − v*) from (23),
+         * â the acceleration estimate; u is linear in a*, so the lead enters as a* + τ u̇ */
+        for (i = 0; i < 2; i++) {
+            qa_real a_hat = (attitude_input ? u_att[i] : c->u_model[i]) + xi_hat[i];
+            qa_real jerk = qa_isfinite(r->jerk[i]) ? r->jerk[i] : QA_R(0.0);
+            qa_real lead = jerk - c->p.xy.k1[i] * (a_hat - r->acc[i]) - c->p.xy.k0[i] * (vel_hat[i] - r->vel[i]);
+            if (qa_isfinite(lead)) acc_ref[i] += tau * lead;
+        }
+    }
+    qa_adrc_xy(&c->p.xy, r->pos, r->vel, acc_ref, pose, vel_hat, xi_hat, zo.u_z_applied, psi, &xo);
+    for (i = 0; i < 2; i++) {
+        u_feed[i] = xo.u_applied[i];
+        if (tau > 0) {
+            /* the inner-loop model's response over this period (exact first order; the
+             * observers get its mean over the period) */
+            qa_real prev = c->u_model[i], alpha = QA_R(1.0) - QA_EXP(-c->p.period_s / tau);
+            c->u_model[i] = prev + alpha * (xo.u_applied[i] - prev);
+            if (!qa_isfinite(c->u_model[i])) c->u_model[i] = 0;
+            u_feed[i] = QA_R(0.5) * (prev + c->u_model[i]);
+        }
+        if (attitude_input) u_feed[i] = u_att[i];
+    }
     out->thrust_n = zo.thrust_n;
     out->theta_ref = xo.theta_ref;
     out->phi_ref = xo.phi_ref;
     out->psi_ref = r->yaw;
-    out->u[0] = xo.u_applied[0];
-    out->u[1] = xo.u_applied[1];
+    out->u[0] = u_feed[0];
+    out->u[1] = u_feed[1];
     out->u[2] = zo.u_z_applied;
     out->sat_thrust = zo.saturated;
     out->sat_angle = xo.saturated;
     yaw_err = qa_wrap_pi(r->yaw - psi);
     rate = c->p.k_psi * yaw_err + (qa_isfinite(r->yaw_rate) ? r->yaw_rate : QA_R(0.0));
     out->yaw_rate_cmd = qa_clamp(rate, -c->p.yaw_rate_max, c->p.yaw_rate_max);
-    /* observers advance with the applied inputs; a missing sample gives prediction only */
+    /* observers advance with the inputs they are fed; a missing sample gives prediction only */
     for (i = 0; i < 3; i++) qa_gpio_step(&c->obs[i], fresh ? pose[i] : (qa_real)NAN, out->u[i]);
 }

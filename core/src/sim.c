@@ -33,24 +33,26 @@ int qa_sim_check(const qa_sim_config *c)
     if (!c) return QA_ERR_NULL;
     if ((st = qa_paper_plant_check(&c->plant)) != QA_OK) return st;
     if ((st = qa_reference_check(&c->reference)) != QA_OK) return st;
-    if (!qa_all_finite(c->x0, QA_STATE_N) || !qa_isfinite(c->dt_s) || !qa_isfinite(c->ts_s) ||
+    if (!qa_all_finite(c->x0, QA_STATE_N) || !qa_isfinite(c->dt_s) || !qa_isfinite(c->outer_loop.period_s) ||
         !qa_isfinite(c->duration_s) || !qa_isfinite(c->transient_s))
         return QA_ERR_NONFINITE;
-    if (c->dt_s <= 0 || c->ts_s <= 0 || c->dt_s > c->ts_s * (1 + QA_R(1e-9))) return QA_ERR_DT;
-    if (qa_multiple_of(c->ts_s, c->dt_s) < 1 || qa_multiple_of(c->duration_s, c->ts_s) < 1) return QA_ERR_DT;
-    if (qa_multiple_of(c->duration_s, c->ts_s) > 2000000000L) return QA_ERR_PARAM;
+    if (c->dt_s <= 0 || c->outer_loop.period_s <= 0 || c->dt_s > c->outer_loop.period_s * (1 + QA_R(1e-9))) return QA_ERR_DT;
+    if (qa_multiple_of(c->outer_loop.period_s, c->dt_s) < 1 || qa_multiple_of(c->duration_s, c->outer_loop.period_s) < 1) return QA_ERR_DT;
+    if (qa_multiple_of(c->duration_s, c->outer_loop.period_s) > 2000000000L) return QA_ERR_PARAM;
     if (c->integrator != QA_INT_EULER && c->integrator != QA_INT_RK4) return QA_ERR_METHOD;
     if (c->log_every < 1) return QA_ERR_PARAM;
-    if ((st = qa_adrc_z_check(&c->z)) != QA_OK) return st;
-    if ((st = qa_adrc_xy_check(&c->xy)) != QA_OK) return st;
+    if ((st = qa_adrc_z_check(&c->outer_loop.z)) != QA_OK) return st;
+    if ((st = qa_adrc_xy_check(&c->outer_loop.xy)) != QA_OK) return st;
     if (c->outer == QA_OUTER_ADRC || c->attitude == QA_ATT_ADRC) {
         qa_gpio tmp;
+        if (c->outer == QA_OUTER_ADRC) {
+            qa_outer_params op = c->outer_loop;
+            op.k_psi = 0; op.yaw_rate_max = 0; /* unused here (see sim.h) */
+            if ((st = qa_outer_check(&op)) != QA_OK) return st;
+        }
         for (i = 0; i < 3; i++) {
-            if (c->outer == QA_OUTER_ADRC &&
-                (st = qa_gpio_init(&tmp, c->obs_pos[i].r, c->obs_pos[i].lambda, c->ts_s, c->observer_method)) != QA_OK)
-                return st;
             if (c->attitude == QA_ATT_ADRC) {
-                if ((st = qa_gpio_init(&tmp, c->obs_att[i].r, c->obs_att[i].lambda, c->ts_s, c->observer_method)) != QA_OK)
+                if ((st = qa_gpio_init(&tmp, c->obs_att[i].r, c->obs_att[i].lambda, c->outer_loop.period_s, c->outer_loop.observer_method)) != QA_OK)
                     return st;
                 if ((st = qa_adrc_att_check(&c->att[i])) != QA_OK) return st;
             }
@@ -77,8 +79,8 @@ int qa_sim_check(const qa_sim_config *c)
 int qa_sim_rows(const qa_sim_config *c)
 {
     long n;
-    if (!c || c->ts_s <= 0 || c->log_every < 1) return 0;
-    n = qa_multiple_of(c->duration_s, c->ts_s);
+    if (!c || c->outer_loop.period_s <= 0 || c->log_every < 1) return 0;
+    n = qa_multiple_of(c->duration_s, c->outer_loop.period_s);
     if (n < 1) return 0;
     return (int)(n / c->log_every + 1); /* samples k = 0, log_every, ..., <= n */
 }
@@ -105,15 +107,9 @@ static void init_memory(const qa_sim_config *c, sim_memory *m)
 {
     int i;
     if (c->outer == QA_OUTER_ADRC) {
-        qa_outer_params op;
-        op.period_s = c->ts_s;
-        op.observer_method = c->observer_method;
-        for (i = 0; i < 3; i++) op.obs[i] = c->obs_pos[i];
-        op.z = c->z;
-        op.xy = c->xy;
+        qa_outer_params op = c->outer_loop;
         op.k_psi = 0;          /* the paper model takes τψ directly: no rate-commanded yaw */
         op.yaw_rate_max = 0;
-        op.g = c->plant.g;
         qa_outer_init(&m->outer, &op, &c->x0[QA_S_X], &c->x0[QA_S_VX]);
         if (!c->observer_init_from_state) {
             qa_real zero[QA_GPIO_MAX_N] = {0};
@@ -122,7 +118,7 @@ static void init_memory(const qa_sim_config *c, sim_memory *m)
     }
     for (i = 0; i < 3; i++) {
         if (c->attitude == QA_ATT_ADRC)
-            qa_gpio_init(&m->obs_att[i], c->obs_att[i].r, c->obs_att[i].lambda, c->ts_s, c->observer_method);
+            qa_gpio_init(&m->obs_att[i], c->obs_att[i].r, c->obs_att[i].lambda, c->outer_loop.period_s, c->outer_loop.observer_method);
         m->ct_pos[i].nu = 0; m->ct_att[i].nu = 0;
         qa_red_init(&m->red_pos[i], c->red_L_pos);
         qa_red_init(&m->red_att[i], c->red_L_att);
@@ -138,7 +134,7 @@ static void outer_step(const qa_sim_config *c, sim_memory *m, const qa_real *s,
 {
     qa_adrc_z_out zo;
     qa_adrc_xy_out xo;
-    qa_real ts = c->ts_s, psi = s[QA_S_PSI];
+    qa_real ts = c->outer_loop.period_s, psi = s[QA_S_PSI];
     int i;
     if (c->outer == QA_OUTER_ADRC) {
         /* the shared outer loop; it also advances its observers with the applied inputs */
@@ -164,9 +160,9 @@ static void outer_step(const qa_sim_config *c, sim_memory *m, const qa_real *s,
             }
         }
         /* u_z = v_z + g; CT keeps the ψ = 0 restriction of [60], PID uses the measured ψ */
-        qa_thrust_from_uz(&c->z, v[2] + c->plant.g, s[QA_S_THETA], s[QA_S_PHI], &zo);
+        qa_thrust_from_uz(&c->outer_loop.z, v[2] + c->plant.g, s[QA_S_THETA], s[QA_S_PHI], &zo);
         uxy[0] = v[0]; uxy[1] = v[1];
-        qa_xy_angles_saturated(&c->xy, uxy, zo.u_z_applied, (c->outer == QA_OUTER_CT) ? QA_R(0.0) : psi, &xo);
+        qa_xy_angles_saturated(&c->outer_loop.xy, uxy, zo.u_z_applied, (c->outer == QA_OUTER_CT) ? QA_R(0.0) : psi, &xo);
     }
     u->thrust = zo.thrust_n;
     u->u[0] = xo.u_applied[0]; u->u[1] = xo.u_applied[1]; u->u[2] = zo.u_z_applied;
@@ -176,7 +172,7 @@ static void outer_step(const qa_sim_config *c, sim_memory *m, const qa_real *s,
 
 static void attitude_step(const qa_sim_config *c, sim_memory *m, const qa_real *s, sim_controls *u)
 {
-    qa_real ts = c->ts_s;
+    qa_real ts = c->outer_loop.period_s;
     int i;
     for (i = 0; i < 3; i++) {
         qa_real e = s[QA_S_PSI + i] - u->eta_ref[i];
@@ -263,12 +259,12 @@ int qa_sim_run(const qa_sim_config *c, qa_real *out, int capacity, qa_sim_summar
     sum->status = st;
     if (st != QA_OK) return st;
     if (out && capacity < qa_sim_rows(c)) { sum->status = QA_ERR_CAPACITY; return QA_ERR_CAPACITY; }
-    n_steps = qa_multiple_of(c->duration_s, c->ts_s);
-    n_sub = qa_multiple_of(c->ts_s, c->dt_s);
+    n_steps = qa_multiple_of(c->duration_s, c->outer_loop.period_s);
+    n_sub = qa_multiple_of(c->outer_loop.period_s, c->dt_s);
     for (i = 0; i < QA_STATE_N; i++) s[i] = c->x0[i];
     init_memory(c, &m);
     for (k = 0; k <= n_steps; k++) {
-        qa_real t = (qa_real)k * c->ts_s;
+        qa_real t = (qa_real)k * c->outer_loop.period_s;
         qa_ref_sample r;
         sim_controls u;
         qa_reference_eval(&c->reference, t, &r);
@@ -292,7 +288,7 @@ int qa_sim_run(const qa_sim_config *c, qa_real *out, int capacity, qa_sim_summar
         for (j = 0; j < n_sub; j++)
             qa_paper_plant_step(&c->plant, t + (qa_real)j * c->dt_s, s, u.thrust, u.tau, c->dt_s, c->integrator);
         sum->steps++;
-        if (!state_ok(s)) { sum->diverged = 1; sum->diverged_at_s = t + c->ts_s; break; }
+        if (!state_ok(s)) { sum->diverged = 1; sum->diverged_at_s = t + c->outer_loop.period_s; break; }
     }
     sum->samples = row;
     if (n_stat > 0) {

@@ -160,14 +160,9 @@ static void load_lane(block *b, int l, const qa_sim_config *c)
     qa_gpio att;
     int i, k;
     b->cfg[l] = c;
-    op.period_s = c->ts_s;
-    op.observer_method = c->observer_method;
-    for (i = 0; i < 3; i++) op.obs[i] = c->obs_pos[i];
-    op.z = c->z;
-    op.xy = c->xy;
+    op = c->outer_loop;
     op.k_psi = 0;
     op.yaw_rate_max = 0;
-    op.g = c->plant.g;
     qa_outer_init(&outer, &op, &c->x0[QA_S_X], &c->x0[QA_S_VX]);
     if (!c->observer_init_from_state) {
         qa_real zero[QA_GPIO_MAX_N] = {0};
@@ -175,14 +170,14 @@ static void load_lane(block *b, int l, const qa_sim_config *c)
     }
     for (i = 0; i < 3; i++) {
         copy_obs(&b->obs[i], l, &outer.obs[i]);
-        qa_gpio_init(&att, c->obs_att[i].r, c->obs_att[i].lambda, c->ts_s, c->observer_method);
+        qa_gpio_init(&att, c->obs_att[i].r, c->obs_att[i].lambda, c->outer_loop.period_s, c->outer_loop.observer_method);
         copy_obs(&b->obs[3 + i], l, &att);
         b->ak0[i][l] = c->att[i].k0; b->ak1[i][l] = c->att[i].k1; b->tmax[i][l] = c->att[i].tau_max;
     }
-    b->zm[l] = c->z.mass_kg; b->k0z[l] = c->z.k0z; b->k1z[l] = c->z.k1z;
-    b->fmin[l] = c->z.thrust_min_n; b->fmax[l] = c->z.thrust_max_n; b->tilt[l] = c->z.tilt_cos_min;
-    for (i = 0; i < 2; i++) { b->k0[i][l] = c->xy.k0[i]; b->k1[i][l] = c->xy.k1[i]; }
-    b->amax[l] = c->xy.angle_max_rad; b->uzmin[l] = c->xy.u_z_min;
+    b->zm[l] = c->outer_loop.z.mass_kg; b->k0z[l] = c->outer_loop.z.k0z; b->k1z[l] = c->outer_loop.z.k1z;
+    b->fmin[l] = c->outer_loop.z.thrust_min_n; b->fmax[l] = c->outer_loop.z.thrust_max_n; b->tilt[l] = c->outer_loop.z.tilt_cos_min;
+    for (i = 0; i < 2; i++) { b->k0[i][l] = c->outer_loop.xy.k0[i]; b->k1[i][l] = c->outer_loop.xy.k1[i]; }
+    b->amax[l] = c->outer_loop.xy.angle_max_rad; b->uzmin[l] = c->outer_loop.xy.u_z_min;
     b->mass[l] = c->plant.mass_kg; b->g[l] = c->plant.g;
     /* §1 gyroscopic terms as (rate · rate · num) / den; without them the term is ±0 */
     b->gyro_num[0][l] = c->plant.gyroscopic ? c->plant.ixx - c->plant.iyy : QA_R(0.0);
@@ -437,13 +432,13 @@ static int check_lanes(block *b, qa_real t_next)
 
 static void run_block(block *b, const qa_sim_config *c)
 {
-    long n_steps = qa_multiple_of(c->duration_s, c->ts_s), n_sub = qa_multiple_of(c->ts_s, c->dt_s);
+    long n_steps = qa_multiple_of(c->duration_s, c->outer_loop.period_s), n_sub = qa_multiple_of(c->outer_loop.period_s, c->dt_s);
     long k, j;
     controls u;
     int l;
     find_shared(b);
     for (k = 0; k <= n_steps; k++) {
-        qa_real t = (qa_real)k * c->ts_s;
+        qa_real t = (qa_real)k * c->outer_loop.period_s;
         reference_lanes(b, t);
         attitude_trig(b, &u);
         outer_lanes(b, &u);
@@ -458,7 +453,7 @@ static void run_block(block *b, const qa_sim_config *c)
             plant_euler(b, &u, t + (qa_real)j * c->dt_s, c->dt_s);
         }
         for (l = 0; l < W; l++) b->steps[l] += b->active[l];
-        if (!check_lanes(b, t + c->ts_s)) break;
+        if (!check_lanes(b, t + c->outer_loop.period_s)) break;
     }
 }
 
@@ -467,15 +462,18 @@ int qa_sim_simd_eligible(const qa_sim_config *c)
     int i;
     if (qa_sim_check(c) != QA_OK) return 0;
     if (c->outer != QA_OUTER_ADRC || c->attitude != QA_ATT_ADRC || c->integrator != QA_INT_EULER) return 0;
+    if (c->outer_loop.estimator_form != QA_FORM_PREDICTOR || c->outer_loop.observer_input != QA_OBS_INPUT_COMMANDED ||
+        c->outer_loop.inner_lag_s != 0)
+        return 0; /* the block implements the paper's loop */
     for (i = 0; i < 3; i++)
-        if (c->obs_pos[i].r != 1 || c->obs_att[i].r != 1) return 0;
+        if (c->outer_loop.obs[i].r != 1 || c->obs_att[i].r != 1) return 0;
     return 1;
 }
 
 /* vehicles that can share a block: the same step counts and statistics window */
 static int same_timing(const qa_sim_config *a, const qa_sim_config *b)
 {
-    return a->dt_s == b->dt_s && a->ts_s == b->ts_s && a->duration_s == b->duration_s &&
+    return a->dt_s == b->dt_s && a->outer_loop.period_s == b->outer_loop.period_s && a->duration_s == b->duration_s &&
            a->transient_s == b->transient_s;
 }
 

@@ -38,20 +38,20 @@ static void paper_config(qa_flight_config *c)
     c->pos0_m[0] = 0; c->pos0_m[1] = 0; c->pos0_m[2] = 0.05;
     c->ground_enabled = 1; c->ground_z_m = 0.05;
     c->bf.loop_hz = 4000;
-    c->outer_period_s = 0.005;
+    c->outer_loop.period_s = 0.005;
     c->duration_s = 50;
-    c->z.mass_kg = 0.45; c->z.k1z = 6; c->z.k0z = 9;
-    for (i = 0; i < 2; i++) { c->xy.k1[i] = 3; c->xy.k0[i] = 2.25; }
-    c->observer_method = QA_DISC_RK4;
+    c->outer_loop.z.mass_kg = 0.45; c->outer_loop.z.k1z = 6; c->outer_loop.z.k0z = 9;
+    for (i = 0; i < 2; i++) { c->outer_loop.xy.k1[i] = 3; c->outer_loop.xy.k0[i] = 2.25; }
+    c->outer_loop.observer_method = QA_DISC_RK4;
     CHECK(qa_gpio_gains_hurwitz(1, 4.0, 35.0, 0.0, lam) == QA_OK);
     for (i = 0; i < 3; i++) {
-        c->obs[i].r = 1;
-        for (j = 0; j < QA_GPIO_MAX_N; j++) c->obs[i].lambda[j] = lam[j];
+        c->outer_loop.obs[i].r = 1;
+        for (j = 0; j < QA_GPIO_MAX_N; j++) c->outer_loop.obs[i].lambda[j] = lam[j];
     }
     c->mocap.rate_hz = 200; c->mocap.latency_s = 0.005; c->mocap.pos_noise_m = 0.0005;
     c->mocap.ang_noise_rad = 0.0035; c->mocap.drop_prob = 0.01; c->mocap.seed = 11;
     c->link.latency_s = 0.012; c->link.jitter_s = 0.006; c->link.loss_prob = 0.015; c->link.seed = 12;
-    c->k_psi = 1; c->yaw_rate_max_rad_s = 1;
+    c->outer_loop.k_psi = 1; c->outer_loop.yaw_rate_max = 1; c->outer_loop.g = QA_G;
     paper_reference(&c->reference);
 }
 
@@ -272,14 +272,14 @@ static void test_mass_error_latency(void)
     for (k = 0; k < 2; k++) {
         paper_config(&c);
         c.body.mass_kg = 0.45;
-        c.z.mass_kg = k == 0 ? 0.36 : 0.54;  /* -20 % and +20 % */
+        c.outer_loop.z.mass_kg = k == 0 ? 0.36 : 0.54;  /* -20 % and +20 % */
         c.link.latency_s = 0.030;
         CHECK(run(&c, &buf, &cap, &s) == QA_OK);
         CHECK(!s.diverged);
         err_stats(buf, cap, s.samples, 2.0, 20.0, &rms, &mx);
         printf("mass error %+.0f %%, link 30 ms: 2-20 s rms %.4f max %.4f m; whole run rms %.4f max %.4f m "
                "at %.2f s; thrust sat %d ticks, longest %.3f s; mean xi_z_hat %.3f\n",
-               (c.z.mass_kg / c.body.mass_kg - 1) * 100, rms, mx, (double)s.position_error_rms_m,
+               (c.outer_loop.z.mass_kg / c.body.mass_kg - 1) * 100, rms, mx, (double)s.position_error_rms_m,
                (double)s.max_position_error_m, (double)s.max_position_error_at_s, s.thrust_saturated_steps,
                (double)s.longest_thrust_saturation_s, mean_over(buf, cap, s.samples, QA_FS_XI_Z_HAT, 12, 20));
         CHECK(mx < 0.10);

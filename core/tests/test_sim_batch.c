@@ -13,6 +13,7 @@ static void base_config(qa_sim_config *c)
     memset(c, 0, sizeof *c);
     c->plant.mass_kg = 1.0; c->plant.ixx = 0.0142; c->plant.iyy = 0.0142; c->plant.izz = 0.0071;
     c->plant.g = 9.81; c->plant.gyroscopic = 1;
+    c->outer_loop.g = 9.81;
     for (i = 0; i < QA_CH_N; i++) { c->plant.dist[i].amp[0] = 0.1; c->plant.dist[i].freq[0] = 1.0; }
     c->plant.dist[0].drag = 0.1; c->plant.dist[0].freq[0] = 0.5; c->plant.dist[1].phase[0] = 1.5707963267948966;
     c->reference.count = 1;
@@ -21,16 +22,16 @@ static void base_config(qa_sim_config *c)
     c->reference.seg[0].freq[0] = 0.3; c->reference.seg[0].freq[1] = 0.6; c->reference.seg[0].freq[2] = 0.3;
     c->reference.seg[0].offset[2] = 1.0;
     c->x0[0] = 0.2; c->x0[1] = -0.2;
-    c->dt_s = 0.001; c->ts_s = 0.001; c->duration_s = 4.0; c->transient_s = 1.0; c->log_every = 1;
+    c->dt_s = 0.001; c->outer_loop.period_s = 0.001; c->duration_s = 4.0; c->transient_s = 1.0; c->log_every = 1;
     c->integrator = QA_INT_EULER; c->outer = QA_OUTER_ADRC; c->attitude = QA_ATT_ADRC;
-    c->z.mass_kg = 1.0; c->z.k0z = 9; c->z.k1z = 6; c->z.thrust_min_n = 0; c->z.thrust_max_n = 40;
-    c->z.tilt_cos_min = 0.2;
-    for (i = 0; i < 2; i++) { c->xy.k0[i] = 4; c->xy.k1[i] = 4; }
-    c->xy.angle_max_rad = 0.6; c->xy.u_z_min = 1.0;
-    c->observer_method = QA_DISC_EULER;
+    c->outer_loop.z.mass_kg = 1.0; c->outer_loop.z.k0z = 9; c->outer_loop.z.k1z = 6; c->outer_loop.z.thrust_min_n = 0; c->outer_loop.z.thrust_max_n = 40;
+    c->outer_loop.z.tilt_cos_min = 0.2;
+    for (i = 0; i < 2; i++) { c->outer_loop.xy.k0[i] = 4; c->outer_loop.xy.k1[i] = 4; }
+    c->outer_loop.xy.angle_max_rad = 0.6; c->outer_loop.xy.u_z_min = 1.0;
+    c->outer_loop.observer_method = QA_DISC_EULER;
     for (i = 0; i < 3; i++) {
-        c->obs_pos[i].r = 1; c->obs_att[i].r = 1;
-        c->obs_pos[i].lambda[0] = 8000; c->obs_pos[i].lambda[1] = 1200; c->obs_pos[i].lambda[2] = 60;
+        c->outer_loop.obs[i].r = 1; c->obs_att[i].r = 1;
+        c->outer_loop.obs[i].lambda[0] = 8000; c->outer_loop.obs[i].lambda[1] = 1200; c->outer_loop.obs[i].lambda[2] = 60;
         c->obs_att[i].lambda[0] = 216000; c->obs_att[i].lambda[1] = 10800; c->obs_att[i].lambda[2] = 180;
         c->att[i].k0 = 400; c->att[i].k1 = 40; c->att[i].tau_max = 200;
         c->ct_att[i].k1 = 150; c->ct_att[i].k2 = 50; c->ct_att[i].k3 = 230; c->ct_att[i].k4 = 110;
@@ -85,7 +86,7 @@ static void test_batch_equals_scalar(void)
     }
     c[5].attitude = QA_ATT_CT;                            /* scalar path */
     c[7].reference.seg[0].amp[0] = 2.0;                   /* reference not shared */
-    c[9].xy.angle_max_rad = 0.05;                         /* angle saturation */
+    c[9].outer_loop.xy.angle_max_rad = 0.05;                         /* angle saturation */
     c[10].obs_att[0].lambda[0] = 1e9; c[10].obs_att[0].lambda[1] = 3e6; c[10].obs_att[0].lambda[2] = 3000;
     CHECK(qa_sim_simd_eligible(&c[0]) && !qa_sim_simd_eligible(&c[5]));
     CHECK(qa_sim_run_batch_simd(c, NV, simd) == qa_sim_run(&c[10], 0, 0, &ref));

@@ -63,6 +63,22 @@ def check(code: int, where: str) -> None:
 DISCRETIZATIONS = {"euler": lib.QA_DISC_EULER, "rk4": lib.QA_DISC_RK4, "zoh": lib.QA_DISC_ZOH,
                    "sampled": lib.QA_DISC_SAMPLED}
 INTEGRATORS = {"euler": lib.QA_INT_EULER, "rk4": lib.QA_INT_RK4}
+#: qa_estimator_form and qa_observer_input of outer_loop.h
+ESTIMATOR_FORMS = {"predictor": lib.QA_FORM_PREDICTOR, "current": lib.QA_FORM_CURRENT}
+OBSERVER_INPUTS = {"commanded": lib.QA_OBS_INPUT_COMMANDED, "attitude": lib.QA_OBS_INPUT_ATTITUDE}
+
+
+def outer_loop_fields(values: Mapping[str, Any], where: str = "outer_loop") -> dict:
+    """``qa_outer_params`` fields with the enumerations given by name (observer_method,
+    estimator_form, observer_input) turned into the core's numbers."""
+    if not isinstance(values, Mapping):
+        raise ConfigError(f"{where} must be a table of qa_outer_params fields, got {_short(values)}")
+    p = dict(values)
+    for key, table in (("observer_method", DISCRETIZATIONS), ("estimator_form", ESTIMATOR_FORMS),
+                       ("observer_input", OBSERVER_INPUTS)):
+        if isinstance(p.get(key), str):
+            p[key] = _method(p[key], table, f"{where}.{key}")
+    return p
 
 
 def _method(name: str | int, table: Mapping[str, int], what: str) -> int:
@@ -369,16 +385,15 @@ class OuterLoop:
     ----------
     params : mapping
         Fields of ``qa_outer_params``: period_s, observer_method, obs (3 × {r, lambda}),
-        z, xy, k_psi, yaw_rate_max, g.
+        z, xy, k_psi, yaw_rate_max, g, estimator_form ("predictor", "current"),
+        observer_input ("commanded", "attitude"), inner_lag_s.
     pos, vel : sequence of float, optional
         Initial position and velocity estimates (ẑ3 starts at −g).
     """
 
     def __init__(self, params: Mapping[str, Any], pos: Sequence[float] = (0.0, 0.0, 0.0),
                  vel: Sequence[float] = (0.0, 0.0, 0.0)):
-        p = dict(params)
-        if isinstance(p.get("observer_method"), str):
-            p["observer_method"] = _method(p["observer_method"], DISCRETIZATIONS, "observer_method")
+        p = outer_loop_fields(params, "outer")
         self._p = ffi.new("qa_outer_params *")
         fill_struct(self._p, p, "outer")
         self._c = ffi.new("qa_outer *")
@@ -622,14 +637,16 @@ def new_sim_config(values: Mapping[str, Any]) -> Any:
     """A ``qa_sim_config`` filled from a nested mapping with the C struct's field names.
 
     Names are accepted for the enumerations: ``outer``/``attitude`` ("adrc", "ct",
-    "pid"), ``integrator`` ("euler", "rk4"), ``observer_method`` ("euler", "rk4", "zoh"),
-    ``ct_rate_source`` ("true", "red"), and ``reference`` may be a list of segments.
+    "pid"), ``integrator`` ("euler", "rk4"), ``ct_rate_source`` ("true", "red"), those of
+    ``outer_loop`` (:func:`outer_loop_fields`), and ``reference`` may be a list of segments.
     """
     v = dict(values)
     for key, table in (("outer", OUTER_LAWS), ("attitude", ATTITUDE_LAWS), ("integrator", INTEGRATORS),
-                       ("observer_method", DISCRETIZATIONS), ("ct_rate_source", RATE_SOURCES)):
+                       ("ct_rate_source", RATE_SOURCES)):
         if key in v and isinstance(v[key], str):
             v[key] = _method(v[key], table, key)
+    if "outer_loop" in v:
+        v["outer_loop"] = outer_loop_fields(v["outer_loop"])
     if isinstance(v.get("reference"), (list, tuple)):
         v["reference"] = reference_fields(v["reference"])
     v.setdefault("log_every", 1)

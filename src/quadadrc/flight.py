@@ -21,7 +21,7 @@ import numpy as np
 
 from quadadrc._core import ffi, lib
 from quadadrc.core import (
-    DISCRETIZATIONS, MEMORY_BUDGET_GIB, ConfigError, SimResult, check, fill_struct, gpio_gains_hurwitz,
+    MEMORY_BUDGET_GIB, ConfigError, SimResult, check, fill_struct, gpio_gains_hurwitz, outer_loop_fields,
     reference_fields, run_stepper, struct_to_dict,
 )
 
@@ -89,9 +89,10 @@ def new_flight_config(values: Mapping[str, Any] | None = None) -> Any:
     values : mapping, optional
         Fields of ``qa_flight_config`` by their C names (nested tables for the structs;
         only the given fields change). Conveniences: ``body_method`` ("euler", "rk4"),
-        ``observer_method`` ("euler", "rk4", "zoh"), ``wind.beyond`` ("zero", "taper"),
-        ``body.frame`` ("x", "plus"); ``reference`` may be a list of segments (kinds by
-        name); each ``obs`` entry may be ``{"r", "zeta", "wn", "p"}`` (gains by eq. 10).
+        the enumerations of ``outer_loop`` by name (:func:`quadadrc.core.outer_loop_fields`),
+        ``wind.beyond`` ("zero", "taper"), ``body.frame`` ("x", "plus"); ``reference`` may
+        be a list of segments (kinds by name); each ``outer_loop.obs`` entry may be
+        ``{"r", "zeta", "wn", "p"}`` (gains by eq. 10).
         The extra key ``thrust_map`` is ``"from_plant"`` (default: the stick map's thrust
         curve is re-identified from the configured plant and mixer, and unless given the
         law's thrust limits follow it: F(throttle 0) and 0.8 F(full)) or ``"as_given"``.
@@ -111,18 +112,19 @@ def new_flight_config(values: Mapping[str, Any] | None = None) -> Any:
         raise ConfigError(f"thrust_map must be 'from_plant' or 'as_given', got {mode!r}")
     if "body_method" in v:
         v["body_method"] = _enum(v["body_method"], RIGID_METHODS, "body_method")
-    if "observer_method" in v:
-        v["observer_method"] = _enum(v["observer_method"], DISCRETIZATIONS, "observer_method")
     if isinstance(v.get("wind"), Mapping) and "beyond" in v["wind"]:
         v["wind"] = dict(v["wind"], beyond=_enum(v["wind"]["beyond"], WIND_BEYOND, "wind.beyond"))
     if isinstance(v.get("body"), Mapping) and "frame" in v["body"]:
         v["body"] = dict(v["body"], frame=_enum(v["body"]["frame"], FRAMES, "body.frame"))
     if isinstance(v.get("reference"), (list, tuple)):
         v["reference"] = reference_fields(v["reference"])
-    if "obs" in v:
-        if not isinstance(v["obs"], (list, tuple)):
-            raise ConfigError("obs must be a list of three observers (x, y, z)")
-        v["obs"] = [_observer_fields(o, f"obs[{i}]") for i, o in enumerate(v["obs"])]
+    if "outer_loop" in v:
+        ol = outer_loop_fields(v["outer_loop"])
+        if "obs" in ol:
+            if not isinstance(ol["obs"], (list, tuple)):
+                raise ConfigError("outer_loop.obs must be a list of three observers (x, y, z)")
+            ol["obs"] = [_observer_fields(o, f"outer_loop.obs[{i}]") for i, o in enumerate(ol["obs"])]
+        v["outer_loop"] = ol
     c = ffi.new("qa_flight_config *")
     check(lib.qa_flight_config_default(c), "qa_flight_config_default")
     fill_struct(c, v)
@@ -130,12 +132,13 @@ def new_flight_config(values: Mapping[str, Any] | None = None) -> Any:
         body = ffi.new("qa_rigid_params *", c.body)
         check(lib.qa_rigid_params_init(body), "flight configuration: body")
         thrust_map_from_plant(c)
-        z = v.get("z", {}) if isinstance(v.get("z"), Mapping) else {}
+        ol = v.get("outer_loop", {})
+        z = ol.get("z", {}) if isinstance(ol.get("z"), Mapping) else {}
         sticks = ffi.addressof(c.bf, "sticks")
         if "thrust_min_n" not in z:
-            c.z.thrust_min_n = lib.qa_stick_us_to_thrust(sticks, c.bf.sticks.min_check_us, ffi.NULL)
+            c.outer_loop.z.thrust_min_n = lib.qa_stick_us_to_thrust(sticks, c.bf.sticks.min_check_us, ffi.NULL)
         if "thrust_max_n" not in z:
-            c.z.thrust_max_n = 0.8 * lib.qa_stick_us_to_thrust(sticks, c.bf.sticks.us_max, ffi.NULL)
+            c.outer_loop.z.thrust_max_n = 0.8 * lib.qa_stick_us_to_thrust(sticks, c.bf.sticks.us_max, ffi.NULL)
     return c
 
 

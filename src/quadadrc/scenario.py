@@ -1157,20 +1157,22 @@ def core_config(scn: Scenario, outer: str, attitude: str | None = None) -> dict:
         "plant": _plant(scn),
         "reference": [seg.core() for seg in scn.reference.segments],
         "x0": s0.position_m + s0.angles_rad + s0.velocity_mps + s0.rates_radps,
-        "dt_s": run.dt_s, "ts_s": run.controller_period_s, "duration_s": run.duration_s,
+        "dt_s": run.dt_s, "duration_s": run.duration_s,
         "integrator": run.integrator, "transient_s": run.transient_s, "log_every": run.log_every,
         "outer": outer, "attitude": attitude,
-        "z": {"mass_kg": mass, "k0z": kz[0], "k1z": kz[1], "thrust_min_n": ol.thrust_min_n,
-              "thrust_max_n": ol.thrust_max_n, "tilt_cos_min": ol.tilt_cos_min},
-        "xy": {"k0": [kxy[0]] * 2, "k1": [kxy[1]] * 2, "angle_max_rad": ol.angle_max_rad,
-               "u_z_min": ol.u_z_min_mps2},
+        "outer_loop": {
+            "period_s": run.controller_period_s, "g": scn.plant.g_mps2,
+            "z": {"mass_kg": mass, "k0z": kz[0], "k1z": kz[1], "thrust_min_n": ol.thrust_min_n,
+                  "thrust_max_n": ol.thrust_max_n, "tilt_cos_min": ol.tilt_cos_min},
+            "xy": {"k0": [kxy[0]] * 2, "k1": [kxy[1]] * 2, "angle_max_rad": ol.angle_max_rad,
+                   "u_z_min": ol.u_z_min_mps2},
+        },
     }
     if adrc:
         o = adrc.observer
         obs = lambda m: {"r": m.r, "lambda": observer_gains(m)}  # noqa: E731
+        cfg["outer_loop"].update({"observer_method": adrc.observer_method, "obs": [obs(o.x), obs(o.y), obs(o.z)]})
         cfg.update({
-            "observer_method": adrc.observer_method,
-            "obs_pos": [obs(o.x), obs(o.y), obs(o.z)],
             "obs_att": [obs(o.psi), obs(o.theta), obs(o.phi)],
             "att": [{"k0": adrc.attitude.k0, "k1": adrc.attitude.k1,
                      "tau_max": adrc.attitude.tau_max_radps2}] * 3,
@@ -1372,15 +1374,17 @@ def flight_config(scn: FlightScenario, wind: bool = True) -> dict:
         "wind": _wind(scn.wind, wind),
         "bf": bf, "mocap": mocap, "link": link,
         "reference": [seg.core() for seg in scn.reference.segments],
-        "outer_period_s": ol.period_s, "duration_s": run.duration_s, "transient_s": run.transient_s,
-        "log_every": run.log_every,
-        "z": z,
-        "xy": {"k0": [ol.gains.k0xy] * 2, "k1": [ol.gains.k1xy] * 2, "angle_max_rad": ol.angle_max_rad,
-               "u_z_min": ol.u_z_min_mps2},
-        "observer_method": ol.observer_method,
-        "obs": [obs(ol.observer.x), obs(ol.observer.y), obs(ol.observer.z)],
+        "duration_s": run.duration_s, "transient_s": run.transient_s, "log_every": run.log_every,
+        "outer_loop": {
+            "period_s": ol.period_s,
+            "z": z,
+            "xy": {"k0": [ol.gains.k0xy] * 2, "k1": [ol.gains.k1xy] * 2, "angle_max_rad": ol.angle_max_rad,
+                   "u_z_min": ol.u_z_min_mps2},
+            "observer_method": ol.observer_method,
+            "obs": [obs(ol.observer.x), obs(ol.observer.y), obs(ol.observer.z)],
+            "k_psi": ol.heading.k_psi_per_s, "yaw_rate_max": ol.heading.yaw_rate_max_radps,
+        },
         "observer_init_from_state": int(ol.observer_init_from_state),
-        "k_psi": ol.heading.k_psi_per_s, "yaw_rate_max_rad_s": ol.heading.yaw_rate_max_radps,
     }
 
 
@@ -1527,11 +1531,11 @@ def check_flight_with_core(scn: FlightScenario, source: str = "") -> None:
                                               f"outer_loop.observer_method = {ol.observer_method!r}"))
         except core.ConfigError as exc:
             refuse(f"outer_loop.observer.{axis}", exc)
-    status("outer_loop", lib.qa_adrc_z_check(ffi.addressof(c, "z")), "z law")
-    status("outer_loop", lib.qa_adrc_xy_check(ffi.addressof(c, "xy")), "x-y law")
+    status("outer_loop", lib.qa_adrc_z_check(ffi.addressof(c.outer_loop, "z")), "z law")
+    status("outer_loop", lib.qa_adrc_xy_check(ffi.addressof(c.outer_loop, "xy")), "x-y law")
     f_full = lib.qa_stick_us_to_thrust(ffi.addressof(c.bf, "sticks"), c.bf.sticks.us_max, ffi.NULL)
-    if c.z.thrust_max_n > f_full * (1 + 1e-6):
-        problems.append(f"outer_loop.thrust_max_n = {c.z.thrust_max_n:.6g}: beyond what the stick map can send; "
+    if c.outer_loop.z.thrust_max_n > f_full * (1 + 1e-6):
+        problems.append(f"outer_loop.thrust_max_n = {c.outer_loop.z.thrust_max_n:.6g}: beyond what the stick map can send; "
                         f"allowed: <= {f_full:.6g} N (thrust at full throttle)")
     if not problems:
         status("scenario", lib.qa_flight_check(c), "flight configuration")

@@ -1,6 +1,6 @@
 /* The paper's flight experiment in silico (EQUATIONS.md §8, issue 4), one call per run:
  *
- *   reference → [every outer_period_s] motion-capture pose → GPIO observers (x, y, z) →
+ *   reference → [every outer_loop.period_s] motion-capture pose → GPIO observers (x, y, z) →
  *   ADRC z law (12) and x–y law (23)–(25) → heading loop → stick map (θ*, φ*, r*, F →
  *   RC µs, exactly as the real sender) → link (latency, jitter, loss) →
  *   [every 1/bf.loop_hz] Betaflight-like angle-mode loop on the plant's attitude and gyro
@@ -9,7 +9,7 @@
  *
  * Timing on one clock of inner steps J (t = J / loop_hz); per step, in order:
  *   1. motion capture samples the true pose if a capture is due;
- *   2. on an outer tick (J a multiple of outer_period_s · loop_hz): read the newest
+ *   2. on an outer tick (J a multiple of outer_loop.period_s · loop_hz): read the newest
  *      delivered frame; laws; heading loop; stick map; send on the link; observers
  *      updated (prediction only when no new frame arrived: the law then uses the held
  *      pose);
@@ -19,10 +19,11 @@
  *   5. Betaflight-like step, wind at the drone, rigid-body step, floor contact.
  *
  * Heading: Betaflight's yaw stick is a body-rate command, so ψ is closed here:
- *   r* = clamp(ψ̇* + k_psi · wrap(ψ* − ψ_measured), ±yaw_rate_max_rad_s).
+ *   r* = clamp(ψ̇* + k_psi · wrap(ψ* − ψ_measured), ±outer_loop.yaw_rate_max).
  * z observer input: (cθcφ/m_ctrl) F_cmd with the measured angles and the thrust after
- * the law's saturation (qa_adrc_z's u_z_applied); x, y observers: (13) at the angle
- * references (qa_adrc_xy's u_applied). The controller's mass (z.mass_kg) is separate
+ * the law's saturation (qa_adrc_z's u_z_applied); x, y observers: as outer_loop's
+ * observer_input and inner_lag_s say (the paper: (13) at the angle references,
+ * qa_adrc_xy's u_applied). The controller's mass (z.mass_kg) is separate
  * from the plant's (body.mass_kg). Whatever the real drone does differently (motor lag,
  * thrust-map error, inner-loop lag, drag, wind, latency) is the observers' disturbance.
  *
@@ -91,17 +92,13 @@ typedef struct {
     qa_link_params link;
     /* outer loop */
     qa_reference reference;
-    qa_real outer_period_s;        /* an integer multiple of 1/bf.loop_hz */
-    qa_real duration_s;            /* an integer multiple of outer_period_s */
+    qa_real duration_s;            /* an integer multiple of outer_loop.period_s */
     qa_real transient_s;           /* summary statistics use t >= transient_s */
     int log_every;                 /* one row every log_every outer ticks */
-    qa_adrc_z_params z;            /* controller mass, k0z, k1z, thrust limits, tilt guard */
-    qa_adrc_xy_params xy;          /* k0, k1 (x, y), angle limit, u_z guard */
-    int observer_method;           /* qa_discretization (the paper: RK4, ode4) */
-    qa_observer_gains obs[3];      /* x, y, z */
+    /* the outer loop (period an integer multiple of 1/bf.loop_hz; controller mass, gains,
+     * thrust limits, tilt guard, observers, heading loop, g, options) */
+    qa_outer_params outer_loop;
     int observer_init_from_state;  /* 1: observers start at pos0, at rest, ξ̂z = −g */
-    qa_real k_psi;                 /* heading gain (1/s) */
-    qa_real yaw_rate_max_rad_s;    /* |r*| limit */
     qa_real divergence_error_m;    /* the run ends as diverged when ‖q − q*‖ exceeds this (0: off) */
 } qa_flight_config;
 

@@ -33,6 +33,7 @@ typedef struct {
     qa_real ad[QA_GPIO_MAX_N * QA_GPIO_MAX_N];    /* x̂[k+1] = ad x̂[k] + bd u[k] + ld y[k] (row-major) */
     qa_real bd[QA_GPIO_MAX_N];
     qa_real ld[QA_GPIO_MAX_N];
+    qa_real md[QA_GPIO_MAX_N];                    /* current-estimator gain: x̂[k|k] = x̂ + md (y − x̂1) */
     qa_real x[QA_GPIO_MAX_N];                     /* current estimate */
 } qa_gpio;
 
@@ -54,6 +55,12 @@ void qa_gpio_set_state(qa_gpio *o, const qa_real x[]);
 /* One sample: y the measured position, u the applied input term (e.g. (cθcφ/m)F).
  * Non-finite y skips the correction (prediction only); non-finite u counts as 0. */
 void qa_gpio_step(qa_gpio *o, qa_real y, qa_real u);
+/* The current (filtered) estimate x̂[k|k] = x̂[k|k−1] + md (y[k] − x̂1[k|k−1]) given the
+ * measurement y of this sample (non-finite y: xc = x̂), without advancing the observer.
+ * md = Φm⁻¹ ld with Φm = ad + ld C the observer's own prediction map, so that
+ * x̂[k+1|k] = Φm x̂[k|k] + bd u is exactly qa_gpio_step: the same recursion and poles,
+ * the law just uses the estimate one sample fresher (current-estimator form). */
+void qa_gpio_current(const qa_gpio *o, qa_real y, qa_real xc[]);
 /* Characteristic polynomial of the discrete error transition ad (n+1 coefficients,
  * c[i] of z^i, c[n] = 1): for tests and diagnostics. */
 int qa_gpio_error_charpoly(const qa_gpio *o, qa_real c_out[]);

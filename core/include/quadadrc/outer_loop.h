@@ -15,6 +15,16 @@ typedef struct {
     qa_real lambda[QA_GPIO_MAX_N]; /* error polynomial coefficients (see gpio.h) */
 } qa_observer_gains;
 
+/* Which estimate the laws use: x̂[k|k−1], predicted from the previous sample (the paper,
+ * a one-sample delay), or x̂[k|k], corrected with this sample's measurement first
+ * (qa_gpio_current; same observer recursion and poles). */
+typedef enum { QA_FORM_PREDICTOR = 0, QA_FORM_CURRENT = 1 } qa_estimator_form;
+/* What the x–y observers are fed as their known input: the accelerations (13) of the
+ * commanded angle references (the paper: the attitude loop's lag is then part of ξ̂), or
+ * those of the measured attitude with the applied thrust (ξ̂ is then the disturbance
+ * alone). The z observer always uses the measured attitude, eq. (12). */
+typedef enum { QA_OBS_INPUT_COMMANDED = 0, QA_OBS_INPUT_ATTITUDE = 1 } qa_observer_input;
+
 typedef struct {
     qa_real period_s;              /* controller sample time Ts */
     int observer_method;           /* qa_discretization */
@@ -24,11 +34,20 @@ typedef struct {
     qa_real k_psi;                 /* heading loop: ψ̇* = k_psi wrap(ψ* − ψ) + ψ̇*_ref (1/s) */
     qa_real yaw_rate_max;          /* |ψ̇*| limit (rad/s) */
     qa_real g;                     /* initial ẑ3 = −g */
+    int estimator_form;            /* qa_estimator_form */
+    int observer_input;            /* qa_observer_input */
+    qa_real inner_lag_s;           /* τ of a first-order model of the attitude loop, 0: none.
+                                    * τ > 0: the x–y law leads by τ (its reference
+                                    * acceleration gains τ u̇, u̇ from the jerk reference and
+                                    * the error dynamics) and, with commanded input, the
+                                    * observers are fed the model's response to the
+                                    * commanded accelerations */
 } qa_outer_params;
 
 typedef struct {
     qa_outer_params p;
     qa_gpio obs[3];
+    qa_real u_model[2];            /* the inner-loop model's (u_x, u_y) (inner_lag_s > 0) */
 } qa_outer;
 
 typedef struct {

@@ -47,20 +47,20 @@ typedef struct {
     qa_reference reference;
     qa_real x0[QA_STATE_N];
     qa_real dt_s;                  /* plant step */
-    qa_real ts_s;                  /* controller period, an integer multiple of dt_s */
-    qa_real duration_s;            /* an integer multiple of ts_s */
+    qa_real duration_s;            /* an integer multiple of outer_loop.period_s */
     int integrator;                /* qa_integrator for the plant */
     qa_real transient_s;           /* summary statistics use t >= transient_s */
     int log_every;                 /* log one controller sample in log_every (>= 1) */
     /* law selection */
     int outer;                     /* qa_outer_law */
     int attitude;                  /* qa_attitude_law */
-    /* shared saturations and guards (used by every outer law) */
-    qa_adrc_z_params z;            /* mass, k0z, k1z, thrust limits, tilt guard */
-    qa_adrc_xy_params xy;          /* k0, k1 (x, y), angle limit, u_z guard */
-    /* ADRC */
-    int observer_method;           /* qa_discretization for every observer */
-    qa_observer_gains obs_pos[3];  /* x, y, z observers */
+    /* The outer loop: its period is the controller period Ts of every law (an integer
+     * multiple of dt_s); its z / xy saturations and guards are shared by every outer law (so
+     * comparisons are fair); its observers, gains and options are the ADRC position loop's.
+     * outer_loop.observer_method also discretizes the attitude observers; k_psi and
+     * yaw_rate_max are unused (the paper model takes τψ from the attitude law). */
+    qa_outer_params outer_loop;
+    /* ADRC attitude */
     qa_observer_gains obs_att[3];  /* ψ, θ, φ error observers */
     qa_adrc_att_params att[3];     /* ψ, θ, φ */
     int observer_init_from_state;  /* 1: start observers at the measured position, −g in z */
@@ -103,7 +103,8 @@ int qa_sim_run_batch(const qa_sim_config *c, int n, qa_real *out, int capacity,
 /* The data-parallel batch (sim_batch.c, host builds only; the embedded build has the scalar
  * path above): the summaries qa_sim_run_batch gives without a log, for vehicles run
  * QA_SIM_BLOCK at a time in structure-of-arrays form. Vehicles that qa_sim_simd_eligible
- * rejects (not ADRC + attitude ADRC, not Euler, observers of order r != 1, or an invalid
+ * rejects (not ADRC + attitude ADRC, not Euler, observers of order r != 1, outer-loop options
+ * other than the paper's, or an invalid
  * configuration) run through qa_sim_run; each summary equals qa_sim_run's to round-off (the
  * polynomial sin, cos and atan below differ from libm by a few units in the last place). */
 #define QA_SIM_BLOCK 8

@@ -97,10 +97,7 @@ def default_outer_params() -> dict:
     """
     from quadadrc.flight import default_flight_config
 
-    c = default_flight_config()
-    return {"period_s": c["outer_period_s"], "observer_method": c["observer_method"],
-            "obs": c["obs"], "z": c["z"], "xy": c["xy"], "k_psi": c["k_psi"],
-            "yaw_rate_max": c["yaw_rate_max_rad_s"], "g": 9.81}
+    return default_flight_config()["outer_loop"]
 
 
 @dataclass
