@@ -1,4 +1,5 @@
-"""Betaflight SITL for integration tests: install, launch in a network namespace, FDM packets."""
+"""Betaflight SITL for integration tests: install, launch in a network namespace (checked for a
+stalled PID loop, restarted), FDM packets."""
 
 from .launcher import (
     BETAFLIGHT_PACKAGE_VERSION,
@@ -14,6 +15,7 @@ from .launcher import (
     SitlBuildError,
     SitlError,
     SitlProcess,
+    SitlStalledError,
     SitlUnavailable,
     default_cache_dir,
     install_betaflight_sitl,
@@ -38,6 +40,7 @@ __all__ = [
     "SitlBuildError",
     "SitlError",
     "SitlProcess",
+    "SitlStalledError",
     "SitlUnavailable",
     "default_cache_dir",
     "install_betaflight_sitl",

@@ -8,6 +8,7 @@ The harness is split by job; this module re-exports their public names so that
 * :mod:`~quadadrc.sitl.netns` — a private network namespace with only loopback;
 * :mod:`~quadadrc.sitl.process` — :class:`SitlProcess`: the firmware in that namespace,
   start-up checks and restarts, sockets and helpers inside it, the CLI;
+* :mod:`~quadadrc.sitl.health` — the check that a started firmware's PID loop runs;
 * :mod:`~quadadrc.sitl.packets` — the UDP packets (state in, motors out, RC in), ports;
 * :mod:`~quadadrc.sitl.msp_adapter` — MSP v1 framing over a raw SITL socket;
 * :mod:`~quadadrc.sitl.errors` — the exceptions.
@@ -18,7 +19,7 @@ are in ``docs/betaflight-sitl.md``.
 
 from __future__ import annotations
 
-from .errors import SitlBuildError, SitlError, SitlUnavailable
+from .errors import SitlBuildError, SitlError, SitlStalledError, SitlUnavailable
 from .install import (  # noqa: F401 - _BINARY_RELPATH, _binary_in: used by the tests
     _BINARY_RELPATH,
     BETAFLIGHT_PACKAGE_VERSION,
@@ -59,6 +60,7 @@ __all__ = [
     "SitlError",
     "SitlUnavailable",
     "SitlBuildError",
+    "SitlStalledError",
     "default_cache_dir",
     "install_betaflight_sitl",
     "netns_unavailable_reason",

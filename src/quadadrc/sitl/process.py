@@ -18,7 +18,8 @@ import time
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from .errors import SitlError
+from .errors import SitlError, SitlStalledError
+from .health import PidLoopVerdict, probe_pid_loop
 from .msp_adapter import encode_request as _msp_v1_encode
 from .netns import NetworkNamespace
 from .packets import SITL_PWM_UDP_PORT, SITL_RC_UDP_PORT, SITL_STATE_UDP_PORT, SITL_UART1_TCP_PORT
@@ -76,6 +77,10 @@ class SitlProcess:
         Attempts per :meth:`start` (see there: a known start-up race).
     answer_timeout_s : float
         Bound on the first ``MSP_API_VERSION`` round trip of each attempt.
+    check_pid_loop : bool
+        After the handshake of each attempt, check that the firmware's PID loop runs
+        (:func:`quadadrc.sitl.health.probe_pid_loop`); a stalled one is killed and
+        started again within ``start_attempts``.
     keep_workdir : bool
         Keep the working directory after :meth:`stop` (for diagnostics).
     priority : sequence of str or "auto"
@@ -88,7 +93,7 @@ class SitlProcess:
     def __init__(self, binary: str | os.PathLike, workdir: str | os.PathLike | None = None,
                  *, start_timeout_s: float = 15.0, keep_workdir: bool = False,
                  priority: Sequence[str] | str = "auto", start_attempts: int = 4,
-                 answer_timeout_s: float = 3.0) -> None:
+                 answer_timeout_s: float = 3.0, check_pid_loop: bool = True) -> None:
         self.binary = Path(binary)
         if not self.binary.is_file():
             raise SitlError(f"SITL binary not found: {self.binary}")
@@ -106,6 +111,11 @@ class SitlProcess:
         self.failed_starts = 0
         self.start_attempts = start_attempts
         self.answer_timeout_s = answer_timeout_s
+        self.check_pid_loop = check_pid_loop
+        #: Starts whose PID loop was found stalled (each was killed and retried).
+        self.stalled_starts = 0
+        #: The PID-loop check of the latest start (None: not checked).
+        self.last_pid_loop: PidLoopVerdict | None = None
         self.last_start_duration_s: float | None = None
         self._stderr_path: Path | None = None
 
@@ -144,6 +154,11 @@ class SitlProcess:
         fails.  Each attempt is therefore checked with an ``MSP_API_VERSION``
         round trip and, if that fails, killed and started again, up to
         ``start_attempts`` times.
+
+        Each attempt must also pass the PID-loop check (``check_pid_loop``): about 1 in
+        15 starts of 4.6.0 SITL answers MSP with its PID loop stalled (gyro rate 0,
+        ``BOOTGRACE`` never clears). Such a start is killed and retried like the others;
+        when every attempt stalls, :class:`~quadadrc.sitl.errors.SitlStalledError`.
         """
         if self.is_running():
             raise SitlError("SITL is already running")
@@ -154,11 +169,18 @@ class SitlProcess:
         self.workdir.mkdir(parents=True, exist_ok=True)
         t0 = time.monotonic()
         failures = []
+        stalls = 0
         for attempt in range(1, self.start_attempts + 1):
             try:
                 self._spawn()
                 self._wait_for_tcp(self.start_timeout_s)
-                self.open_msp(timeout_s=self.answer_timeout_s).close()
+                self._check_answers()
+            except SitlStalledError as exc:
+                stalls += 1
+                self.stalled_starts += 1
+                failures.append(f"attempt {attempt} (pid {self.pid}): {exc}; killed")
+                self._kill()
+                continue
             except SitlError as exc:
                 failures.append(f"attempt {attempt}: {str(exc).splitlines()[0]}")
                 self._kill()
@@ -167,10 +189,29 @@ class SitlProcess:
             self.failed_starts += len(failures)
             return
         self.failed_starts += len(failures)
-        raise SitlError(
-            f"SITL did not come up in {self.start_attempts} attempts:\n  "
-            + "\n  ".join(failures) + "\n" + self.diagnostics()
-        )
+        error = SitlError
+        what = f"SITL did not come up in {self.start_attempts} attempts"
+        if stalls == len(failures):
+            error = SitlStalledError
+            what = (f"Betaflight SITL started with its PID loop stalled in all {self.start_attempts} "
+                    f"attempts (killed and restarted each time)")
+        raise error(what + ":\n  " + "\n  ".join(failures) + "\n" + self.diagnostics())
+
+    def _check_answers(self) -> None:
+        """One ``MSP_API_VERSION`` round trip, then (``check_pid_loop``) the PID-loop check."""
+        sock = self.open_msp(timeout_s=self.answer_timeout_s)
+        try:
+            if not self.check_pid_loop:
+                return
+            try:
+                verdict = probe_pid_loop(sock)
+            except OSError as exc:
+                raise SitlError(f"MSP failed during the PID-loop check: {exc}") from None
+            self.last_pid_loop = verdict
+            if not verdict.running:
+                raise SitlStalledError(verdict.reason)
+        finally:
+            sock.close()
 
     def _spawn(self) -> None:
         self.start_count += 1
@@ -281,7 +322,7 @@ class SitlProcess:
             chunks.append(f"--- {path.name} ---\n{body[-max_chars:]}")
         code = self._proc.poll() if self._proc is not None else None
         return (f"SITL pid={self.pid} exit={code} starts={self.start_count} "
-                f"failed_starts={self.failed_starts} workdir={self.workdir}\n" + "\n".join(chunks))
+                f"failed_starts={self.failed_starts} stalled_starts={self.stalled_starts} workdir={self.workdir}\n" + "\n".join(chunks))
 
     # -- sockets and processes inside the namespace --------------------------
     def socket(self, family: int = socket.AF_INET, type: int = socket.SOCK_DGRAM) -> socket.socket:
