@@ -45,6 +45,12 @@ BOX_PERMANENT_ID_MSP_OVERRIDE = 50
 
 _TELEMETRY_CMDS = (msp.MSP_STATUS, msp.MSP_ATTITUDE, msp.MSP_RC)
 
+#: While the FC is disarmed, its arming-disable flags are printed by Betaflight's own names
+#: (``msp.arming_disable_flag_labels``) when the set changes (at most every
+#: ``ARMING_REPORT_MIN_INTERVAL_S``) and again every ``ARMING_REPORT_REPEAT_S`` while it holds.
+ARMING_REPORT_MIN_INTERVAL_S = 0.5
+ARMING_REPORT_REPEAT_S = 5.0
+
 
 @dataclass
 class SinkStats:
@@ -200,6 +206,9 @@ class MspSetpointSink:
         self._last_io_error_t_s: float | None = None
         #: Rate-limited logger of link and payload errors (one line per second per kind).
         self.log = RateLimitedLog(log, clock)
+        self._arming_reported: tuple | None = None
+        self._arming_report_t_s = -float("inf")
+        self._disarm_sent = False
         for arm in (False, True):  # the fixed channels must be sendable: fail here, not in flight
             try:
                 msp.pack_set_raw_rc(self.channels_for(None, arm))
@@ -357,8 +366,10 @@ class MspSetpointSink:
         try:
             if f.cmd == msp.MSP_STATUS:
                 tel.status, tel.status_t_s = msp.unpack_status(f.payload), now
+                self._report_arming_flags(tel.status, now)
             elif f.cmd == msp.MSP_STATUS_EX:
                 tel.status, tel.status_t_s = msp.unpack_status(f.payload, extended=True), now
+                self._report_arming_flags(tel.status, now)
             elif f.cmd == msp.MSP_ATTITUDE:
                 tel.attitude, tel.attitude_t_s = msp.unpack_attitude(f.payload), now
             elif f.cmd == msp.MSP_RC:
@@ -372,6 +383,25 @@ class MspSetpointSink:
             self.stats.bad_payloads += 1
             self.log.log(logging.WARNING, "payload", "bad %s payload: %s", msp.command_name(f.cmd), error)
 
+    def _report_arming_flags(self, status: msp.Status, now: float) -> None:
+        """While disarmed (and before :meth:`send_disarm`), print what holds arming, by
+        Betaflight's own flag names: on a change (rate-limited) and every few seconds."""
+        if self._disarm_sent or status.armed or status.arming_disable_flags is None:
+            return
+        labels = tuple(status.arming_disable_labels())
+        since = now - self._arming_report_t_s
+        if labels == self._arming_reported:
+            if not labels or since < ARMING_REPORT_REPEAT_S:
+                return
+        elif since < ARMING_REPORT_MIN_INTERVAL_S:
+            return
+        if labels:
+            log.info("FC arming disabled by %s (MSP_STATUS arming-disable flags 0x%08X)",
+                     ", ".join(labels), status.arming_disable_flags)
+        else:
+            log.info("FC reports no arming-disable flags")
+        self._arming_reported, self._arming_report_t_s = labels, now
+
     def send_disarm(self, repeats: int = 3, flush_timeout_s: float = 0.05) -> None:
         """Disarm now: ARM off + minimum throttle frames, then ``MSP_SET_ARMING_DISABLED``.
 
@@ -380,6 +410,7 @@ class MspSetpointSink:
         exit and Ctrl-C). In ``msp_override`` mode the frames carry minimum throttle on
         the overridden channels and ``MSP_SET_ARMING_DISABLED`` does the disarming.
         """
+        self._disarm_sent = True
         channels = self.channels_for(None, False)
         payload = msp.pack_set_raw_rc(channels)
         transport = self.client.transport
