@@ -68,7 +68,7 @@ MCU_OBJS = $(MCU)/startup.o $(MCU)/mcu_main.o $(MCU)/qa_fw_task.o $(MCU_TEST_OBJ
 QEMU_FLAGS = -M mps2-an386 -cpu cortex-m4 -nographic -monitor none -serial none \
   -semihosting-config enable=on,target=native -icount shift=0
 
-$(MCU)/paper_config.h: mcu/gen_config.py ../scenarios/paper-sim.toml
+$(MCU)/paper_config.h: mcu/gen_config.py ../scenarios/paper-sim.toml $(wildcard include/quadadrc/*.h) $(wildcard ../src/quadadrc/*.py)
 	@mkdir -p $(dir $@)
 	$(PYTHON) mcu/gen_config.py ../scenarios/paper-sim.toml 5 > $@.tmp && mv $@.tmp $@
 

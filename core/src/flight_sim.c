@@ -381,6 +381,7 @@ int qa_flight_run(const qa_flight_config *c, qa_real *out, int capacity, qa_flig
             qa_rc_channels rc;
             rc.roll_us = held.v[0]; rc.pitch_us = held.v[1]; rc.throttle_us = held.v[2]; rc.yaw_us = held.v[3];
             (void)qa_bf_step(&w.bf, &rc, &bm, &bo);
+            if (bo.flags & (QA_BF_MIX_SATURATED | QA_BF_PIDSUM_LIMITED)) sum->torque_saturated_steps++;
         }
         st = qa_rigid_step(&w.body, &w.s, bo.motor, air, dt, c->body_method);
         qa_wind_advance(&w.wind, dt);

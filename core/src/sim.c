@@ -100,7 +100,7 @@ typedef struct {
 typedef struct {
     qa_real thrust, tau[3], u[3], eta_ref[3];
     qa_real e_att[3]; /* η − η*, ψ wrapped: the attitude error of this sample */
-    int sat_thrust, sat_angle;
+    int sat_thrust, sat_angle, sat_torque;
 } sim_controls;
 
 static void init_memory(const qa_sim_config *c, sim_memory *m)
@@ -174,8 +174,9 @@ static void attitude_step(const qa_sim_config *c, sim_memory *m, const qa_real *
 {
     qa_real ts = c->outer_loop.period_s;
     int i;
+    u->sat_torque = 0;
     for (i = 0; i < 3; i++) {
-        qa_real e = s[QA_S_PSI + i] - u->eta_ref[i];
+        qa_real e = s[QA_S_PSI + i] - u->eta_ref[i], limit;
         if (i == 0) e = qa_wrap_pi(e);
         u->e_att[i] = e;
         if (c->attitude == QA_ATT_ADRC) {
@@ -192,6 +193,10 @@ static void attitude_step(const qa_sim_config *c, sim_memory *m, const qa_real *
                 u->tau[i] = qa_pid_attitude(&c->pid_att[i], &m->pid_att[i], e, s[QA_S_DPSI + i] - ref_rate, ts);
             }
         }
+        /* each law clamps |τ| to its own limit: at the limit is saturated */
+        limit = c->attitude == QA_ATT_ADRC ? c->att[i].tau_max
+              : c->attitude == QA_ATT_CT ? c->ct_att[i].out_max : c->pid_att[i].rate.out_limit;
+        if (QA_FABS(u->tau[i]) >= limit) u->sat_torque = 1;
     }
 }
 
@@ -255,6 +260,7 @@ int qa_sim_run(const qa_sim_config *c, qa_real *out, int capacity, qa_sim_summar
     sum->samples = 0; sum->steps = 0; sum->diverged = 0; sum->diverged_at_s = 0;
     sum->position_error_rms_m = 0; sum->max_position_error_m = 0; sum->orientation_error_rms_rad = 0;
     sum->thrust_rms_n = 0; sum->torque_rms = 0; sum->thrust_saturated_steps = 0; sum->angle_saturated_steps = 0;
+    sum->torque_saturated_steps = 0;
     st = qa_sim_check(c);
     sum->status = st;
     if (st != QA_OK) return st;
@@ -283,6 +289,7 @@ int qa_sim_run(const qa_sim_config *c, qa_real *out, int capacity, qa_sim_summar
         }
         sum->thrust_saturated_steps += u.sat_thrust;
         sum->angle_saturated_steps += u.sat_angle;
+        sum->torque_saturated_steps += u.sat_torque;
         if (k == n_steps) break;
         update_observers(c, &m, &u);
         for (j = 0; j < n_sub; j++)

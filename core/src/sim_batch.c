@@ -138,7 +138,7 @@ typedef struct {
     qa_real acc_e2[W], acc_o2[W], acc_f2[W], acc_t2[W], max_e[W], diverged_at[W];
     /* counters and flags as reals (exact integers to 2^53 in double, 2^24 in float): the
      * compiler vectorises a loop whose lanes are all of one type */
-    qa_real active[W], steps[W], n_stat[W], sat_f[W], sat_a[W];
+    qa_real active[W], steps[W], n_stat[W], sat_f[W], sat_a[W], sat_t[W];
 } block;
 
 static void copy_obs(obs_lanes *o, int l, const qa_gpio *g)
@@ -192,7 +192,7 @@ static void load_lane(block *b, int l, const qa_sim_config *c)
     for (i = 0; i < QA_STATE_N; i++) b->s[i][l] = c->x0[i];
     b->acc_e2[l] = 0; b->acc_o2[l] = 0; b->acc_f2[l] = 0; b->acc_t2[l] = 0; b->max_e[l] = 0;
     b->diverged_at[l] = 0;
-    b->active[l] = 1; b->steps[l] = 0; b->n_stat[l] = 0; b->sat_f[l] = 0; b->sat_a[l] = 0;
+    b->active[l] = 1; b->steps[l] = 0; b->n_stat[l] = 0; b->sat_f[l] = 0; b->sat_a[l] = 0; b->sat_t[l] = 0;
 }
 
 static void find_shared(block *b)
@@ -262,7 +262,7 @@ static void obs_step(obs_lanes *restrict o, const qa_real *restrict y, const qa_
 typedef struct {
     qa_real sps[W], cps[W], sth[W], cth[W], sph[W], cph[W];
     qa_real thrust[W], tau[3][W], u[3][W], e_att[3][W], theta_ref[W], phi_ref[W];
-    qa_real sat_f[W], sat_a[W];        /* 1 or 0 */
+    qa_real sat_f[W], sat_a[W], sat_t[W]; /* 1 or 0 */
 } controls;
 
 /* qa_outer_step (eqs. (12), (23)–(25)) on every lane; advances the position observers */
@@ -331,11 +331,13 @@ static void attitude_lanes(block *b, controls *u)
     }
     for (l = 0; l < W; l++) /* what qa_wrap_pi would still do (|e| beyond 3π) */
         if (!(u->e_att[0][l] <= QA_PI && u->e_att[0][l] > -QA_PI)) u->e_att[0][l] = qa_wrap_pi(u->e_att[0][l]);
+    for (l = 0; l < W; l++) u->sat_t[l] = 0;
     for (i = 0; i < 3; i++)
         for (l = 0; l < W; l++) {
             qa_real tau = -b->ak1[i][l] * b->obs[3 + i].x[1][l] - b->ak0[i][l] * u->e_att[i][l]
                           - b->obs[3 + i].x[2][l];
             u->tau[i][l] = qa_clamp(tau, -b->tmax[i][l], b->tmax[i][l]);
+            u->sat_t[l] = (QA_FABS(u->tau[i][l]) >= b->tmax[i][l]) ? QA_R(1.0) : u->sat_t[l];
         }
 }
 
@@ -360,6 +362,7 @@ static void statistics(block *b, const controls *u, int in_window)
         b->n_stat[l] += on;
         b->sat_f[l] += b->active[l] * u->sat_f[l];
         b->sat_a[l] += b->active[l] * u->sat_a[l];
+        b->sat_t[l] += b->active[l] * u->sat_t[l];
     }
 }
 
@@ -488,6 +491,7 @@ static void write_summary(const block *b, int l, qa_sim_summary *sum)
     sum->max_position_error_m = b->max_e[l];
     sum->thrust_saturated_steps = (int)b->sat_f[l];
     sum->angle_saturated_steps = (int)b->sat_a[l];
+    sum->torque_saturated_steps = (int)b->sat_t[l];
     sum->position_error_rms_m = 0; sum->orientation_error_rms_rad = 0;
     sum->thrust_rms_n = 0; sum->torque_rms = 0;
     if (b->n_stat[l] > 0) {

@@ -96,6 +96,7 @@ static void test_batch_equals_scalar(void)
         CHECK(simd[i].steps == ref.steps && simd[i].diverged == ref.diverged);
         CHECK(simd[i].thrust_saturated_steps == ref.thrust_saturated_steps);
         CHECK(simd[i].angle_saturated_steps == ref.angle_saturated_steps);
+        CHECK(simd[i].torque_saturated_steps == ref.torque_saturated_steps);
         if (rel(simd[i].position_error_rms_m, ref.position_error_rms_m) > worst) worst = rel(simd[i].position_error_rms_m, ref.position_error_rms_m);
         if (rel(simd[i].max_position_error_m, ref.max_position_error_m) > worst) worst = rel(simd[i].max_position_error_m, ref.max_position_error_m);
         if (rel(simd[i].orientation_error_rms_rad, ref.orientation_error_rms_rad) > worst) worst = rel(simd[i].orientation_error_rms_rad, ref.orientation_error_rms_rad);

@@ -117,6 +117,8 @@ typedef struct {
     qa_real thrust_rms_n;          /* commanded F */
     int thrust_saturated_steps;    /* outer ticks with F clamped by the z law */
     int angle_saturated_steps;
+    long torque_saturated_steps;   /* inner steps whose mixer scaled the roll/pitch/yaw demand
+                                    * down or whose PID sum hit pidsum_limit */
     qa_real longest_thrust_saturation_s; /* longest run of consecutive saturated ticks */
     int mocap_captured, mocap_dropped, mocap_fresh_ticks;
     int link_sent, link_lost;

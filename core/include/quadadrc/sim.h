@@ -87,6 +87,7 @@ typedef struct {
     qa_real torque_rms;            /* sqrt(mean ‖τ‖²), rad/s² */
     int thrust_saturated_steps;
     int angle_saturated_steps;
+    int torque_saturated_steps;    /* controller steps with some |τ_i| at its law's limit */
 } qa_sim_summary;
 
 /* Validate a configuration: QA_OK or the first error found. */

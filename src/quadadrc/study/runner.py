@@ -134,7 +134,8 @@ def _table(spec: StudySpec, flight: bool, rows: list) -> pa.Table:
     for row in rows:
         ran = row["status"] == OK
         diverged = bool(row.get("diverged", False)) if ran else None
-        sat = (row.get("thrust_saturated_steps", 0) + row.get("angle_saturated_steps", 0) > 0) if ran else None
+        sat = (row.get("thrust_saturated_steps", 0) + row.get("angle_saturated_steps", 0)
+               + row.get("torque_saturated_steps", 0) > 0) if ran else None
         row = {**row, "diverged": diverged, "saturated": sat, "stable": (not diverged) if ran else False}
         for f in schema:
             v = row.get(f.name)
