@@ -24,6 +24,10 @@ Its own input is parsed like Betaflight's: a request announcing more than
 partial request pending longer than ``stale_request_s`` is given up, so
 noise on the host side cannot make it withhold the setpoints behind it.
 
+A slow flight controller: with ``serial_update_rate_hz`` it handles, like Betaflight,
+one request per serial task run at that rate (``msp_serial.c`` processes one command
+and breaks); the others wait in its input, so replies and applied setpoints fall behind.
+
 Fault injection (FC to host direction), for tests of the host side:
 :meth:`FakeFlightController.inject_bytes` puts raw bytes (line noise, a bogus
 header, a truncated frame) on the wire at the next :meth:`service`, before
@@ -107,6 +111,9 @@ class FakeFlightController:
     reply_filter : callable, optional
         ``reply_filter(request, wire_bytes) -> bytes`` rewrites every encoded reply
         before it is written (return ``b""`` to drop it); settable attribute.
+    serial_update_rate_hz : float or None, optional
+        Betaflight's ``serial_update_rate_hz``: at most one request handled per
+        ``1 / serial_update_rate_hz`` of ``clock`` (None: every request at once).
 
     Attributes
     ----------
@@ -135,6 +142,7 @@ class FakeFlightController:
         fc_version: tuple[int, int, int] = (4, 5, 1),
         stale_request_s: float = 0.1,
         reply_filter: Callable[[Frame, bytes], bytes] | None = None,
+        serial_update_rate_hz: float | None = None,
     ) -> None:
         self.transport = transport
         self.clock = clock
@@ -149,6 +157,9 @@ class FakeFlightController:
         self.decoder = Decoder(MSP_PORT_INBUF_SIZE)
         self.stale_request_s = stale_request_s
         self.reply_filter = reply_filter
+        self.serial_update_rate_hz = serial_update_rate_hz
+        self._pending_requests: list[Frame] = []
+        self._next_serial_run_s: float | None = None
         self.bytes_injected = 0
         self.service_errors = 0
         self._injections: list[bytes] = []
@@ -236,7 +247,8 @@ class FakeFlightController:
                 now = self.clock()
                 self.received.append(ReceivedFrame(now, frame))
                 if frame.is_request:
-                    self._answer(frame, now)
+                    self._pending_requests.append(frame)
+            self._answer_pending(self.clock())
             self._update_arming(self.clock())
             return len(frames)
 
@@ -281,6 +293,22 @@ class FakeFlightController:
             if data and not self.transport.closed:
                 self.transport.write(data, droppable=False)
                 self.bytes_injected += len(data)
+
+    def _answer_pending(self, now: float) -> None:
+        rate = self.serial_update_rate_hz
+        if not rate:
+            pending, self._pending_requests = self._pending_requests, []
+            for frame in pending:
+                self._answer(frame, self.clock())
+            return
+        period = 1.0 / rate
+        if self._next_serial_run_s is None:
+            self._next_serial_run_s = now
+        while self._pending_requests and self._next_serial_run_s <= now:
+            self._answer(self._pending_requests.pop(0), self._next_serial_run_s)
+            self._next_serial_run_s += period
+        if not self._pending_requests and self._next_serial_run_s < now:
+            self._next_serial_run_s = now      # idle task runs: the next request goes at once
 
     def _reply(self, request: Frame, payload: bytes = b"", error: bool = False) -> None:
         direction = "!" if error else ">"

@@ -773,7 +773,9 @@ def make_sink(cfg: Any, sticks: Any, *, clock: Callable[[], float] = time.monoto
                            max_payload_bytes=fc.max_payload_bytes)
     if setup:
         try:
-            sink.setup(1.0)
+            # and the setpoint-rate check: refuses a Betaflight whose serial_update_rate_hz
+            # cannot apply setpoints at the loop rate (SetpointRateError, a ValueError)
+            sink.setup(1.0, setpoint_rate_hz=cfg.rates.loop_hz)
         except BaseException:
             sink.close()
             raise

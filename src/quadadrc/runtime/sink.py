@@ -36,7 +36,8 @@ from quadadrc.msp.transport import MspClient, Transport
 from quadadrc.runtime.ratelimit import RateLimitedLog
 from quadadrc.runtime.types import AttitudeSetpoint, RcFrame
 
-__all__ = ["MspSetpointSink", "RateLimitedLog", "SinkTelemetry", "SinkStats", "BOX_PERMANENT_ID_MSP_OVERRIDE"]
+__all__ = ["MspSetpointSink", "RateLimitedLog", "SinkTelemetry", "SinkStats", "BOX_PERMANENT_ID_MSP_OVERRIDE",
+           "SetpointRateCheck", "SetpointRateError"]
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +51,50 @@ _TELEMETRY_CMDS = (msp.MSP_STATUS, msp.MSP_ATTITUDE, msp.MSP_RC)
 #: ``ARMING_REPORT_MIN_INTERVAL_S``) and again every ``ARMING_REPORT_REPEAT_S`` while it holds.
 ARMING_REPORT_MIN_INTERVAL_S = 0.5
 ARMING_REPORT_REPEAT_S = 5.0
+
+#: Setpoint-rate check (:meth:`MspSetpointSink.check_setpoint_rate`): the roll channel of the
+#: idle frames carries a frame counter modulo ``_RATE_CODE_SPAN`` as 1500 ± 32 µs (disarmed,
+#: centre sticks: no stick command or motor output can come of it), read back with MSP_RC.
+_RATE_CODE_SPAN = 64
+#: Refused below this fraction of the sent rate, or when setpoints reach the FC later than
+#: ``SETPOINT_LAG_MAX_S`` at the end of the check (a queue that grows: a slow FC on TCP or
+#: USB buffers what it cannot handle, so the lag only grows during a flight).
+SETPOINT_RATE_MIN_FRACTION = 0.95
+SETPOINT_LAG_MAX_S = 0.05
+
+
+class SetpointRateError(ValueError):
+    """The FC applies fewer setpoints per second than the loop sends (the message names
+    Betaflight's ``serial_update_rate_hz``)."""
+
+
+@dataclass(frozen=True)
+class SetpointRateCheck:
+    """Outcome of :meth:`MspSetpointSink.check_setpoint_rate`.
+
+    Attributes
+    ----------
+    ok : bool or None
+        True: the FC keeps up; False: it does not; None: not measured (see ``reason``).
+    sent_hz, applied_hz : float
+        Setpoint frames sent per second, and applied per second by the FC (its ``MSP_RC``
+        read-back advancing through the frame counter), over the measured window.
+    lag_s : float
+        Age of the newest applied frame at the last read-back (queueing plus round trip).
+    samples : int
+        ``MSP_RC`` read-backs used.
+    window_s : float
+    reason : str
+        One line.
+    """
+
+    ok: bool | None
+    sent_hz: float
+    applied_hz: float
+    lag_s: float
+    samples: int
+    window_s: float
+    reason: str
 
 
 @dataclass
@@ -217,22 +262,26 @@ class MspSetpointSink:
 
     # ------------------------------------------------------------------ setup
 
-    def setup(self, timeout_s: float = 1.0) -> dict:
+    def setup(self, timeout_s: float = 1.0, *, setpoint_rate_hz: float | None = None) -> dict:
         """Setup-time handshake (blocking, bounded): API version, box ids, arming enabled.
 
         Reads ``MSP_API_VERSION`` and ``MSP_BOXIDS`` (to find the ANGLE and MSP OVERRIDE
         flight-mode bits) and, in ``rx_msp`` mode, clears an MSP arming block left by a
-        previous :meth:`send_disarm` (``MSP_SET_ARMING_DISABLED`` 0).
+        previous :meth:`send_disarm` (``MSP_SET_ARMING_DISABLED`` 0). With
+        ``setpoint_rate_hz`` (the loop rate), then :meth:`check_setpoint_rate`.
 
         Returns
         -------
         dict
-            ``api_version`` and ``box_ids``.
+            ``api_version``, ``box_ids`` and (with ``setpoint_rate_hz``) ``setpoint_rate``
+            (:class:`SetpointRateCheck`).
 
         Raises
         ------
         TimeoutError
             If the flight controller does not answer (the message names the command).
+        SetpointRateError
+            If the FC cannot apply setpoints at ``setpoint_rate_hz``.
         """
         api = msp.unpack_api_version(self.client.request(msp.MSP_API_VERSION, timeout_s=timeout_s).payload)
         ids = msp.unpack_boxids(self.client.request(msp.MSP_BOXIDS, timeout_s=timeout_s).payload)
@@ -241,7 +290,127 @@ class MspSetpointSink:
             self.client.request(msp.MSP_SET_ARMING_DISABLED, msp.pack_set_arming_disabled(False),
                                 timeout_s=timeout_s)
         self.telemetry.last_reply_t_s = self.clock()
-        return {"api_version": api, "box_ids": ids}
+        info = {"api_version": api, "box_ids": ids}
+        if setpoint_rate_hz is not None:
+            info["setpoint_rate"] = self.check_setpoint_rate(setpoint_rate_hz, timeout_s=timeout_s)
+        return info
+
+    def check_setpoint_rate(self, rate_hz: float, *, duration_s: float = 1.0, warmup_s: float = 0.25,
+                            timeout_s: float = 1.0, refuse: bool = True) -> SetpointRateCheck:
+        """Preflight (blocking, about ``warmup_s + duration_s``): does the FC apply setpoints
+        as fast as the loop will send them?
+
+        Sends disarmed idle frames at ``rate_hz`` whose roll channel carries a frame counter
+        (1500 ± 32 µs), reads them back with ``MSP_RC`` at ``max(telemetry rate, rate_hz/16)``
+        (at least the telemetry load of a flight) and follows the counter. Betaflight
+        handles one MSP command per serial task run, at ``serial_update_rate_hz`` (default
+        100): below the rate of setpoints plus telemetry it falls behind, and on TCP or USB
+        the frames it has not handled wait in a queue that only grows (measured on 4.6 SITL
+        at 100 Hz with 200 Hz setpoints: the acknowledgements keep the link green while
+        setpoints reach the motors about 140 ms late).
+
+        Refused (``refuse``: :class:`SetpointRateError`) when the applied rate is below
+        ``SETPOINT_RATE_MIN_FRACTION`` of the sent one or the newest applied frame is older
+        than ``SETPOINT_LAG_MAX_S`` at the end. In ``msp_override`` mode it is measured only
+        while the MSP OVERRIDE box is active (otherwise the pilot's radio is the receiver
+        and nothing is measured: ``ok`` None, logged as a warning).
+        """
+        if not rate_hz > 0:
+            raise ValueError(f"rate_hz must be positive, got {rate_hz!r}")
+        if self.mode == "msp_override":
+            status = msp.unpack_status(self.client.request(msp.MSP_STATUS, timeout_s=timeout_s).payload)
+            idx = self.box_index.get(BOX_PERMANENT_ID_MSP_OVERRIDE)
+            if idx is None or not status.box_active(idx):
+                result = SetpointRateCheck(None, 0.0, 0.0, float("nan"), 0, 0.0,
+                                           "setpoint rate not measured: MSP OVERRIDE is not active (the pilot's "
+                                           "radio is the receiver); check serial_update_rate_hz yourself")
+                log.warning("preflight: %s", result.reason)
+                return result
+        period = 1.0 / rate_hz
+        readback_period = max(period, min(self.telemetry_period_s, 16.0 * period, 0.1))
+        base = list(self.channels_for(None, False))
+        half = _RATE_CODE_SPAN // 2
+        sent = 0                                   # frames written so far (the counter)
+        applied: int | None = None                 # unwrapped counter of the newest applied frame
+        samples: list[tuple[float, int, int]] = []  # (t, applied counter, frames sent by then)
+        t0 = time.monotonic()
+        t_end = t0 + warmup_s + duration_s
+        next_send, next_read = t0, t0
+        while True:
+            now = time.monotonic()
+            if now >= t_end:
+                break
+            if now >= next_send:
+                base[0] = self.sticks.us_mid - half + sent % _RATE_CODE_SPAN
+                if self._write(msp.MSP_SET_RAW_RC, msp.pack_set_raw_rc(base), self.clock()):
+                    self.stats.setpoints_sent += 1
+                sent += 1
+                next_send += period
+                if next_send < now - 10 * period:   # this process was descheduled: do not burst
+                    next_send = now
+            if now >= next_read:
+                if self._write(msp.MSP_RC, b"", self.clock()):
+                    self.stats.requests_sent += 1
+                next_read += readback_period
+            try:
+                frames = self.client.poll()
+            except (OSError, ValueError) as error:
+                self.stats.read_errors += 1
+                self.log.log(logging.WARNING, "read", "MSP read failed: %r", error)
+                frames = []
+            t_rx = time.monotonic()
+            for f in frames:
+                self._handle(f, self.clock())
+                if f.cmd != msp.MSP_RC or f.is_error or f.direction != ">" or self.telemetry.rc_us is None:
+                    continue
+                code = self.telemetry.rc_us[0] - (self.sticks.us_mid - half)
+                if not 0 <= code < _RATE_CODE_SPAN or sent == 0:
+                    continue                       # not one of ours (yet)
+                if applied is None:                # start: the queue is short, so lag < span
+                    applied = (sent - 1) - ((sent - 1 - code) % _RATE_CODE_SPAN)
+                else:
+                    applied += (code - applied) % _RATE_CODE_SPAN
+                if t_rx - t0 >= warmup_s:
+                    samples.append((t_rx, applied, sent))
+            time.sleep(max(0.0, min(next_send, next_read, t_end) - time.monotonic()))
+        # leave the FC with a plain idle frame (roll centred)
+        self._write(msp.MSP_SET_RAW_RC, msp.pack_set_raw_rc(self.channels_for(None, False)), self.clock())
+        result = self._rate_verdict(rate_hz, samples)
+        if result.ok is False and refuse:
+            raise SetpointRateError(result.reason)
+        (log.info if result.ok else log.warning)("preflight: %s", result.reason)
+        return result
+
+    @staticmethod
+    def _rate_verdict(rate_hz: float, samples: list) -> SetpointRateCheck:
+        if len(samples) < 3 or samples[-1][0] - samples[0][0] <= 0:
+            return SetpointRateCheck(False, 0.0, 0.0, float("nan"), len(samples), 0.0,
+                                     f"preflight: the flight controller did not apply the test setpoints "
+                                     f"(MSP_SET_RAW_RC at {rate_hz:g} Hz, roll read back with MSP_RC: "
+                                     f"{len(samples)} usable read-backs); is MSP its receiver? If it answers "
+                                     f"but is slow, raise Betaflight's serial_update_rate_hz")
+        (ta, aa, sa), (tb, ab, sb) = samples[0], samples[-1]
+        window = tb - ta
+        sent_hz, applied_hz = (sb - sa) / window, (ab - aa) / window
+        lag_s = (sb - 1 - ab) / max(sent_hz, 1e-9)
+        ok = applied_hz >= SETPOINT_RATE_MIN_FRACTION * sent_hz and lag_s <= SETPOINT_LAG_MAX_S
+        what = (f"the flight controller applies {applied_hz:.0f} of the {sent_hz:.0f} setpoints sent per second "
+                f"(MSP_SET_RAW_RC read back with MSP_RC over {window:.2f} s; the newest applied one was "
+                f"{lag_s * 1e3:.0f} ms old)")
+        if ok:
+            return SetpointRateCheck(True, sent_hz, applied_hz, lag_s, len(samples), window,
+                                     f"setpoint rate: {what}")
+        try:
+            from quadadrc.runtime.betaflight_cli import serial_update_rate_hz
+
+            fix = (f"set serial_update_rate_hz = {serial_update_rate_hz(rate_hz)} in the Betaflight CLI, then "
+                   f"save (`quadadrc betaflight-config` prints it)")
+        except Exception:  # noqa: BLE001 - only the advice's number is lost
+            fix = "raise serial_update_rate_hz in the Betaflight CLI, then save"
+        return SetpointRateCheck(False, sent_hz, applied_hz, lag_s, len(samples), window,
+                                 f"preflight refused: {what}, it cannot keep up with the {rate_hz:g} Hz loop. "
+                                 f"Betaflight handles one MSP command per serial task run at "
+                                 f"serial_update_rate_hz (default 100): {fix}")
 
     # ---------------------------------------------------------------- sending
 
