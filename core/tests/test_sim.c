@@ -84,6 +84,9 @@ static void paper_like(qa_sim_config *c)
     /* limits low enough that both saturation counters count at the start */
     c->outer_loop.z.thrust_max_n = QA_R(12.0);   /* ADRC asks 18.8 N at t = 0, PID 13.8 N */
     c->outer_loop.xy.angle_max_rad = QA_R(0.05);
+    for (i = 0; i < 3; i++) {   /* and the torque limit of each attitude law */
+        c->att[i].tau_max = QA_R(4.0); c->ct_att[i].out_max = QA_R(4.0); c->pid_att[i].rate.out_limit = QA_R(4.0);
+    }
 }
 
 #define EXPECT(mutation, code) do { qa_sim_config c_; base(&c_); mutation; \
@@ -232,7 +235,7 @@ static void test_hover(void)
                 CHECK_NEAR(max_f, 0.0, 1e-14);
             }
             CHECK_NEAR_N(s.thrust_rms_n, MASS * 9.81, 1e-12, 8.0 * dc_gain_z());
-            CHECK(s.thrust_saturated_steps == 0 && s.angle_saturated_steps == 0);
+            CHECK(s.thrust_saturated_steps == 0 && s.angle_saturated_steps == 0 && s.torque_saturated_steps == 0);
         }
 }
 
@@ -241,7 +244,7 @@ static void test_hover(void)
  *   position_error_rms = sqrt(mean ‖q − q*‖²), max_position_error = max ‖q − q*‖,
  *   orientation_error_rms = sqrt(mean ‖(wrap(ψ − ψ*), θ − θ*, φ − φ*)‖²),
  *   thrust_rms = sqrt(mean F²), torque_rms = sqrt(mean ‖τ‖²),
- * and the saturation counts over all samples; for each law. */
+ * and the saturation counts (thrust, angle, torque) over all samples; for each law. */
 static void test_summary_recomputed(void)
 {
     int law;
@@ -249,7 +252,7 @@ static void test_summary_recomputed(void)
         qa_sim_config c;
         qa_sim_summary s;
         double e2 = 0, o2 = 0, f2 = 0, t2 = 0, emax = 0;
-        int k, i, n = 0, sat_f = 0, sat_a = 0;
+        int k, i, n = 0, sat_f = 0, sat_a = 0, sat_t = 0;
         paper_like(&c);
         c.outer = law; c.attitude = law;
         CHECK(qa_sim_run(&c, logbuf, ROWS, &s) == QA_OK);
@@ -258,6 +261,11 @@ static void test_summary_recomputed(void)
 #define SIG(name) ((double)logbuf[(name) * ROWS + k])
             sat_f += SIG(QA_SIG_SAT_THRUST) != 0;
             sat_a += SIG(QA_SIG_SAT_ANGLE) != 0;
+            {   /* some |τ_i| at the law's limit (4 rad/s² for every law here) */
+                int at = 0;
+                for (i = 0; i < 3; i++) at |= fabs(SIG(QA_SIG_TAU_PSI + i)) >= 4.0;
+                sat_t += at;
+            }
             if (SIG(QA_SIG_T) >= 0.5 - 1e-9) {
                 double pe = 0, oe = 0, te = 0;
                 double dpsi = SIG(QA_SIG_PSI) - SIG(QA_SIG_PSI_REF);
@@ -275,10 +283,11 @@ static void test_summary_recomputed(void)
             }
 #undef SIG
         }
-        printf("summary law %d: %d stat rows; pos rms %.6g (%.6g), max %.6g (%.6g), att rms %.6g (%.6g), F rms %.6g (%.6g), tau rms %.6g (%.6g), sat %d/%d (%d/%d)\n",
+        printf("summary law %d: %d stat rows; pos rms %.6g (%.6g), max %.6g (%.6g), att rms %.6g (%.6g), F rms %.6g (%.6g), tau rms %.6g (%.6g), sat %d/%d/%d (%d/%d/%d)\n",
                law, n, (double)s.position_error_rms_m, sqrt(e2 / n), (double)s.max_position_error_m, emax,
                (double)s.orientation_error_rms_rad, sqrt(o2 / n), (double)s.thrust_rms_n, sqrt(f2 / n),
-               (double)s.torque_rms, sqrt(t2 / n), s.thrust_saturated_steps, s.angle_saturated_steps, sat_f, sat_a);
+               (double)s.torque_rms, sqrt(t2 / n), s.thrust_saturated_steps, s.angle_saturated_steps,
+               s.torque_saturated_steps, sat_f, sat_a, sat_t);
         CHECK(n == ROWS - 100);                 /* t = 0.5 … 2.0 s */
         /* the core sums n squares in qa_real: n roundings of the mean, half that of the root */
         CHECK_NEAR_N(s.position_error_rms_m, sqrt(e2 / n), 1e-12 * sqrt(e2 / n), 2.0 * n);
@@ -287,7 +296,8 @@ static void test_summary_recomputed(void)
         CHECK_NEAR_N(s.thrust_rms_n, sqrt(f2 / n), 1e-12 * sqrt(f2 / n), 2.0 * n);
         CHECK_NEAR_N(s.torque_rms, sqrt(t2 / n), 1e-12 * sqrt(t2 / n), 2.0 * n);
         CHECK(s.thrust_saturated_steps == sat_f && s.angle_saturated_steps == sat_a);
-        CHECK(sat_f > 0 && sat_a > 0);          /* the limits of paper_like are reached */
+        CHECK(s.torque_saturated_steps == sat_t);
+        CHECK(sat_f > 0 && sat_a > 0 && sat_t > 0);   /* the limits of paper_like are reached */
         CHECK(s.position_error_rms_m > 0 && s.orientation_error_rms_rad > 0);
     }
 }
@@ -304,7 +314,8 @@ static void test_batch_equals_single(void)
         CHECK(qa_sim_run(&cs[law], logbuf, ROWS, &s1) == QA_OK);
         CHECK(sb[law].position_error_rms_m == s1.position_error_rms_m && sb[law].torque_rms == s1.torque_rms &&
               sb[law].max_position_error_m == s1.max_position_error_m && sb[law].steps == s1.steps &&
-              sb[law].thrust_saturated_steps == s1.thrust_saturated_steps);
+              sb[law].thrust_saturated_steps == s1.thrust_saturated_steps &&
+              sb[law].torque_saturated_steps == s1.torque_saturated_steps);
     }
     /* with a log: the single run of the last configuration again */
     CHECK(qa_sim_run_batch(&cs[2], 1, logbuf2, ROWS, sb) == QA_OK);
