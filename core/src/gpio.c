@@ -317,6 +317,23 @@ int qa_gpio_init(qa_gpio *o, int r, const qa_real lambda[], qa_real dt, int meth
     return QA_OK;
 }
 
+int qa_gpio_hold_bias(const qa_gpio *o, qa_real *bias_per_speed)
+{
+    qa_real a[QA_GPIO_MAX_N * QA_GPIO_MAX_N], rhs[QA_GPIO_MAX_N];
+    int i, j, n;
+    if (!o || !bias_per_speed) return QA_ERR_NULL;
+    n = o->n;
+    if (n < 3 || n > QA_GPIO_MAX_N) return QA_ERR_ORDER;
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++) a[i * n + j] = (i == j ? QA_R(1.0) : QA_R(0.0)) - o->ad[i * QA_GPIO_MAX_N + j];
+        /* ad x0 + ld dt − x1: x0 = e2 (unit speed), x1 = dt e1 + e2 */
+        rhs[i] = o->ad[i * QA_GPIO_MAX_N + 1] + o->ld[i] * o->dt - (i == 0 ? o->dt : i == 1 ? QA_R(1.0) : QA_R(0.0));
+    }
+    if (solve(n, a, rhs) != QA_OK) return QA_ERR_UNSTABLE;
+    *bias_per_speed = rhs[2];
+    return qa_isfinite(rhs[2]) ? QA_OK : QA_ERR_NONFINITE;
+}
+
 void qa_gpio_current(const qa_gpio *o, qa_real y, qa_real xc[])
 {
     int i;

@@ -177,6 +177,51 @@ static void test_sampled_is_unbiased(void)
     CHECK(err_xi[QA_DISC_ZOH] > 1e-2); /* the bias the sampled design removes */
 }
 
+/* qa_gpio_hold_bias predicts the bias the ramp above settles to (ξ̂ = bias × speed, speed
+ * 2 m/s), for every method; and qa_gpio_current is the filtered estimate of the same
+ * recursion: stepping from x̂[k|k] with the prediction map Φm = ad + ld C gives qa_gpio_step. */
+static void test_hold_bias_and_current_form(void)
+{
+    qa_real l[QA_GPIO_MAX_N], bias, xc[QA_GPIO_MAX_N];
+    qa_gpio o, p;
+    int k, i, j, method;
+    /* the bias solves (I − ad) e = f: I − ad has eigenvalues ≈ s_i dt, the smallest from
+     * the slow pole s = 35 (4 − √15) = 4.4 rad/s, and f is a difference of O(dt) terms, so
+     * a rounding ε of ad and f grows to ε / (s dt)³ in e (≈ 0.011 in float, 2e-11 in
+     * double, below the 1e-9 used there) */
+    const double slow = 35.0 * (4.0 - sqrt(15.0)) * 5e-3;
+    const double tol = QA_TEST_SINGLE ? (double)QA_EPS / (slow * slow * slow) : 1e-9;
+    CHECK(qa_gpio_gains_hurwitz(1, 4.0, 35.0, 0.0, l) == QA_OK);
+    for (method = 0; method < 4; method++) {
+        CHECK(qa_gpio_init(&o, 1, l, 5e-3, method) == QA_OK);
+        CHECK(qa_gpio_hold_bias(&o, &bias) == QA_OK);
+        for (k = 0; k < 2000; k++) qa_gpio_step(&o, 2.0 * k * 5e-3, 0.0);
+        printf("method %d: hold bias %.6g s^-1, ramp at 2 m/s settles to xi_hat = %.6g\n", method, (double)bias,
+               (double)o.x[2]);
+        CHECK_NEAR(o.x[2], 2.0 * bias, 2.0 * tol);
+    }
+    CHECK(qa_gpio_init(&o, 1, l, 5e-3, QA_DISC_RK4) == QA_OK);
+    CHECK(qa_gpio_hold_bias(&o, &bias) == QA_OK);
+    CHECK_NEAR(bias, -0.1428614975896318, tol);   /* README: the paper's gains at 5 ms */
+    for (method = 0; method < 4; method++) {
+        qa_real y = 0.37, u = -1.2, pred[QA_GPIO_MAX_N];
+        CHECK(qa_gpio_init(&o, 1, l, 5e-3, method) == QA_OK);
+        for (k = 0; k < 50; k++) qa_gpio_step(&o, 0.01 * k, 0.5);
+        p = o;
+        qa_gpio_current(&o, y, xc);
+        CHECK(xc[0] != o.x[0]);                      /* the new sample corrects */
+        for (i = 0; i < o.n; i++) {
+            pred[i] = o.bd[i] * u;
+            for (j = 0; j < o.n; j++)
+                pred[i] += (o.ad[i * QA_GPIO_MAX_N + j] + (j == 0 ? o.ld[i] : QA_R(0.0))) * xc[j];
+        }
+        qa_gpio_step(&p, y, u);
+        for (i = 0; i < o.n; i++) CHECK_NEAR(pred[i], p.x[i], 1e-9 * (1.0 + fabs((double)p.x[i])));
+        qa_gpio_current(&o, NAN, xc);                /* no measurement: the prediction */
+        for (i = 0; i < o.n; i++) CHECK(xc[i] == o.x[i]);
+    }
+}
+
 static void test_nonfinite(void)
 {
     qa_real l[QA_GPIO_MAX_N];
@@ -196,6 +241,7 @@ int main(void)
     test_discrete_poles();
     test_reconstruction();
     test_sampled_is_unbiased();
+    test_hold_bias_and_current_form();
     test_nonfinite();
     TEST_MAIN_END();
 }

@@ -180,6 +180,22 @@ class GPIO:
         n, m = self.n, lib.QA_GPIO_MAX_N
         return np.array([[self._o.ad[i * m + j] for j in range(n)] for i in range(n)])
 
+    @property
+    def hold_bias_per_speed(self) -> float:
+        """Steady bias of ξ̂ per unit speed (s⁻¹) tracking a constant-speed ramp without
+        disturbance (``qa_gpio_hold_bias``): ≈ 0 for ``sampled`` and ``euler``; ``rk4`` and
+        ``zoh`` hold the measurement over the step and are biased."""
+        out = ffi.new("qa_real *")
+        check(lib.qa_gpio_hold_bias(self._o, out), "GPIO hold bias")
+        return float(out[0])
+
+    def current(self, y: float) -> np.ndarray:
+        """The current estimate x̂[k|k] for measurement ``y`` (``qa_gpio_current``), without
+        advancing the observer."""
+        out = ffi.new("qa_real[]", lib.QA_GPIO_MAX_N)
+        lib.qa_gpio_current(self._o, float(y), out)
+        return np.array([out[i] for i in range(self.n)])
+
     def step(self, y: float, u: float) -> np.ndarray:
         """Advance one sample with measurement ``y`` and applied input term ``u``."""
         lib.qa_gpio_step(self._o, float(y), float(u))

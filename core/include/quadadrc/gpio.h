@@ -61,6 +61,12 @@ void qa_gpio_step(qa_gpio *o, qa_real y, qa_real u);
  * x̂[k+1|k] = Φm x̂[k|k] + bd u is exactly qa_gpio_step: the same recursion and poles,
  * the law just uses the estimate one sample fresher (current-estimator form). */
 void qa_gpio_current(const qa_gpio *o, qa_real y, qa_real xc[]);
+/* Measurement-hold bias of the design: the steady error of ξ̂ (x̂3) per unit speed while
+ * the observer tracks a constant-speed ramp with no disturbance, (m/s²) per (m/s). The
+ * constant error solves (I − ad) e = ad x0 + ld dt − x1 with x0 = (0, 1, 0 …) and
+ * x1 = (dt, 1, 0 …). ≈ 0 for QA_DISC_SAMPLED and Euler; RK4 and ZOH, which hold the
+ * measurement over the step, are biased (the paper's gains at 5 ms: ≈ 0.14 s⁻¹). */
+int qa_gpio_hold_bias(const qa_gpio *o, qa_real *bias_per_speed);
 /* Characteristic polynomial of the discrete error transition ad (n+1 coefficients,
  * c[i] of z^i, c[n] = 1): for tests and diagnostics. */
 int qa_gpio_error_charpoly(const qa_gpio *o, qa_real c_out[]);
