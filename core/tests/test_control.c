@@ -307,7 +307,8 @@ static void cont_poles(double phi[2][2], double T, double s[2])
 static void test_closed_loop_poles(void)
 {
     const double k0 = 4.0, k1 = 5.0;           /* s² + 5 s + 4 = (s + 1)(s + 4) */
-    const double s_design[2] = {-1.0, -4.0};
+    /* the designed poles: the roots of s² + k1 s + k0, slow then fast */
+    const double s_design[2] = {(-k1 + sqrt(k1 * k1 - 4 * k0)) / 2, (-k1 - sqrt(k1 * k1 - 4 * k0)) / 2};
     double T, err[2][2];
     int it, i;
     for (it = 0; it < 2; it++) {
