@@ -45,6 +45,7 @@ from quadadrc.sitl import (
     realtime_priority_prefix,
     unpack_motor_packet,
 )
+from quadadrc.msp import commands as msp_commands
 from quadadrc.sitl.launcher import _msp_v1_encode, _MspV1Reader
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -158,9 +159,11 @@ def _read_truth(path: Path) -> tuple[np.ndarray, float | None]:
 class Flight:
     """One SITL session: configure, bridge, ``quadadrc fly``; results for the asserts."""
 
-    def __init__(self, binary: Path, cfg, workdir: Path, *, cut_after_airborne_s: float | None = None):
+    def __init__(self, binary: Path, cfg, workdir: Path, *, cut_after_airborne_s: float | None = None,
+                 extra_cli: tuple = (), flies: bool = True):
         self.binary, self.cfg, self.dir = binary, cfg, workdir
         self.cut_after_airborne_s = cut_after_airborne_s
+        self.extra_cli, self.flies = list(extra_cli), flies
         self.log_path = workdir / "flight.qalog"
         self.truth_path = workdir / "truth.csv"
         self.timings: dict[str, float] = {}
@@ -172,7 +175,7 @@ class Flight:
         with SitlProcess(self.binary, self.dir / "sitl", keep_workdir=True) as sitl:
             self.sitl = sitl
             try:
-                sitl.configure(sitl_cli_lines(self.cfg))
+                sitl.configure(sitl_cli_lines(self.cfg) + self.extra_cli)
             except SitlError as exc:
                 pytest.fail(f"SITL rejected the configuration: {exc}")
             self.timings["configured"] = time.monotonic() - t0
@@ -210,8 +213,10 @@ class Flight:
             self.fc_armed, self.fc_flags = _msp_status(sitl)
             self.sitl_diag = sitl.diagnostics(max_chars=1500)
         self.timings["total"] = time.monotonic() - t0
-        self.header, self.rec, self.events = read_flight_log(self.log_path)
+        self.fly_out = (self.dir / "fly.out").read_text(errors="replace")
         self.truth, self.cut_t = _read_truth(self.truth_path)
+        if self.flies:
+            self.header, self.rec, self.events = read_flight_log(self.log_path)
         return self
 
     def _wait(self, pred, timeout_s, what, proc):
@@ -359,6 +364,31 @@ def test_sitl_flies_circle_and_lands(sitl_binary, lab, tmp_path):
     assert fl.truth[-1, 3] < 0.05, f"truth z at the end {fl.truth[-1, 3]:.3f} m\n{detail}"
     assert not fl.fc_armed, f"MSP_STATUS still armed after the flight\n{detail}"
     assert fl.timings["total"] < 60.0, fl.timings
+    # preflight: the setpoint rate was measured and passed; the arming-disable flags the
+    # firmware held while `fly` waited were printed by Betaflight's own names
+    assert "setpoint rate: the flight controller applies " in fl.fly_out, detail
+    flag_lines = [ln for ln in fl.fly_out.splitlines() if ln.startswith("FC arming disabled by ")]
+    names = {n for ln in flag_lines for n in ln[len("FC arming disabled by "):].split(" (")[0].split(", ")}
+    assert names <= set(msp_commands.ARMING_DISABLE_FLAG_NAMES_4_6), (flag_lines, detail)
+    assert "FC reports no arming-disable flags" in fl.fly_out, detail   # the last report before arming
+
+
+@pytest.mark.sitl
+def test_sitl_default_serial_rate_refused_at_preflight(sitl_binary, lab, tmp_path):
+    """Betaflight left at its default serial_update_rate_hz (100) cannot apply 200 Hz
+    setpoints: `fly` refuses before arming, naming the setting (exit 2)."""
+    fl = Flight(sitl_binary, lab, tmp_path, extra_cli=("set serial_update_rate_hz = 100",), flies=False).run()
+    detail = f"timings={fl.timings}\n{fl.describe()}"
+    assert fl.fly_rc == 2, f"quadadrc fly exited {fl.fly_rc}\n{detail}"
+    refusal = [ln for ln in fl.fly_out.splitlines() if "preflight refused" in ln]
+    assert len(refusal) == 1, detail
+    assert "serial_update_rate_hz" in refusal[0] and "cannot keep up with the 200 Hz loop" in refusal[0], detail
+    applied = float(refusal[0].split("applies ")[1].split(" of")[0])
+    assert applied < 150, refusal[0]
+    print(f"\nSITL at serial_update_rate_hz = 100: {refusal[0]}")
+    assert not fl.log_path.exists(), "nothing may be flown or logged"
+    assert not fl.fc_armed
+    assert fl.truth.size and float(np.max(fl.truth[:, 3])) < 0.01, "the drone left the ground"
 
 
 @pytest.mark.sitl

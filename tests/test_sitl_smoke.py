@@ -29,6 +29,7 @@ from quadadrc.sitl import (
     pack_rc_packet,
     unpack_motor_packet,
 )
+from quadadrc.msp import commands as msp_commands
 from quadadrc.sitl.launcher import _msp_v1_encode, _MspV1Reader
 
 MSP_STATUS = 101
@@ -98,6 +99,10 @@ def test_pack_rc_packet():
     assert struct.unpack("<d16H", data)[1:7] == (1500, 1400, 1000, 1600, 1800, 1000)
 
 
+def test_flag_table_is_the_runtime_decoders():
+    assert ARMING_DISABLE_FLAG_NAMES == msp_commands.ARMING_DISABLE_FLAG_NAMES_4_6
+
+
 def test_msp_v1_request_bytes():
     # MSP_STATUS request: $M< size=0 cmd=101 checksum=101
     assert _msp_v1_encode(MSP_STATUS) == b"$M<\x00\x65\x65"
@@ -124,6 +129,7 @@ class _MspLink:
         self._replies: dict[int, tuple[int, bytes]] = {}  # cmd -> (sequence, payload)
         self._seq = 0
         self.rc_replies = 0
+        self.seen_flag_names: set[str] = set()
         self.running = True
         self._thread = threading.Thread(target=self._read_loop, name="msp-reader", daemon=True)
         self._thread.start()
@@ -172,6 +178,9 @@ class _MspLink:
         flags = struct.unpack_from("<I", p, 17 + extra)[0]
         names = [ARMING_DISABLE_FLAG_NAMES[i] if i < len(ARMING_DISABLE_FLAG_NAMES) else str(i)
                  for i in range(count) if flags >> i & 1]
+        # the runtime's decoder (what `quadadrc fly` prints) says the same, from the same reply
+        assert msp_commands.unpack_status(p).arming_disable_labels() == names, (names, p.hex())
+        self.seen_flag_names.update(names)
         return bool(modes & 1), bool(modes & 2), names
 
     def close(self) -> None:
@@ -315,6 +324,9 @@ def test_sitl_arms_and_motors_follow_throttle(sitl_binary):
             _wait_for(lambda: motors["last"] == (0.0, 0.0, 0.0, 0.0), 2.0,
                       "motors stopped after disarm", describe)
             assert msp.rc_replies > 0
+            # the flags seen while waiting (boot: RXLOSS ANGLE CALIB, + BOOTGRACE for a moment)
+            assert {"RXLOSS", "CALIB"} <= msp.seen_flag_names, msp.seen_flag_names
+            assert sitl.last_pid_loop is not None and sitl.last_pid_loop.running, sitl.last_pid_loop
             for t in threads:
                 assert t.error is None, f"{t.name} failed: {t.error!r}"
         except SitlError as exc:
