@@ -302,8 +302,8 @@ def test_arbitrary_set_strings(item):
 
 
 @FUZZ
-@given(st.sampled_from(["run.log_every", "run.duration_s", "controller.adrc.observer.x.r", "plant.mass_kg",
-                        "rates.loop_hz", "gains.observer.r", "aux.arm", "fc.max_payload_bytes", "limits.frozen_samples",
+@given(st.sampled_from(["run.log_every", "run.duration_s", "outer_loop.observer.x.r", "plant.mass_kg",
+                        "rates.loop_hz", "outer_loop.observer.z.r", "outer_loop.period_s", "aux.arm", "fc.max_payload_bytes", "limits.frozen_samples",
                         "pose.seed", "fc.baud", "reference.segments.0.t_begin_s", "inner_loop.sticks.us_mid"]),
        st.sampled_from(["10**400", "9" * 400, "-" + "9" * 400, "9" * 5000, "1e999", "-1e999", "nan", "inf",
                         "1e308", "2147483648", "-2147483649", "18446744073709551616", "0x7fffffffffffffff",
@@ -446,9 +446,10 @@ def test_mutations_through_set(case):
 @given(st.sampled_from(LABS), st.floats(0.05, 20.0), st.floats(0.2, 8.0), st.floats(2.0, 400.0),
        st.sampled_from(["euler", "rk4", "zoh", "sampled"]), st.floats(20.0, 1000.0), st.floats(0.1, 100.0))
 def test_physical_ranges_load_only_when_the_core_accepts(path, mass, zeta, wn, method, hz, k1):
-    overrides = [f"gains.mass_kg={mass!r}", f"gains.observer.zeta={zeta!r}", f"gains.observer.wn={wn!r}",
-                 f'gains.observer.method="{method}"', f"rates.loop_hz={hz!r}", f"gains.k1z={k1!r}",
-                 f"gains.k0z={k1 * k1 / 4!r}"]
+    overrides = [f"outer_loop.mass_kg={mass!r}", f"outer_loop.observer.x.zeta={zeta!r}",
+                 f"outer_loop.observer.z.wn={wn!r}", f'outer_loop.observer_method="{method}"', f"rates.loop_hz={hz!r}",
+                 f"outer_loop.period_s={1.0 / hz!r}", f"outer_loop.gains.k1z={k1!r}",
+                 f"outer_loop.gains.k0z={k1 * k1 / 4!r}"]
     load_lab_or_problems(path, overrides)
 
 
@@ -462,10 +463,10 @@ def _problems(path, overrides):
 
 
 def test_ten_times_the_mass_is_refused_against_the_stick_map():
-    problems = _problems(SITL, ["gains.mass_kg=4.5"])
-    assert problems == ["gains.mass_kg = 4.5: hover thrust 44.15 N is 241 % of the stick map's full-throttle "
-                        "18.35 N; allowed: at most 80 % so the controller keeps authority; check gains.mass_kg "
-                        "and the stick map's thrust (thrust_max_n, thrust_hover, thrust_table)"]
+    problems = _problems(SITL, ["outer_loop.mass_kg=4.5"])
+    assert problems == ["outer_loop.mass_kg = 4.5: hover thrust 44.15 N is 241 % of the stick map's full-throttle "
+                        "18.35 N; allowed: at most 80 % so the controller keeps authority; check outer_loop.mass_kg "
+                        "and the stick map's thrust (stick_map.thrust)"]
 
 
 def test_hover_margin_thresholds():
@@ -473,10 +474,10 @@ def test_hover_margin_thresholds():
     below = labconfig.HOVER_FRACTION_WARN * full * 0.99 / 9.81
     between = (labconfig.HOVER_FRACTION_WARN + labconfig.HOVER_FRACTION_MAX) / 2 * full / 9.81
     above = labconfig.HOVER_FRACTION_MAX * full * 1.01 / 9.81
-    assert not any("hover thrust" in w for w in load_lab_config(SITL, [f"gains.mass_kg={below!r}"]).warnings)
-    warned = load_lab_config(SITL, [f"gains.mass_kg={between!r}"]).warnings
-    assert any(w.startswith("gains.mass_kg = ") and "little margin" in w for w in warned), warned
-    assert _problems(SITL, [f"gains.mass_kg={above!r}"])[0].startswith("gains.mass_kg = ")
+    assert not any("hover thrust" in w for w in load_lab_config(SITL, [f"outer_loop.mass_kg={below!r}"]).warnings)
+    warned = load_lab_config(SITL, [f"outer_loop.mass_kg={between!r}"]).warnings
+    assert any(w.startswith("outer_loop.mass_kg = ") and "little margin" in w for w in warned), warned
+    assert _problems(SITL, [f"outer_loop.mass_kg={above!r}"])[0].startswith("outer_loop.mass_kg = ")
     # the hover thrust the supervisor uses is named when it is the one given
     assert _problems(SITL, ["limits.hover_thrust_n=17.0"])[0].startswith("limits.hover_thrust_n = 17: hover thrust")
     assert _problems(SITL, ["limits.hover_thrust_n=0.2"])[0].startswith(
@@ -484,41 +485,50 @@ def test_hover_margin_thresholds():
 
 
 def test_controller_thrust_limit_beyond_the_stick_map():
-    assert _problems(SITL, ["gains.thrust_max_n=30.0"]) == [
-        "gains.thrust_max_n = 30: beyond what the stick map can send; allowed: <= 18.3539 N (thrust at full throttle)"]
+    assert _problems(SITL, ["outer_loop.thrust_max_n=30.0"]) == [
+        "outer_loop.thrust_max_n = 30: beyond what the stick map can send; allowed: <= 18.3539 N (thrust at full throttle)"]
 
 
 def test_observer_beyond_nyquist_and_refused_by_the_core_name_the_user_field():
-    assert _problems(SITL, ["gains.observer.wn=3500"]) == [
-        "gains.observer.wn = 3500: the fastest observer pole 2.756e+04 rad/s is beyond the Nyquist rate "
-        "π × rates.loop_hz = 628.3 rad/s; lower wn (or zeta, p) or raise rates.loop_hz"]
-    problems = _problems(PAPER, ["gains.observer.wn=75"])        # rk4 unstable at 5 ms
+    assert _problems(SITL, ["outer_loop.observer.y.wn=3500"]) == [
+        "outer_loop.observer.y.wn = 3500: the fastest observer pole 2.756e+04 rad/s is beyond the Nyquist rate "
+        "π / outer_loop.period_s = 628.3 rad/s; lower the observer bandwidth or shorten the period"]
+    problems = _problems(PAPER, ["outer_loop.observer.x.wn=75"])        # rk4 unstable at 5 ms
     assert len(problems) == 1 and problems[0].startswith(
-        "gains.observer.wn = 75: the core refuses the observer at rates.loop_hz = 200 with method = 'rk4': "
-        "the discretized observer is unstable")
+        "outer_loop.observer.x.wn = 75: refused by the core: the discretized observer is unstable at "
+        "outer_loop.period_s = 0.005 with outer_loop.observer_method = 'rk4'")
     assert "obs" not in problems[0].replace("observer", "") and "lambda" not in problems[0]
 
 
 def test_controller_poles_against_the_loop_period_and_the_observer():
-    assert _problems(SITL, ["gains.k1z=600", "gains.k0z=90000"]) == [
-        "gains.k1z = 600, gains.k0z = 90000: the closed-loop pole 300 rad/s × dt = 1.5 exceeds 1 at "
-        "rates.loop_hz = 200; lower the gains or raise rates.loop_hz"]
-    warned = load_lab_config(SITL, ["gains.k1z=30", "gains.k0z=225"]).warnings
-    assert warned == ("gains.k1z = 30, gains.k0z = 225: the closed-loop pole 15 rad/s is faster than the slowest "
-                      "observer pole 4.446 rad/s (gains.observer); the estimates lag the loop they feed — raise "
-                      "gains.observer.wn or lower the gains",)
+    assert _problems(SITL, ["outer_loop.gains.k1z=600", "outer_loop.gains.k0z=90000"]) == [
+        "outer_loop.gains.k1z = 600, outer_loop.gains.k0z = 90000: the closed-loop pole 300 rad/s × dt = 1.5 exceeds "
+        "1 at outer_loop.period_s = 0.005; lower the gains or shorten the period"]
+    warned = load_lab_config(SITL, ["outer_loop.gains.k1z=30", "outer_loop.gains.k0z=225"]).warnings
+    assert warned == ("outer_loop.gains.k1z = 30, outer_loop.gains.k0z = 225: the closed-loop pole 15 rad/s is "
+                      "faster than the slowest observer pole 4.446 rad/s (outer_loop.observer); the estimates lag "
+                      "the loop they feed — raise the observer bandwidth or lower the gains",)
 
 
 def test_paper_lab_loads_with_the_hold_bias_warning_and_sitl_without():
-    paper = load_lab_config(PAPER)
-    assert paper.warnings == ("gains.observer.method = 'rk4': at rates.loop_hz = 200 the held measurement biases "
-                              "the disturbance estimate by 0.143 m/s² per m/s of speed; method = 'sampled' has no "
-                              "such bias",)
+    paper = load_lab_config(PAPER)     # no [reference]: the 1 m climb in 3 s (0.867 m/s at most)
+    assert paper.warnings == ("outer_loop.observer_method = 'rk4': at outer_loop.period_s = 0.005 the held "
+                              "measurement biases the z disturbance estimate by 0.143 m/s² per m/s, 0.124 m/s² at "
+                              "the reference's 0.867 m/s (a steady error of about 1.4 cm), above "
+                              "outer_loop.hold_bias_max_mps2 = 0.02; observer_method = 'sampled' has no such bias",)
     assert load_lab_config(SITL).warnings == ()
-    zoh = load_lab_config(SITL, ['gains.observer.method="zoh"']).warnings
-    assert zoh == ("gains.observer.method = 'zoh': at rates.loop_hz = 200 the held measurement biases the "
-                   "disturbance estimate by 0.0862 m/s² per m/s of speed (0.0271 m/s² at the reference's 0.314 m/s); "
-                   "method = 'sampled' has no such bias",)
+    zoh = load_lab_config(SITL, ['outer_loop.observer_method="zoh"', 'outer_loop.hold_bias="warn"']).warnings
+    assert zoh == ("outer_loop.observer_method = 'zoh': at outer_loop.period_s = 0.005 the held measurement biases "
+                   "the x, y disturbance estimates by 0.0862 m/s² per m/s, 0.0271 m/s² at the reference's 0.314 m/s "
+                   "(a steady error of about 1.2 cm), above outer_loop.hold_bias_max_mps2 = 0.02; observer_method = "
+                   "'sampled' has no such bias",
+                   "outer_loop.observer_method = 'zoh': at outer_loop.period_s = 0.005 the held measurement biases "
+                   "the z disturbance estimate by 0.0862 m/s² per m/s, 0.0747 m/s² at the reference's 0.867 m/s "
+                   "(a steady error of about 0.83 cm), above outer_loop.hold_bias_max_mps2 = 0.02; observer_method "
+                   "= 'sampled' has no such bias")
+    refused = _problems(SITL, ['outer_loop.observer_method="zoh"'])       # the default: hold_bias = "refuse"
+    assert [p.endswith("(or set outer_loop.hold_bias = 'warn')") for p in refused] == [True, True]
+    assert load_lab_config(SITL, ['outer_loop.observer_method="zoh"', 'outer_loop.hold_bias="off"']).warnings == ()
 
 
 @pytest.mark.parametrize("method", ["euler", "rk4", "zoh", "sampled"])
@@ -604,16 +614,26 @@ def test_flight_sections_refused_as_a_whole_name_the_field():
                                   "allowed range"]
     with pytest.raises(ScenarioError) as exc:
         load_scenario(PAPER_FLIGHT, ["inner_loop.sticks.us_max=1200.0"])
-    assert exc.value.problems[0].startswith("inner_loop.sticks.us_max = 1200.0: refused by the core")
+    assert exc.value.problems[0].startswith("inner_loop.sticks.us_max = 1200.0: input should be greater than or "
+                                            "equal to 1750")   # StickMapSpec's bound (the receiver range)
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(PAPER_FLIGHT, ["inner_loop.sticks.us_min=1250", "inner_loop.sticks.us_mid=1260"])
+    assert exc.value.problems == ["inner_loop.sticks.us_min = 1250.0: refused by the core: a parameter is out of its "
+                                  "allowed range"]
 
 
 def test_unstable_observer_names_the_scenario_fields():
     with pytest.raises(ScenarioError) as exc:
         load_scenario(PAPER_FLIGHT, ["outer_loop.observer.z.wn=80"])
     assert exc.value.problems == [
-        "outer_loop.observer.z.wn = 80: refused by the core: the discretized observer is unstable at outer_loop.period_s = 0.005 with "
-        "outer_loop.observer_method = 'rk4'; lower the observer bandwidth, shorten the period or use a method "
-        "that maps poles exactly (zoh)"]
+        "outer_loop.observer.z.wn = 80: the fastest observer pole 629.8 rad/s is beyond the Nyquist rate "
+        "π / outer_loop.period_s = 628.3 rad/s; lower the observer bandwidth or shorten the period"]
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(PAPER_FLIGHT, ["outer_loop.observer.z.wn=75"])
+    assert exc.value.problems == [
+        "outer_loop.observer.z.wn = 75: refused by the core: the discretized observer is unstable at "
+        "outer_loop.period_s = 0.005 with outer_loop.observer_method = 'rk4'; lower the observer bandwidth, "
+        "shorten the period or use observer_method = 'sampled'"]
 
 
 def test_mocap_latency_beyond_the_ring_names_latency():
@@ -632,13 +652,17 @@ def test_a_file_name_with_a_newline_stays_on_one_line(tmp_path):
 
 
 def test_thrust_limit_below_weight_and_tilt_command_beyond_the_breach():
-    assert _problems(SITL, ["gains.thrust_max_n=4.0"]) == [
-        "gains.thrust_max_n = 4: at or below m g = 4.415 N (gains.mass_kg × g); the controller could not hold "
-        "hover; allowed: > 4.415 N, e.g. 2 m g"]
-    warned = load_lab_config(PAPER, ["gains.angle_max_rad=0.8"]).warnings
-    assert warned[0] == ("gains.angle_max_rad = 0.8: the controller may command a tilt at or beyond "
+    assert _problems(SITL, ["outer_loop.thrust_max_n=4.0"]) == [
+        "outer_loop.thrust_max_n = 4: at or below m g = 4.415 N (outer_loop.mass_kg × g); the controller could not "
+        "hold hover; allowed: > 4.415 N"]
+    with pytest.raises(ScenarioError) as exc:        # the paper model: the laws use the plant's mass
+        load_scenario(PAPER_SIM, ["plant.mass_kg=5.0"])
+    assert exc.value.problems == ["plant.mass_kg = 5: m g = 49.05 N (the mass the laws use × g) is at or above "
+                                  "outer_loop.thrust_max_n = 40; the controller could not hold hover"]
+    warned = load_lab_config(PAPER, ["outer_loop.angle_max_rad=0.8"]).warnings
+    assert warned[0] == ("outer_loop.angle_max_rad = 0.8: the controller may command a tilt at or beyond "
                          "limits.tilt_limit_rad = 0.7, which the supervisor treats as a breach (descend); keep "
                          "angle_max_rad below it")
-    warned = load_lab_config(SITL, ["stick_map.angle_limit_deg=20.0", "gains.angle_max_rad=0.4"]).warnings
-    assert warned == ("gains.angle_max_rad = 0.4: beyond stick_map.angle_limit_deg = 20° (0.349 rad); the stick "
+    warned = load_lab_config(SITL, ["stick_map.angle_limit_deg=20.0", "outer_loop.angle_max_rad=0.4"]).warnings
+    assert warned == ("outer_loop.angle_max_rad = 0.4: beyond stick_map.angle_limit_deg = 20° (0.349 rad); the stick "
                       "map clips the command",)

@@ -109,8 +109,9 @@ BAD = {
     # refused by the core, mapped to the field
     "mocap ring (core)": (["sensing.mocap.latency_s=1.0"], ["sensing.mocap", "refused by the core"]),
     "link queue": (["sensing.link.latency_s=0.5"], ["sensing.link.latency_s", "packets in flight"]),
-    "observer unstable at Ts (core)": (["outer_loop.observer.z.wn=3000"],
-                                       ["outer_loop.observer.z", "refused by the core"]),
+    "observer unstable at Ts (core)": (["outer_loop.observer.z.wn=75"],
+                                       ["outer_loop.observer.z", "refused by the core", "unstable"]),
+    "observer beyond Nyquist": (["outer_loop.observer.z.wn=3000"], ["outer_loop.observer.z.wn", "Nyquist"]),
     "thrust beyond the stick map": (["outer_loop.thrust_max_n=100"], ["outer_loop.thrust_max_n", "stick map"]),
     "rigid body (core)": (["plant.inertia_kgm2.xy=0.01"], ["plant", "refused by the core"]),
 }

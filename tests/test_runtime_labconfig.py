@@ -21,8 +21,9 @@ def test_paper_example():
     cfg = load_lab_config(PAPER)
     assert cfg.pose.kind == "motioncapture" and cfg.pose.system == "vicon"
     assert cfg.rates.loop_hz == 200.0
-    g = cfg.gains
-    assert (g.observer.zeta, g.observer.wn, g.k1z, g.k0z, g.k1xy, g.k0xy, g.mass_kg) == (4, 35, 6, 9, 3, 2.25, 0.45)
+    ol, g = cfg.outer_loop, cfg.outer_loop.gains
+    assert (ol.observer.x.zeta, ol.observer.z.wn, g.k1z, g.k0z, g.k1xy, g.k0xy, ol.mass_kg) == (4, 35, 6, 9, 3, 2.25, 0.45)
+    assert ol.period_s == 0.005 and cfg.warnings == tuple(w for w in cfg.warnings if "held measurement" in w)
     p = outer_params(cfg)
     assert p["obs"][2]["lambda"] == pytest.approx([42875.0, 11025.0, 315.0])   # EQUATIONS.md eq. (10)
     OuterLoop(p)                                        # the core accepts it
@@ -64,8 +65,15 @@ def test_reference_section_defaults_and_errors():
 
 
 def test_overrides_apply():
-    cfg = load_lab_config(PAPER, ["rates.loop_hz=100", 'limits.breach_action="disarm"'])
+    cfg = load_lab_config(PAPER, ["outer_loop.period_s=0.01", "rates.loop_hz=100", 'limits.breach_action="disarm"'])
     assert cfg.rates.loop_hz == 100 and safety_limits(cfg).breach_action == "disarm"
+    assert outer_params(cfg)["period_s"] == 0.01
+    cfg = load_lab_config(SITL, ["rates.loop_hz=100"])             # no period_s in the file: 1 / loop_hz
+    assert outer_params(cfg)["period_s"] == 0.01
+    with pytest.raises(LabConfigError) as exc:
+        load_lab_config(PAPER, ["rates.loop_hz=100"])
+    assert exc.value.problems == ["outer_loop.period_s = 0.005: must be 1 / rates.loop_hz = 0.01 s (give one of "
+                                  "the two)"]
 
 
 def test_limits_cover_every_supervisor_field():
@@ -77,12 +85,13 @@ def test_limits_cover_every_supervisor_field():
 
 def test_thrust_table_reaches_the_core():
     data = {"mode": "rx_msp", "pose": {"kind": "udp", "port": 9000}, "fc": {"kind": "serial", "port": "/dev/x"},
-            "gains": {"mass_kg": 0.45, "observer": {"zeta": 1.0, "wn": 30.0}, "k1z": 6, "k0z": 9,
-                      "k1xy": 3, "k0xy": 2.25},
-            "stick_map": {"thrust_table": {"us": [1050.0, 1500.0, 2000.0], "thrust_n": [0.0, 5.0, 12.0]}}}
+            "outer_loop": {"mass_kg": 0.45, "observer": {a: {"zeta": 1.0, "wn": 30.0} for a in "xyz"},
+                           "gains": {"k1z": 6, "k0z": 9, "k1xy": 3, "k0xy": 2.25}},
+            "stick_map": {"thrust": {"source": "table", "us": [1050.0, 1500.0, 2000.0], "thrust_n": [0.0, 5.0, 12.0]}}}
     cfg = validate_lab_config(data)
     m = struct_to_dict(stick_map(cfg))
     assert m["thrust_table_len"] == 3 and m["thrust_table_n"][:3] == [0.0, 5.0, 12.0]
+    assert cfg.warnings == ()
 
 
 BAD = [
@@ -98,12 +107,15 @@ BAD = [
     ("rates.loop_hz=0", "rates.loop_hz = 0", "greater than 0"),
     ("rates.telemetry_hz=300", "rates.telemetry_hz = 300", "less than or equal"),
     ("rates.loop_hz=5", "rates.telemetry_hz = 10.0", "loop_hz"),
-    ("gains.mass_kg=-1", "gains.mass_kg = -1", "greater than 0"),
-    ("gains.observer.zeta=0", "gains.observer.zeta = 0", "greater than 0"),
-    ("gains.observer.r=4", "gains.observer.r = 4", "less than or equal to 3"),
-    ('gains.observer.method="rk45"', "gains.observer.method = 'rk45'", "sampled"),
-    ("gains.k1z=nan", "gains.k1z = nan", "finite"),
-    ('gains.k0xy="2"', "gains.k0xy = '2'", "valid number"),
+    ("outer_loop.mass_kg=-1", "outer_loop.mass_kg = -1", "greater than 0"),
+    ("outer_loop.observer.x.zeta=0", "outer_loop.observer.x.zeta = 0", "non-Hurwitz"),
+    ("outer_loop.observer.y.r=4", "outer_loop.observer.y.r = 4", "less than or equal to 3"),
+    ('outer_loop.observer_method="rk45"', "outer_loop.observer_method = 'rk45'", "sampled"),
+    ('outer_loop.observer_input="imu"', "outer_loop.observer_input = 'imu'", "'commanded' or 'attitude'"),
+    ('outer_loop.hold_bias="ignore"', "outer_loop.hold_bias = 'ignore'", "'refuse', 'warn' or 'off'"),
+    ("outer_loop.gains.k1z=nan", "outer_loop.gains.k1z = nan", "non-Hurwitz"),
+    ('outer_loop.gains.k0xy="2"', "outer_loop.gains.k0xy = '2'", "valid number"),
+    ("outer_loop.observer.z.wo=30", "outer_loop.observer.z.wo = 30", "not a field of tuning = 'hurwitz'"),
     ("limits.geofence_min_m=[0, 0]", "limits.geofence_min_m = [0, 0]", "at least 3"),
     ("limits.geofence_max_m=[1, 1, -1]", "limits.geofence_max_m = [1.0, 1.0, -1.0]", "z must exceed"),
     ("limits.pose_timeout_s=0.001", "limits.pose_timeout_s = 0.001", "one loop period"),
@@ -113,8 +125,9 @@ BAD = [
     ("stick_map.angle_limit_deg=45.5", "stick_map.angle_limit_deg = 45.5", "whole number"),
     ('stick_map.rates_type="kiss"', "stick_map.rates_type = 'kiss'", "actual"),
     ("stick_map.rates.roll.expo=101", "stick_map.rates.roll.expo = 101", "less than or equal to 100"),
-    ("stick_map.thrust_table={us=[1000, 1500], thrust_n=[0, 5]}", "stick_map.thrust_hover", "not both"),
-    ("stick_map.thrust_hover.us=2500", "stick_map.thrust_hover.us = 2500", "less than 2000"),
+    ("stick_map.thrust_table={us=[1000, 1500], thrust_n=[0, 5]}", "stick_map.thrust_table", "only stick_map.thrust"),
+    ("stick_map.thrust.us=2500", "stick_map.thrust.us = 2500", "less than 2000"),
+    ('stick_map.thrust={source="from_plant"}', "stick_map.thrust.source", "no plant"),
     ("aux.angle=1", "aux.angle = 1", "differ from arm"),
     ("aux.override=2", "aux.override = 2", "differ"),
     ("aux.range_us=[1710, 2100]", "aux.range_us = [1710, 2100]", "25"),
@@ -144,7 +157,7 @@ def test_udp_link_address_checked():
 
 def test_several_problems_reported_at_once():
     with pytest.raises(LabConfigError) as exc:
-        load_lab_config(PAPER, ["rates.loop_hz=0", "gains.mass_kg=0", "aux.arm=20"])
+        load_lab_config(PAPER, ["rates.loop_hz=0", "outer_loop.mass_kg=0", "aux.arm=20"])
     assert len(exc.value.problems) == 3
     assert str(exc.value).startswith(f"invalid lab configuration {PAPER}:\n  ")
 
@@ -161,7 +174,7 @@ def test_missing_file_syntax_and_required(tmp_path):
     with pytest.raises(LabConfigError) as exc:
         load_lab_config(empty)
     assert set(exc.value.problems) == {"mode: required field missing", "pose: required field missing",
-                                       "fc: required field missing", "gains: required field missing"}
+                                       "fc: required field missing", "outer_loop: required field missing"}
 
 
 def test_replay_log_must_exist(tmp_path):

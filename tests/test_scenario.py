@@ -32,11 +32,14 @@ def test_paper_scenario_holds_the_section_7_numbers(paper):
     assert d.y.sines[0].phase_rad == pytest.approx(math.pi / 2)
     assert d.z.sines[0].amp == 0.1 and d.z.sines[0].freq_radps == 1.0
     assert all(getattr(d, a).sines[0].amp == 0.1 for a in ("psi", "theta", "phi"))
-    o = paper.controller.adrc.observer
-    assert [o.x.wn, o.y.wn, o.z.wn, o.psi.wn, o.theta.wn, o.phi.wn] == [20, 20, 30, 60, 60, 60]
-    assert {o.x.zeta, o.z.zeta, o.phi.zeta} == {1.0} and o.z.r == 1
-    g = paper.controller.adrc.position
+    o, a = paper.outer_loop.observer, paper.controller.adrc.observer
+    assert [o.x.wn, o.y.wn, o.z.wn, a.psi.wn, a.theta.wn, a.phi.wn] == [20, 20, 30, 60, 60, 60]
+    assert {o.x.zeta, o.z.zeta, a.phi.zeta} == {1.0} and o.z.r == 1
+    g = paper.outer_loop.gains
     assert (g.k1z, g.k0z, g.k1xy, g.k0xy) == (6, 9, 4, 4)
+    ol = paper.outer_loop
+    assert (ol.period_s, ol.observer_method, ol.estimator_form, ol.observer_input, ol.inner_lag_s) == \
+        (1e-3, "euler", "predictor", "commanded", 0.0)      # the paper's choices, stated by the file
     assert (paper.controller.adrc.attitude.k1, paper.controller.adrc.attitude.k0) == (40, 400)
     assert run.dt_s == 1e-3 and run.duration_s == 40.0 and run.integrator == "euler"
     assert paper.metrics.rms_window_s == 1.0 and run.transient_s == 15.0
@@ -57,13 +60,13 @@ def test_core_config_observer_gains_come_from_the_core(paper):
 
 
 def test_experiment_observer_reproduces_the_surviving_numbers():
-    scn = load_scenario(PAPER, ["controller.adrc.observer.z.zeta=4", "controller.adrc.observer.z.wn=35"])
+    scn = load_scenario(PAPER, ["outer_loop.observer.z.zeta=4", "outer_loop.observer.z.wn=35"])
     lam = core_config(scn, "adrc")["outer_loop"]["obs"][2]["lambda"]
     assert lam[0] == pytest.approx(42875) and lam[1] == pytest.approx(11025) and lam[2] == pytest.approx(315)
 
 
 def test_bandwidth_tuning_is_offered():
-    scn = load_scenario(PAPER, ["controller.adrc.observer.z={tuning = 'bandwidth', r = 2, wo = 30.0}"])
+    scn = load_scenario(PAPER, ["outer_loop.observer.z={tuning = 'bandwidth', r = 2, wo = 30.0}"])
     lam = core_config(scn, "adrc")["outer_loop"]["obs"][2]["lambda"]
     np.testing.assert_allclose(lam, [30.0**4, 4 * 30.0**3, 6 * 30.0**2, 4 * 30.0])
 
@@ -106,29 +109,35 @@ def test_override_indexes_lists():
 # Each: overrides → text the one-line message must contain (the dotted field, the bad value
 # and what is allowed).
 BAD = {
-    "unknown key": (["controller.adrc.observer.z.wm=40"],
-                    ["controller.adrc.observer.z.wm", "unknown key", "40", "allowed keys here: tuning, r, zeta, wn, p"]),
+    "unknown key": (["outer_loop.observer.z.wm=40"],
+                    ["outer_loop.observer.z.wm", "unknown key", "40", "allowed keys here: tuning, r, zeta, wn, p, wo"]),
     "unknown table": (["controller.lqr.k=1"], ["controller.lqr", "unknown key", "adrc, ct, pid"]),
     "wrong type": (["run.dt_s='fast'"], ["run.dt_s", "'fast'", "valid number"]),
     "bool for number": (["plant.mass_kg=true"], ["plant.mass_kg", "True", "valid number"]),
     "non-positive dt": (["run.dt_s=0"], ["run.dt_s", "= 0", "greater than 0"]),
     "negative dt": (["run.dt_s=-0.001"], ["run.dt_s", "-0.001", "greater than 0"]),
-    "dt above period": (["run.dt_s=0.002"], ["run.dt_s", "0.002", "controller_period_s", "dt_s <= controller_period_s"]),
-    "period not multiple of dt": (["run.controller_period_s=0.0015"],
-                                  ["run.controller_period_s", "0.0015", "integer multiple of dt_s"]),
+    "dt above period": (["run.dt_s=0.002"], ["run.dt_s", "0.002", "outer_loop.period_s", "dt_s <= the controller period"]),
+    "period not multiple of dt": (["outer_loop.period_s=0.0015"],
+                                  ["outer_loop.period_s", "0.0015", "integer multiple of run.dt_s"]),
     "duration not multiple of dt": (["run.duration_s=40.0005"], ["run.duration_s", "40.0005", "integer multiple of dt_s"]),
-    "duration not multiple of period": (["run.controller_period_s=0.005", "run.duration_s=40.001"],
-                                        ["run.duration_s", "40.001", "integer multiple of controller_period_s"]),
-    "zeta zero": (["controller.adrc.observer.z.zeta=0"], ["controller.adrc.observer.z.zeta", "= 0", "non-Hurwitz", "> 0"]),
+    "duration not multiple of period": (["outer_loop.period_s=0.005", "run.duration_s=40.001"],
+                                        ["run.duration_s", "40.001", "integer multiple of outer_loop.period_s"]),
+    "zeta zero": (["outer_loop.observer.z.zeta=0"], ["outer_loop.observer.z.zeta", "= 0", "non-Hurwitz", "> 0"]),
     "zeta negative": (["controller.adrc.observer.psi.zeta=-1"], ["controller.adrc.observer.psi.zeta", "-1", "non-Hurwitz"]),
-    "negative k": (["controller.adrc.position.k0z=-9"], ["controller.adrc.position.k0z", "-9", "non-Hurwitz", "> 0"]),
+    "negative k": (["outer_loop.gains.k0z=-9"], ["outer_loop.gains.k0z", "-9", "non-Hurwitz", "> 0"]),
     "negative attitude k": (["controller.adrc.attitude.k1=-40"], ["controller.adrc.attitude.k1", "-40", "non-Hurwitz"]),
     "negative CT gain": (["controller.ct.position.L=-1"], ["controller.ct.position.L", "-1", "greater than 0"]),
     "unknown controller": (["run.controllers=['adrc', 'lqr']"], ["run.controllers.1", "'lqr'", "'adrc', 'ct' or 'pid'"]),
     "unknown plant model": (["plant.model='quadx'"], ["plant.model", "'quadx'", "'paper'"]),
     "unknown reference kind": (["reference.segments.0.kind='spiral'"], ["reference.segments.0.kind", "'spiral'", "'lissajous'"]),
-    "unknown method": (["controller.adrc.observer_method='tustin'"],
-                       ["controller.adrc.observer_method", "'tustin'", "'euler', 'rk4' or 'zoh'"]),
+    "unknown method": (["outer_loop.observer_method='tustin'"],
+                       ["outer_loop.observer_method", "'tustin'", "'euler', 'rk4', 'zoh' or 'sampled'"]),
+    "unknown estimator form": (["outer_loop.estimator_form='kalman'"],
+                               ["outer_loop.estimator_form", "'kalman'", "'predictor' or 'current'"]),
+    "negative inner lag": (["outer_loop.inner_lag_s=-0.01"], ["outer_loop.inner_lag_s", "-0.01", "greater than or equal to 0"]),
+    "position observer unstable at Ts (core)": (["outer_loop.observer.x.wn=3000"],
+                                                ["outer_loop.observer.x", "refused by the core", "unstable",
+                                                 "outer_loop.period_s = 0.001", "outer_loop.observer_method = 'euler'"]),
     "short vector": (["initial_state.position_m=[0.2, -0.2]"], ["initial_state.position_m", "at least 3"]),
     "transient after end": (["run.transient_s=50"], ["run.transient_s", "50", "below duration_s"]),
     "observer unstable at Ts (core)": (["controller.adrc.observer.psi.wn=3000"],

@@ -72,7 +72,7 @@ core computes a run in one call); Ctrl-C ends the stream, the run set stays writ
 examples:
   quadadrc simulate scenarios/paper-sim.toml --controller all
   quadadrc simulate scenarios/paper-sim.toml --controller adrc \\
-      --set controller.adrc.observer.z.wn=40 --set run.duration_s=10 --out out/wn40
+      --set outer_loop.observer.z.wn=40 --set run.duration_s=10 --out out/wn40
   quadadrc simulate scenarios/paper-sim-yaw.toml --quiet
   quadadrc simulate scenarios/paper-flight-wind.toml --set run.duration_s=30
   quadadrc simulate scenarios/paper-flight-wind.toml --set run.compare_without_wind=false
@@ -169,6 +169,8 @@ def run_simulate(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         _err(f"error: {exc}")
         return EXIT_USAGE
+    for line in scn.warnings:        # deprecated names, a design the checks question
+        _err(f"warning: {line}")
     try:
         for name in configs:
             outputs.check_name(name, "run name")
@@ -250,7 +252,7 @@ def _check_memory(scn, n_runs: int, n_signals: int, source: str) -> None:
         period, per_step, kind = scn.outer_loop.period_s, round(scn.outer_loop.period_s * scn.inner_loop.loop_hz), \
             "inner-loop"
     else:
-        period, per_step, kind = run.controller_period_s, 1, "controller"
+        period, per_step, kind = scn.outer_loop.period_s, 1, "controller"
     steps = run.duration_s / period
     rows = math.floor(steps / run.log_every) + 1
     need = outputs.run_set_bytes(rows, n_signals, n_runs)

@@ -14,9 +14,9 @@ import tomllib
 import types
 import typing
 from pathlib import Path
-from typing import Annotated, Any, Iterable, Mapping, Sequence, Union
+from typing import Annotated, Any, Callable, Iterable, Mapping, Sequence, Union
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
 from pydantic_core import PydanticCustomError
 
 from quadadrc.files import read_regular_file
@@ -24,7 +24,7 @@ from quadadrc.files import read_regular_file
 __all__ = ["ProblemsError", "Strict", "format_value", "parse_toml_text", "read_toml_file", "TomlSyntaxError",
            "strictly_increasing", "validation_problems", "nesting_depth", "MAX_FILE_BYTES", "MAX_NESTING",
            "MAX_EXTENDS", "parse_overrides", "apply_overrides", "deep_merge", "read_toml_extends", "Renamed",
-           "rename_fields", "rename_key", "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "Vec3",
+           "rename_fields", "rename_key", "renamer", "read_config", "name_old_keys", "FileSpec", "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "Vec3",
            "NonNegativeVec3", "HurwitzGain", "Fraction", "WholeNumber", "multiple_of"]
 
 #: Discriminator keys of the tagged unions in our files.
@@ -74,6 +74,19 @@ class Strict(BaseModel):
     """Base of every table: unknown keys are errors, no silent type coercion."""
 
     model_config = ConfigDict(extra="forbid", strict=True, validate_default=True)
+
+
+class FileSpec(Strict):
+    """Base of a whole file's model: what loading found worth a look is kept on
+    :attr:`warnings` (deprecated names, a design near a limit …)."""
+
+    _warnings: list = PrivateAttr(default_factory=list)
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """Warnings found at load (one line each, dotted field first); the configuration
+        is usable, but a user would want to know."""
+        return tuple(self._warnings)
 
 
 def _hurwitz_positive(v: float) -> float:
@@ -439,10 +452,15 @@ def deep_merge(base: dict, over: Mapping) -> dict:
     return out
 
 
-def read_toml_extends(path: Path, error: type[ProblemsError], seen: tuple[Path, ...] = ()) -> dict:
+def read_toml_extends(path: Path, error: type[ProblemsError], seen: tuple[Path, ...] = (),
+                      prepare: Callable[[dict, str], dict] | None = None) -> dict:
     """Read a TOML file, resolving ``extends = "other.toml"`` (relative to the file) by
-    :func:`deep_merge`, at most :data:`MAX_EXTENDS` files deep, refusing cycles."""
+    :func:`deep_merge`, at most :data:`MAX_EXTENDS` files deep, refusing cycles.
+    ``prepare(data, source)`` is applied to each file's own table before the merge (e.g.
+    renaming its old fields, so that a file and the one it extends may differ in age)."""
     data = read_toml_file(path, error)
+    if prepare is not None:
+        data = prepare(data, str(path))
     parent = data.pop("extends", None)
     if parent is None:
         return data
@@ -454,7 +472,7 @@ def read_toml_extends(path: Path, error: type[ProblemsError], seen: tuple[Path, 
     if len(seen) >= MAX_EXTENDS:
         raise error([f"extends = {format_value(parent)}: more than {MAX_EXTENDS} files extend each other"],
                     str(path))
-    return deep_merge(read_toml_extends(ppath, error, seen + (path.resolve(),)), data)
+    return deep_merge(read_toml_extends(ppath, error, seen + (path.resolve(),), prepare), data)
 
 
 # --------------------------------------------------------------------------- renamed fields
@@ -507,10 +525,12 @@ def rename_key(key: str, renames: Sequence[Renamed]) -> str:
 def rename_fields(data: dict, renames: Sequence[Renamed], warnings: list[str]) -> list[str]:
     """Move the old fields of a raw mapping to their new places, in order.
 
-    A kept field moves (a deprecation line is appended to ``warnings``); a refused one,
-    or one given together with its new name, gives a problem. Returns the problems.
+    A kept field moves (one deprecation line per old table is appended to ``warnings``);
+    a refused one, or one given together with its new name, gives a problem. Returns the
+    problems.
     """
     problems = []
+    moved: dict[str, list[str]] = {}
     for r in renames:
         old = r.old.split(".")
         if not _has_path(data, old):
@@ -536,5 +556,70 @@ def rename_fields(data: dict, renames: Sequence[Renamed], warnings: list[str]) -
             node = nxt
         else:
             node[new[-1]] = value
-            warnings.append(f"{r.old}: deprecated name, read as {r.new}{note}; write {r.new}")
+            moved.setdefault(".".join(old[:-1]), []).append(f"{r.old} → {r.new}{note}")
+    for table, lines in moved.items():
+        names = "name" if len(lines) == 1 else "names"
+        warnings.append(f"{table or 'top level'}: deprecated {names}, read as {', '.join(lines)}; write the new "
+                        f"{names}")
     return problems
+
+
+def renamer(renames: Sequence[Renamed], error: type[ProblemsError], warnings: list[str]) -> Callable[[dict, str], dict]:
+    """A ``prepare`` for :func:`read_toml_extends`: :func:`rename_fields` on each file, its
+    problems raised as ``error`` naming the file, its deprecations added to ``warnings``."""
+    def prepare(data: dict, source: str) -> dict:
+        problems = rename_fields(data, renames, warnings)
+        if problems:
+            raise error(problems, source)
+        return data
+    return prepare
+
+
+def read_config(path: str | Path, overrides: Sequence[str], error: type[ProblemsError],
+                renames: Sequence[Renamed] = (), extends: bool = False) -> tuple[dict, list[str], dict[str, str]]:
+    """Read a configuration file, rename its old fields, apply ``--set`` overrides.
+
+    Old names are renamed in each file (and in each ``extends`` parent) and in the
+    override keys; a deprecation line per renamed table is returned. ``name`` defaults to
+    the file's stem.
+
+    Returns
+    -------
+    (dict, list of str, dict)
+        The raw mapping (to validate), the warnings, and new key → old key of the
+        overrides given by an old name (:func:`name_old_keys`).
+
+    Raises
+    ------
+    ProblemsError
+        As ``error``: unreadable file, TOML, a refused old name, a bad override.
+    """
+    path = Path(path)
+    warnings: list[str] = []
+    prepare = renamer(renames, error, warnings)
+    data = read_toml_extends(path, error, prepare=prepare) if extends else prepare(read_toml_file(path, error), str(path))
+    data.setdefault("name", path.stem)
+    parsed, aliases = [], {}
+    for keys, value in parse_overrides(overrides, error):
+        key = ".".join(keys)
+        new = rename_key(key, renames)
+        if new != key:
+            warnings.append(f"--set {key}: deprecated name, read as {new}; write {new}")
+            aliases[new] = key
+        parsed.append((new.split("."), value))
+    data = apply_overrides(data, parsed, error)
+    problems = rename_fields(data, renames, warnings)  # old names refused (the kept ones are gone)
+    if problems:
+        raise error(problems, "overrides")
+    return data, warnings, aliases
+
+
+def name_old_keys(exc: ProblemsError, aliases: Mapping[str, str]) -> ProblemsError:
+    """``exc`` with each problem about a field set by an old ``--set`` name saying so."""
+    if not aliases:
+        return exc
+    lines = []
+    for line in exc.problems:
+        old = next((o for n, o in aliases.items() if line.startswith((n + " ", n + ":", n + "."))), None)
+        lines.append(line if old is None else f"{line} (set as {old}, its old name)")
+    return type(exc)(lines, exc.source)

@@ -35,7 +35,7 @@ from quadadrc.config.base import HurwitzGain, NonNegativeFloat, PositiveFloat, S
 __all__ = ["OuterLoopSpec", "ObserverSpec", "PositionObserversSpec", "PositionGainsSpec", "HeadingSpec",
            "IMPROVED_DEFAULTS", "PAPER_CHOICES", "OBSERVER_METHODS", "ESTIMATOR_FORMS", "OBSERVER_INPUTS",
            "HOLD_BIAS_POLICIES", "outer_params", "observer_gains", "observer_poles", "hold_bias_per_speed",
-           "outer_checks"]
+           "outer_checks", "observer_check"]
 
 
 def _core_enum(names: Sequence[str], prefix: str) -> dict[str, int]:
@@ -216,21 +216,20 @@ def outer_params(spec: OuterLoopSpec, *, g: float, mass_kg: float | None = None,
     g : float
         Gravity (m/s²): the initial ẑ3 = −g.
     mass_kg, thrust_min_n, thrust_max_n : float, optional
-        Used where ``spec`` leaves the field out (the plant's mass, the stick map's
-        thrust range …); ``thrust_min_n`` then defaults to 0.
+        Used where ``spec`` leaves the field out (the plant's mass, LAB.toml's 0 and
+        2 m g …). A thrust limit neither gives is left out of ``z``: the flight stepper
+        then derives it from its stick map; :class:`quadadrc.core.OuterLoop` needs both.
 
     Raises
     ------
     ValueError
-        Neither ``spec`` nor the arguments give the mass or the thrust limit.
+        Neither ``spec`` nor the arguments give the mass.
     """
     mass = spec.mass_kg if spec.mass_kg is not None else mass_kg
-    tmin = spec.thrust_min_n if spec.thrust_min_n is not None else (thrust_min_n or 0.0)
+    tmin = spec.thrust_min_n if spec.thrust_min_n is not None else thrust_min_n
     tmax = spec.thrust_max_n if spec.thrust_max_n is not None else thrust_max_n
     if mass is None:
         raise ValueError("outer_loop.mass_kg: not given")
-    if tmax is None:
-        raise ValueError("outer_loop.thrust_max_n: not given")
     obs = [{"r": o.r, "lambda": o.gains()} for o in (spec.observer.x, spec.observer.y, spec.observer.z)]
     k = spec.gains
     return {
@@ -240,8 +239,9 @@ def outer_params(spec: OuterLoopSpec, *, g: float, mass_kg: float | None = None,
         "observer_input": OBSERVER_INPUTS[spec.observer_input],
         "inner_lag_s": spec.inner_lag_s,
         "obs": obs,
-        "z": {"mass_kg": mass, "k0z": k.k0z, "k1z": k.k1z, "thrust_min_n": tmin, "thrust_max_n": tmax,
-              "tilt_cos_min": spec.tilt_cos_min},
+        "z": {"mass_kg": mass, "k0z": k.k0z, "k1z": k.k1z, "tilt_cos_min": spec.tilt_cos_min,
+              **({"thrust_min_n": tmin} if tmin is not None else {}),
+              **({"thrust_max_n": tmax} if tmax is not None else {})},
         "xy": {"k0": [k.k0xy, k.k0xy], "k1": [k.k1xy, k.k1xy], "angle_max_rad": spec.angle_max_rad,
                "u_z_min": spec.u_z_min_mps2},
         "k_psi": spec.heading.k_psi_per_s,
@@ -305,14 +305,16 @@ def _reason(exc: Exception) -> str:
     return getattr(exc, "reason", None) or str(exc)
 
 
-def _observer_check(spec: OuterLoopSpec, axis: str, where: str, problems: list, warnings: list) -> float | None:
-    """Design, Nyquist, discretization and stability margin of one axis's observer;
-    returns its slowest pole (rad/s), or None when refused."""
-    o = getattr(spec.observer, axis)
-    at = f"{where}.observer.{axis}"
-    dt, method = spec.period_s, spec.observer_method
+def observer_check(obs: ObserverSpec, at: str, dt: float, method: str, problems: list, warnings: list, *,
+                   period_name: str, method_name: str) -> float | None:
+    """Design, Nyquist, discretization and stability margin of one observer; returns its
+    slowest pole (rad/s), or None when refused.
+
+    ``at`` names the observer's table; ``period_name`` and ``method_name`` the fields
+    holding ``dt`` and ``method`` (e.g. ``outer_loop.period_s``), for the messages.
+    """
     try:
-        lam = o.gains()
+        lam = obs.gains()
     except core.CoreError as exc:
         problems.append(f"{at}: the core cannot design the observer ({_reason(exc)}); use finite gains > 0")
         return None
@@ -323,8 +325,8 @@ def _observer_check(spec: OuterLoopSpec, axis: str, where: str, problems: list, 
     poles = observer_poles(lam)
     fast = float(poles[-1])
     if fast * dt > OBSERVER_POLE_DT_MAX:
-        problems.append(f"{at}.{o.design()}: the fastest observer pole {fast:.4g} rad/s is beyond the Nyquist "
-                        f"rate π / {where}.period_s = {math.pi / dt:.4g} rad/s; lower the observer bandwidth or "
+        problems.append(f"{at}.{obs.design()}: the fastest observer pole {fast:.4g} rad/s is beyond the Nyquist "
+                        f"rate π / {period_name} = {math.pi / dt:.4g} rad/s; lower the observer bandwidth or "
                         f"shorten the period")
         return None
     try:
@@ -333,13 +335,13 @@ def _observer_check(spec: OuterLoopSpec, axis: str, where: str, problems: list, 
         if exc.code != lib.QA_ERR_UNSTABLE:
             problems.append(f"{at}: refused by the core: {_reason(exc)}")
         else:
-            problems.append(f"{at}.{o.design()}: refused by the core: the discretized observer is unstable at "
-                            f"{where}.period_s = {dt:g} with {where}.observer_method = {method!r}; lower the "
-                            f"observer bandwidth, shorten the period or use observer_method = 'sampled'")
+            problems.append(f"{at}.{obs.design()}: refused by the core: the discretized observer is unstable at "
+                            f"{period_name} = {dt:g} with {method_name} = {method!r}; lower the observer "
+                            f"bandwidth, shorten the period or use observer_method = 'sampled'")
         return None
     limit = STABILITY_LIMIT.get(method)
     if limit is not None and fast * dt > STABILITY_WARN_FRACTION * limit:
-        warnings.append(f"{at}.{o.design()}: the fastest observer pole {fast:.4g} rad/s × dt = {fast * dt:.3g} is "
+        warnings.append(f"{at}.{obs.design()}: the fastest observer pole {fast:.4g} rad/s × dt = {fast * dt:.3g} is "
                         f"near the {method} stability limit {limit:g}; the discrete poles differ from the design "
                         f"(observer_method = 'sampled' places them exactly)")
     return float(poles[0])
@@ -393,7 +395,8 @@ def _controller_check(spec: OuterLoopSpec, where: str, slowest_observer: float |
 
 
 def outer_checks(spec: OuterLoopSpec, params: Mapping[str, Any] | None = None, *, where: str = "outer_loop",
-                 speeds_mps: Sequence[float] = (0.0, 0.0, 0.0)) -> tuple[list[str], list[str]]:
+                 speeds_mps: Sequence[float] = (0.0, 0.0, 0.0),
+                 mass_field: str | None = None) -> tuple[list[str], list[str]]:
     """The core acceptance checks of an outer-loop design: what loading refuses and what
     it warns about, one line each naming the field by ``where``.
 
@@ -415,10 +418,14 @@ def outer_checks(spec: OuterLoopSpec, params: Mapping[str, Any] | None = None, *
         The dotted name of the table in the file (``outer_loop``).
     speeds_mps : 3 floats
         Largest reference speed on x, y, z (m/s); 0 skips the hold-bias check there.
+    mass_field : str, optional
+        Where the mass the laws use comes from when ``spec`` leaves it out (``plant.mass_kg``).
     """
     problems: list[str] = []
     warnings: list[str] = []
-    slowest = [_observer_check(spec, axis, where, problems, warnings) for axis in "xyz"]
+    slowest = [observer_check(getattr(spec.observer, axis), f"{where}.observer.{axis}", spec.period_s,
+                              spec.observer_method, problems, warnings, period_name=f"{where}.period_s",
+                              method_name=f"{where}.observer_method") for axis in "xyz"]
     known = [s for s in slowest if s is not None]
     if len(known) == 3:
         _hold_bias_check(spec, where, speeds_mps, problems, warnings)
@@ -427,9 +434,16 @@ def outer_checks(spec: OuterLoopSpec, params: Mapping[str, Any] | None = None, *
         return problems, warnings
     z = params["z"]
     weight = z["mass_kg"] * params["g"]
-    if z["thrust_max_n"] <= weight:
-        problems.append(f"{where}.thrust_max_n = {z['thrust_max_n']:.6g}: at or below m g = {weight:.4g} N (the mass "
-                        f"the laws use × g); the controller could not hold hover; allowed: > {weight:.4g} N")
+    if z.get("thrust_max_n", math.inf) <= weight:
+        if spec.mass_kg is None and mass_field is not None:
+            problems.append(f"{mass_field} = {z['mass_kg']:.6g}: m g = {weight:.4g} N (the mass the laws use × g) is "
+                            f"at or above {where}.thrust_max_n = {z['thrust_max_n']:.6g}; the controller could not "
+                            f"hold hover")
+        else:
+            problems.append(f"{where}.thrust_max_n = {z['thrust_max_n']:.6g}: at or below m g = {weight:.4g} N "
+                            f"({where}.mass_kg × g); the controller could not hold hover; allowed: > {weight:.4g} N")
+        return problems, warnings
+    if "thrust_min_n" not in z or "thrust_max_n" not in z:  # the flight stepper derives them (its own check)
         return problems, warnings
     try:
         core.OuterLoop(params)

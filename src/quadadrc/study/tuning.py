@@ -35,7 +35,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from quadadrc.scenario import ScenarioError, is_flight, observer_gains
+from quadadrc.scenario import ScenarioError, current_key, observer_gains
 from quadadrc.study.spec import StudySpec, _key, _number
 
 __all__ = ["TuneSetup", "tune", "evaluate", "constraints", "default_params", "HELD_OUT_OFFSET", "TUNE_EPILOG"]
@@ -45,8 +45,7 @@ PENALTY = 1000.0
 
 TUNE_EPILOG = """\
 --param KEY=LOW:HIGH   a tuned value, log-uniform in [LOW, HIGH] (repeatable). Default:
-  paper model: controller.adrc.observer.{x,y,z}.wn and controller.adrc.position.{k0z,k1z,k0xy,k1xy}
-  flight:      outer_loop.observer.{x,y,z}.wn and outer_loop.gains.{k0z,k1z,k0xy,k1xy}
+  outer_loop.observer.{x,y,z}.wn and outer_loop.gains.{k0z,k1z,k0xy,k1xy} (paper model and flight)
 The ensemble: --random KEY=DIST(...) draws (as in `quadadrc sweep`), --robust runs each.
 
 outputs (in DIR, default out/tune-<scenario name>/):
@@ -58,17 +57,14 @@ outputs (in DIR, default out/tune-<scenario name>/):
 
 examples:
   quadadrc tune scenarios/paper-sim.toml --objective position_error_rms_m --robust 8 --trials 60 \\
-      --random plant.mass_kg=uniform(0.7,1.3) --set outer_loop.nominal_mass_kg=1 \\
+      --random plant.mass_kg=uniform(0.7,1.3) --set outer_loop.mass_kg=1 \\
       --random disturbances.x.sines.0.amp=uniform(0,1)
 """
 
 
 def default_params(flight: bool) -> list[tuple[str, float, float]]:
     """The default tuned keys and ranges."""
-    if flight:
-        obs, gains = "outer_loop.observer", "outer_loop.gains"
-    else:
-        obs, gains = "controller.adrc.observer", "controller.adrc.position"
+    obs, gains = "outer_loop.observer", "outer_loop.gains"
     return ([(f"{obs}.{a}.wn", 3.0, 150.0) for a in "xyz"] +
             [(f"{gains}.k0z", 0.5, 100.0), (f"{gains}.k1z", 0.5, 30.0),
              (f"{gains}.k0xy", 0.5, 100.0), (f"{gains}.k1xy", 0.5, 30.0)])
@@ -120,7 +116,7 @@ class TuneSetup:
 
 def _get(model: Any, key: str) -> Any:
     node = model
-    for part in key.split("."):
+    for part in current_key(key).split("."):
         node = node[int(part)] if part.isdigit() else getattr(node, part)
         if node is None:
             raise ScenarioError([f"{key}: not set in the scenario (give it with --set)"], "tune")
@@ -138,10 +134,7 @@ def constraints(scn, margin: float, reach: float) -> dict:
     (rad/s, relative to the controller pole); ``pole_reach``: largest pole × period −
     reach.
     """
-    if is_flight(scn):
-        obs, g, period = scn.outer_loop.observer, scn.outer_loop.gains, scn.outer_loop.period_s
-    else:
-        obs, g, period = scn.controller.adrc.observer, scn.controller.adrc.position, scn.run.controller_period_s
+    obs, g, period = scn.outer_loop.observer, scn.outer_loop.gains, scn.outer_loop.period_s
     ctrl = {"x": (g.k0xy, g.k1xy), "y": (g.k0xy, g.k1xy), "z": (g.k0z, g.k1z)}
     out, largest = {}, 0.0
     for axis in "xyz":
