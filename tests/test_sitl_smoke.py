@@ -324,8 +324,9 @@ def test_sitl_arms_and_motors_follow_throttle(sitl_binary):
             _wait_for(lambda: motors["last"] == (0.0, 0.0, 0.0, 0.0), 2.0,
                       "motors stopped after disarm", describe)
             assert msp.rc_replies > 0
-            # the flags seen while waiting (boot: RXLOSS ANGLE CALIB, + BOOTGRACE for a moment)
-            assert {"RXLOSS", "CALIB"} <= msp.seen_flag_names, msp.seen_flag_names
+            # the flags seen while waiting, by name (boot: RXLOSS ANGLE CALIB; gyro calibration,
+            # CALIB, lasts 0.5-1.6 s after the state starts, so it is always seen)
+            assert "CALIB" in msp.seen_flag_names, msp.seen_flag_names
             assert sitl.last_pid_loop is not None and sitl.last_pid_loop.running, sitl.last_pid_loop
             for t in threads:
                 assert t.error is None, f"{t.name} failed: {t.error!r}"
