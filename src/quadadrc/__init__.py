@@ -19,6 +19,8 @@ _CORE_NAMES = {
     "simulate_batch", "gpio_gains_hurwitz", "gpio_gains_bandwidth", "angle_references",
     "xy_accel_from_angles", "smooth_step", "SIGNALS",
 }
+#: The outer loop as a library (:mod:`quadadrc.controller`).
+_CONTROLLER_NAMES = {"Controller", "Pose", "ReferenceSample", "ControlOutput", "Estimates", "ControllerError"}
 
 
 def __getattr__(name: str):
@@ -26,8 +28,12 @@ def __getattr__(name: str):
         from quadadrc import core
 
         return getattr(core, name)
+    if name in _CONTROLLER_NAMES:
+        from quadadrc import controller
+
+        return getattr(controller, name)
     raise AttributeError(f"module 'quadadrc' has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | _CORE_NAMES)
+    return sorted(set(globals()) | _CORE_NAMES | _CONTROLLER_NAMES)
