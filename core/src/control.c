@@ -24,17 +24,17 @@ int qa_adrc_z_check(const qa_adrc_z_params *p)
 void qa_thrust_from_uz(const qa_adrc_z_params *p, qa_real u_z, qa_real theta, qa_real phi,
                        qa_adrc_z_out *out)
 {
-    qa_real c, f;
+    qa_real c, tilt, f;
     theta = finite_or(theta, 0);
     phi = finite_or(phi, 0);
     u_z = qa_clamp(finite_or(u_z, 0), -QA_BIG, QA_BIG);
-    c = QA_COS(theta) * QA_COS(phi);
-    if (c < p->tilt_cos_min) c = p->tilt_cos_min; /* singular at cθcφ = 0: degrade, never divide by 0 */
+    tilt = QA_COS(theta) * QA_COS(phi);
+    c = tilt < p->tilt_cos_min ? p->tilt_cos_min : tilt; /* singular at cθcφ = 0: degrade, never divide by 0 */
     f = p->mass_kg * u_z / c;                       /* eq. (12): F = m u_z / (cθ cφ) */
     out->u_z = u_z;
     out->thrust_n = qa_clamp(f, p->thrust_min_n, p->thrust_max_n);
     out->saturated = (out->thrust_n != f);
-    out->u_z_applied = c * out->thrust_n / p->mass_kg;
+    out->u_z_applied = tilt * out->thrust_n / p->mass_kg; /* (3): what the drone gets, guard or not */
 }
 
 void qa_adrc_z(const qa_adrc_z_params *p, const qa_real ref[3], qa_real z, qa_real z_hat2,
@@ -244,5 +244,6 @@ qa_real qa_pid_attitude(const qa_pid_att_params *p, qa_pid_state *s, qa_real ang
 {
     /* outer P on the angle error gives a rate setpoint; inner rate PID gives τ */
     qa_real rate_sp = qa_clamp(-p->kp_angle * finite_or(angle_err, 0), -p->rate_max, p->rate_max);
-    return qa_pid_step(&p->rate, s, rate_sp, finite_or(rate_meas, 0), finite_or(rate_meas, 0), dt);
+    /* D on the rate measurement's own derivative (differenced): no measured d(rate)/dt here */
+    return qa_pid_step(&p->rate, s, rate_sp, finite_or(rate_meas, 0), (qa_real)NAN, dt);
 }

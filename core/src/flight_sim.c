@@ -113,6 +113,8 @@ int qa_flight_config_default(qa_flight_config *c)
     c->outer_loop.estimator_form = QA_FORM_PREDICTOR;   /* the paper's loop; see outer_loop.h */
     c->outer_loop.observer_input = QA_OBS_INPUT_COMMANDED;
     c->outer_loop.inner_lag_s = 0;
+    c->outer_loop.pose_latency_s = 0;
+    c->outer_loop.input_latency_s = 0;
     c->divergence_error_m = QA_R(20.0); /* a drone 20 m off its reference is lost */
     return QA_OK;
 }

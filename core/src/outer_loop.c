@@ -1,6 +1,14 @@
 /* Outer ADRC position loop: observers + eqs. (12), (23)–(25) + heading loop. */
 #include "quadadrc/outer_loop.h"
 
+/* d of the loop delay in controller periods (qa_outer_check bounds it) */
+static long outer_delay(const qa_outer_params *p)
+{
+    qa_real d = (p->pose_latency_s + p->input_latency_s) / p->period_s;
+    if (!(d < (qa_real)(QA_OUTER_MAX_DELAY + 1))) return QA_OUTER_MAX_DELAY + 1;
+    return (long)(d + QA_R(0.5));
+}
+
 /* the checks of qa_outer_check, designing the three observers into obs on the way */
 static int outer_design(const qa_outer_params *p, qa_gpio obs[3])
 {
@@ -16,6 +24,9 @@ static int outer_design(const qa_outer_params *p, qa_gpio obs[3])
         return QA_ERR_METHOD;
     if (!qa_isfinite(p->inner_lag_s)) return QA_ERR_NONFINITE;
     if (p->inner_lag_s < 0 || p->inner_lag_s > QA_R(1.0)) return QA_ERR_PARAM;
+    if (!qa_isfinite(p->pose_latency_s) || !qa_isfinite(p->input_latency_s)) return QA_ERR_NONFINITE;
+    if (p->pose_latency_s < 0 || p->input_latency_s < 0) return QA_ERR_PARAM;
+    if (outer_delay(p) > QA_OUTER_MAX_DELAY) return QA_ERR_CAPACITY;
     for (i = 0; i < 3; i++)
         if ((st = qa_gpio_init(&obs[i], p->obs[i].r, p->obs[i].lambda, p->period_s, p->observer_method)) != QA_OK)
             return st;
@@ -37,6 +48,11 @@ int qa_outer_init(qa_outer *c, const qa_outer_params *p, const qa_real pos[3], c
     if ((st = outer_design(p, obs)) != QA_OK) return st; /* each observer designed once */
     c->p = *p;
     c->u_model[0] = c->u_model[1] = 0;
+    c->delay = (int)outer_delay(p);
+    c->head = 0;
+    for (i = 0; i <= QA_OUTER_MAX_DELAY; i++) { /* the hover's inputs, consistent with ẑ3 = −g */
+        c->u_hist[0][i] = 0; c->u_hist[1][i] = 0; c->u_hist[2][i] = p->g;
+    }
     for (i = 0; i < 3; i++) {
         qa_real x[QA_GPIO_MAX_N] = {0};
         c->obs[i] = obs[i];
@@ -53,19 +69,41 @@ void qa_outer_step(qa_outer *c, const qa_real pose[6], int fresh, const qa_ref_s
 {
     qa_adrc_z_out zo;
     qa_adrc_xy_out xo;
-    qa_real zr[3], vel_hat[2], xi_hat[2], acc_ref[2], u_att[2], u_feed[2], est[QA_GPIO_MAX_N];
+    qa_real zr[3], vel_hat[2], xi_hat[2], acc_ref[2], u_att[2], u_feed[2], est[QA_GPIO_MAX_N], q[3];
+    qa_ref_sample rs;
     qa_real psi = qa_isfinite(pose[3]) ? pose[3] : QA_R(0.0), tau = c->p.inner_lag_s;
     qa_real yaw_err, rate;
     int i, j, attitude_input;
     for (i = 0; i < 3; i++) {
         if (c->p.estimator_form == QA_FORM_CURRENT && fresh) qa_gpio_current(&c->obs[i], pose[i], est);
         else for (j = 0; j < c->obs[i].n; j++) est[j] = c->obs[i].x[j];
+        if (c->delay > 0) { /* Smith predictor: over the loop delay with the inputs sent since */
+            qa_gpio ahead = c->obs[i];
+            for (j = 0; j < ahead.n; j++) ahead.x[j] = est[j];
+            for (j = c->delay; j >= 1; j--)
+                qa_gpio_step(&ahead, (qa_real)NAN, c->u_hist[i][(c->head + QA_OUTER_MAX_DELAY + 1 - j + 1) % (QA_OUTER_MAX_DELAY + 1)]);
+            for (j = 0; j < ahead.n; j++) est[j] = ahead.x[j];
+        }
         out->pos_hat[i] = est[0];
         out->vel_hat[i] = est[1];
         out->xi_hat[i] = est[2];
+        q[i] = c->delay > 0 ? est[0] : pose[i]; /* the position the laws compare */
+    }
+    if (c->p.input_latency_s > 0) { /* the reference where the output lands */
+        qa_real h = c->p.input_latency_s;
+        for (i = 0; i < 3; i++) {
+            qa_real jk = qa_isfinite(r->jerk[i]) ? r->jerk[i] : QA_R(0.0), sn = qa_isfinite(r->snap[i]) ? r->snap[i] : QA_R(0.0);
+            rs.pos[i] = r->pos[i] + h * (r->vel[i] + h * (r->acc[i] / QA_R(2.0) + h * jk / QA_R(6.0)));
+            rs.vel[i] = r->vel[i] + h * (r->acc[i] + h * jk / QA_R(2.0));
+            rs.acc[i] = r->acc[i] + h * (jk + h * sn / QA_R(2.0));
+            rs.jerk[i] = jk + h * sn;
+            rs.snap[i] = sn;
+        }
+        rs.yaw = r->yaw; rs.yaw_rate = r->yaw_rate; rs.yaw_acc = r->yaw_acc;
+        r = &rs;
     }
     zr[0] = r->pos[2]; zr[1] = r->vel[2]; zr[2] = r->acc[2];
-    qa_adrc_z(&c->p.z, zr, pose[2], out->vel_hat[2], out->xi_hat[2], pose[4], pose[5], &zo);
+    qa_adrc_z(&c->p.z, zr, q[2], out->vel_hat[2], out->xi_hat[2], pose[4], pose[5], &zo);
     for (i = 0; i < 2; i++) { vel_hat[i] = out->vel_hat[i]; xi_hat[i] = out->xi_hat[i]; acc_ref[i] = r->acc[i]; }
     /* (13) at the measured attitude and the applied thrust: the acceleration the drone has */
     attitude_input = c->p.observer_input == QA_OBS_INPUT_ATTITUDE && qa_isfinite(pose[4]) && qa_isfinite(pose[5]);
@@ -80,7 +118,7 @@ void qa_outer_step(qa_outer *c, const qa_real pose[6], int fresh, const qa_ref_s
             if (qa_isfinite(lead)) acc_ref[i] += tau * lead;
         }
     }
-    qa_adrc_xy(&c->p.xy, r->pos, r->vel, acc_ref, pose, vel_hat, xi_hat, zo.u_z_applied, psi, &xo);
+    qa_adrc_xy(&c->p.xy, r->pos, r->vel, acc_ref, q, vel_hat, xi_hat, zo.u_z_applied, psi, &xo);
     for (i = 0; i < 2; i++) {
         u_feed[i] = xo.u_applied[i];
         if (tau > 0) {
@@ -105,6 +143,11 @@ void qa_outer_step(qa_outer *c, const qa_real pose[6], int fresh, const qa_ref_s
     yaw_err = qa_wrap_pi(r->yaw - psi);
     rate = c->p.k_psi * yaw_err + (qa_isfinite(r->yaw_rate) ? r->yaw_rate : QA_R(0.0));
     out->yaw_rate_cmd = qa_clamp(rate, -c->p.yaw_rate_max, c->p.yaw_rate_max);
-    /* observers advance with the inputs they are fed; a missing sample gives prediction only */
-    for (i = 0; i < 3; i++) qa_gpio_step(&c->obs[i], fresh ? pose[i] : (qa_real)NAN, out->u[i]);
+    /* observers advance with the inputs they are fed (those of d samples ago: the inputs at
+     * the pose's instant); a missing sample gives prediction only */
+    c->head = (c->head + 1) % (QA_OUTER_MAX_DELAY + 1);
+    for (i = 0; i < 3; i++) c->u_hist[i][c->head] = out->u[i];
+    for (i = 0; i < 3; i++)
+        qa_gpio_step(&c->obs[i], fresh ? pose[i] : (qa_real)NAN,
+                     c->u_hist[i][(c->head + QA_OUTER_MAX_DELAY + 1 - c->delay) % (QA_OUTER_MAX_DELAY + 1)]);
 }

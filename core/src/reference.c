@@ -25,25 +25,31 @@ int qa_reference_check(const qa_reference *r)
 
 void qa_smooth_step(qa_real s, qa_real d[5])
 {
-    /* β = Σ c_k s^k, k = 5..10 (§8); all derivatives up to 4 vanish at s = 0 and 1 */
-    static const qa_real c[11] = {0, 0, 0, 0, 0, QA_R(252.0), QA_R(-1050.0), QA_R(1800.0),
-                                  QA_R(-1575.0), QA_R(700.0), QA_R(-126.0)};
-    int k, j;
+    /* β = I_s(5, 6) (§8's polynomial), evaluated without cancellation: its Bernstein form
+     * Σ_{j=5}^{10} C(10, j) s^j (1 − s)^(10−j) of positive terms (for s > ½ as 1 minus the
+     * terms j < 5, so β <= 1), and the factored derivatives
+     * β' = 1260 s⁴(1 − s)⁵, β'' = 1260 s³(1 − s)⁴(4 − 9s),
+     * β''' = 5040 s²(1 − s)³(18s² − 16s + 3), β'''' = 15120 s(1 − s)²(−42s³ + 56s² − 21s + 2) */
+    static const qa_real binom[11] = {QA_R(1.0), QA_R(10.0), QA_R(45.0), QA_R(120.0), QA_R(210.0), QA_R(252.0),
+                                      QA_R(210.0), QA_R(120.0), QA_R(45.0), QA_R(10.0), QA_R(1.0)};
+    qa_real o, sp[11], op[11], b = 0;
+    int k;
     if (!(s > 0)) { d[0] = 0; for (k = 1; k < 5; k++) d[k] = 0; return; }
     if (s >= 1) { d[0] = QA_R(1.0); for (k = 1; k < 5; k++) d[k] = 0; return; }
-    for (j = 0; j < 5; j++) {
-        qa_real acc = 0;
-        for (k = 10; k >= 5; k--) {
-            /* coefficient of s^(k−j) in the j-th derivative: c_k k!/(k−j)! */
-            qa_real f = c[k];
-            int m;
-            for (m = 0; m < j; m++) f *= (qa_real)(k - m);
-            acc = acc * s + f;
-        }
-        /* Horner above evaluates Σ f_k s^(k−5); restore the power s^(5−j) */
-        for (k = 0; k < 5 - j; k++) acc *= s;
-        d[j] = acc;
+    o = QA_R(1.0) - s;
+    sp[0] = QA_R(1.0); op[0] = QA_R(1.0);
+    for (k = 1; k <= 10; k++) { sp[k] = sp[k - 1] * s; op[k] = op[k - 1] * o; }
+    if (s <= QA_R(0.5)) {
+        for (k = 5; k <= 10; k++) b += binom[k] * sp[k] * op[10 - k];
+    } else {
+        for (k = 0; k < 5; k++) b += binom[k] * sp[k] * op[10 - k];
+        b = QA_R(1.0) - b;
     }
+    d[0] = b;
+    d[1] = QA_R(1260.0) * sp[4] * op[5];
+    d[2] = QA_R(1260.0) * sp[3] * op[4] * (QA_R(4.0) - QA_R(9.0) * s);
+    d[3] = QA_R(5040.0) * sp[2] * op[3] * ((QA_R(18.0) * s - QA_R(16.0)) * s + QA_R(3.0));
+    d[4] = QA_R(15120.0) * s * op[2] * (((QA_R(-42.0) * s + QA_R(56.0)) * s - QA_R(21.0)) * s + QA_R(2.0));
 }
 
 static void eval_segment(const qa_ref_segment *g, qa_real tau, qa_ref_sample *o)

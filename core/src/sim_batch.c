@@ -271,17 +271,17 @@ static void outer_lanes(block *b, controls *u)
     qa_real uzg[W], ux[W], uy[W], a_th[W], a_ph[W], th[W], ph[W];
     int l;
     for (l = 0; l < W; l++) {
-        qa_real vr = b->rv[2][l], uz, c, f, thrust, a;
+        qa_real vr = b->rv[2][l], uz, c, tilt, f, thrust, a;
         uz = b->ra[2][l] - b->k1z[l] * (b->obs[2].x[1][l] - vr) - b->k0z[l] * (b->s[QA_S_Z][l] - b->rp[2][l])
              - b->obs[2].x[2][l];
         uz = qa_clamp(uz, -BIG, BIG);
-        c = u->cth[l] * u->cph[l];
-        if (c < b->tilt[l]) c = b->tilt[l];
+        tilt = u->cth[l] * u->cph[l];
+        c = (tilt < b->tilt[l]) ? b->tilt[l] : tilt;
         f = b->zm[l] * uz / c;                                   /* eq. (12) */
         thrust = qa_clamp(f, b->fmin[l], b->fmax[l]);
         u->thrust[l] = thrust;
         u->sat_f[l] = (thrust != f) ? QA_R(1.0) : QA_R(0.0);
-        u->u[2][l] = c * thrust / b->zm[l];
+        u->u[2][l] = tilt * thrust / b->zm[l];
         ux[l] = b->ra[0][l] - b->k1[0][l] * (b->obs[0].x[1][l] - b->rv[0][l])
                 - b->k0[0][l] * (b->s[QA_S_X][l] - b->rp[0][l]) - b->obs[0].x[2][l]; /* eq. (23) */
         uy[l] = b->ra[1][l] - b->k1[1][l] * (b->obs[1].x[1][l] - b->rv[1][l])

@@ -88,15 +88,13 @@ static void test_z_tilt_guard(void)
     qa_thrust_from_uz(&p, (qa_real)NAN, QA_R(0.0), QA_R(0.0), &o);
     CHECK(o.thrust_n == p.thrust_min_n);
     CHECK(o.u_z == 0);
-#if 0
-    /* FINDING (control.c, qa_thrust_from_uz): beyond the guard, u_z_applied is computed
+    /* Found here and fixed (control.c, qa_thrust_from_uz): beyond the guard, u_z_applied was computed
      * with the floored cosine (cmin F / m), not with the real cθcφ that the plant applies
      * (eq. (3)), although control.h documents it as "(cθcφ/m) F_applied: the input the z
      * observer is fed". At θ = 1.4 the observer is told 9.81 m/s² while the plant gets
      * 0.17·F/m = 3.34 m/s²; the difference lands in ẑ3. Expected: */
     qa_thrust_from_uz(&p, (qa_real)u, QA_R(1.4), QA_R(0.0), &o);
     CHECK_NEAR(o.u_z_applied, cos(1.4) * o.thrust_n / MASS, 1e-12);
-#endif
 }
 
 /* F clamped into [thrust_min, thrust_max], flag set, observer fed the applied thrust. */
@@ -553,9 +551,8 @@ static void test_pid_attitude(void)
     CHECK_NEAR(qa_pid_attitude(&p, &s, QA_R(0.3), QA_R(-2.0), QA_R(0.001)), 40.0 * (-6.0 + 2.0), 1e-13);
     p.kp_angle = 0; CHECK(qa_pid_att_check(&p) == QA_ERR_PARAM);
     p.kp_angle = QA_R(20.0); p.rate.out_limit = 0; CHECK(qa_pid_att_check(&p) == QA_ERR_PARAM);
-#if 0
-    /* FINDING (control.c, qa_pid_attitude): the rate loop is called with rate_meas both as
-     * its measurement and as the measurement's derivative, so its D term is −kd · rate (a
+    /* Found here and fixed (control.c, qa_pid_attitude): the rate loop was called with rate_meas both as
+     * its measurement and as the measurement's derivative, so its D term was −kd · rate (a
      * second proportional term) instead of −kd · d(rate)/dt. At a constant rate of
      * 2 rad/s, with kp = ki = 0 and kd = 0.1, the D term must be 0; it is −0.2. Latent
      * with the scenarios' kd = 0 for the rate loop. */
@@ -563,7 +560,6 @@ static void test_pid_attitude(void)
     s.started = 0;
     (void)qa_pid_attitude(&p, &s, QA_R(0.0), QA_R(2.0), QA_R(0.001));
     CHECK_NEAR(qa_pid_attitude(&p, &s, QA_R(0.0), QA_R(2.0), QA_R(0.001)), 0.0, 1e-12);
-#endif
 }
 
 static void test_pid_check(void)

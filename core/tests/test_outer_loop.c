@@ -472,6 +472,71 @@ static void test_inner_lag_model(void)
     }
 }
 
+/* A loop delay: the pose is DP samples old when it arrives and the output reaches the
+ * plant DI samples after it leaves. With pose_latency_s = DP Ts and input_latency_s =
+ * DI Ts the estimate the laws use is the plant's state when the output lands, t + DI Ts
+ * (exact for the sampled design on this exactly sampled plant once the observer error
+ * has decayed), and the loop settles on the reference; without, the estimate lags. */
+#define DP 4
+#define DI 3
+#define NSTEP 1400
+static void test_loop_delay(void)
+{
+    int form, comp;
+    for (form = 0; form < 2; form++)
+        for (comp = 0; comp < 2; comp++) {
+            static double past[NSTEP + 1][3], hat[NSTEP + 1][3];
+            qa_outer_params p = params(QA_DISC_SAMPLED, form);
+            qa_outer c;
+            qa_outer_output o;
+            qa_real pose[6], cmd[DI + 1][3], pos0[3] = { 0, 0, 1 };
+            qa_ref_sample r = hold(0.5, -0.3, 1.2, 0.0);
+            point_mass m;
+            double worst = 0;
+            int k, i, j;
+            memset(&m, 0, sizeof m);
+            m.pos[2] = 1.0; m.xi[0] = 0.3; m.xi[1] = -0.2; m.xi[2] = -(double)QA_G;
+            if (comp) { p.pose_latency_s = (qa_real)(DP * TS); p.input_latency_s = (qa_real)(DI * TS); }
+            CHECK(qa_outer_init(&c, &p, pos0, 0) == QA_OK);
+            CHECK(c.delay == (comp ? DP + DI : 0));
+            for (j = 0; j <= DI; j++) { cmd[j][0] = 0; cmd[j][1] = 0; cmd[j][2] = QA_G; }
+            for (k = 0; k <= NSTEP; k++) {
+                for (i = 0; i < 3; i++) past[k][i] = m.pos[i];
+                pm_pose(&m, pose);
+                for (i = 0; i < 3; i++) pose[i] = (qa_real)past[k >= DP ? k - DP : 0][i];
+                qa_outer_step(&c, pose, 1, &r, &o);
+                for (i = 0; i < 3; i++) hat[k][i] = o.pos_hat[i];
+                for (j = 0; j < DI; j++) for (i = 0; i < 3; i++) cmd[j][i] = cmd[j + 1][i];
+                for (i = 0; i < 3; i++) cmd[DI][i] = o.u[i];
+                pm_step(&m, cmd[0]);       /* the output of DI samples ago lands now */
+            }
+            /* from 2 s (observer error < 1e-6 of its start) to the end: estimate vs the
+             * state DI samples later, over the settling transient */
+            for (k = 400; k + DI <= NSTEP; k++)
+                for (i = 0; i < 3; i++) {
+                    double e = fabs(hat[k][i] - past[k + DI][i]);
+                    if (e > worst) worst = e;
+                }
+            printf("loop delay %d + %d samples, form %d, compensated %d: max |q̂ − q(t + %d Ts)| = %.3g m, "
+                   "final error %.3g m\n", DP, DI, form, comp, DI, worst, fabs(m.pos[0] - 0.5));
+            if (comp) {
+                CHECK(worst < (QA_TEST_SINGLE ? 1e-3 : 1e-7));
+                CHECK(fabs(m.pos[0] - 0.5) < 1e-3 && fabs(m.pos[1] + 0.3) < 1e-3 && fabs(m.pos[2] - 1.2) < 1e-3);
+            } else {
+                CHECK(worst > 1e-3);        /* the lag the compensation removes */
+            }
+        }
+    {   /* bounds: a delay beyond the history is refused */
+        qa_outer_params p = params(QA_DISC_SAMPLED, 1);
+        p.pose_latency_s = (qa_real)((QA_OUTER_MAX_DELAY + 1) * TS);
+        CHECK(qa_outer_check(&p) == QA_ERR_CAPACITY);
+        p.pose_latency_s = (qa_real)-0.01;
+        CHECK(qa_outer_check(&p) == QA_ERR_PARAM);
+        p.pose_latency_s = (qa_real)NAN;
+        CHECK(qa_outer_check(&p) == QA_ERR_NONFINITE);
+    }
+}
+
 int main(void)
 {
     test_check_and_init();
@@ -483,5 +548,6 @@ int main(void)
     test_missing_sample();
     test_attitude_input();
     test_inner_lag_model();
+    test_loop_delay();
     TEST_MAIN_END();
 }

@@ -88,8 +88,7 @@ static void test_smooth_step(void)
         CHECK(d[0] > 0 && (double)d[0] < 1.0 + qa_test_tol(0.0, 12.0, beta_condition(s, 0)));
         CHECK((double)d[1] > -qa_test_tol(0.0, 12.0, beta_condition(s, 1)));
     }
-#if 0
-    /* FINDING (reference.c, qa_smooth_step): the power form Σ c_k s^k cancels near s = 1
+    /* Found here and fixed (reference.c, qa_smooth_step): the power form Σ c_k s^k cancelled near s = 1
      * (Σ|c_k| = 5503 for β, 4.6e4 for β'), so β leaves [0, 1] and β' changes sign there.
      * In single precision β overshoots 1 by 1.0e-4 at s = 0.9875 and β' is −8.1e-4 at
      * s = 0.988: the §8 rise (0.95 m over 10 s) ends 0.1 mm above its target with its
@@ -100,7 +99,6 @@ static void test_smooth_step(void)
         qa_smooth_step((qa_real)(i / 10000.0), d);
         CHECK(d[0] <= 1 && d[1] >= 0);
     }
-#endif
     /* continuity at the ends: just inside, the derivatives are already small
      * (β^(k) ~ s^(5−k) at 0 and (1 − s)^(5−k) at 1) */
     qa_smooth_step(QA_R(1e-3), d);

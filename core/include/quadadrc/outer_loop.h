@@ -10,6 +10,9 @@
 #include "quadadrc/control.h"
 #include "quadadrc/reference.h"
 
+/* Longest loop delay the outer loop compensates, in controller periods (200 ms at 5 ms). */
+#define QA_OUTER_MAX_DELAY 40
+
 typedef struct {
     int r;                         /* extended states, 1..3 */
     qa_real lambda[QA_GPIO_MAX_N]; /* error polynomial coefficients (see gpio.h) */
@@ -42,12 +45,24 @@ typedef struct {
                                     * the error dynamics) and, with commanded input, the
                                     * observers are fed the model's response to the
                                     * commanded accelerations */
+    qa_real pose_latency_s;        /* age of the pose when it reaches the loop (0: none) */
+    qa_real input_latency_s;       /* from the loop's output to the drone (link, FC), 0: none.
+                                    * With d = round((pose + input latency) / Ts) > 0 the
+                                    * observers estimate the state at the pose's instant,
+                                    * fed the inputs of d samples ago, and the laws use that
+                                    * estimate predicted over d samples with the inputs sent
+                                    * since (a Smith predictor): the state when this output
+                                    * lands; the reference is taken input_latency_s ahead
+                                    * (Taylor series in its derivatives) */
 } qa_outer_params;
 
 typedef struct {
     qa_outer_params p;
     qa_gpio obs[3];
     qa_real u_model[2];            /* the inner-loop model's (u_x, u_y) (inner_lag_s > 0) */
+    int delay;                     /* d of pose_latency_s + input_latency_s, samples */
+    int head;                      /* u_hist slot of the newest input */
+    qa_real u_hist[3][QA_OUTER_MAX_DELAY + 1]; /* inputs fed, newest at head */
 } qa_outer;
 
 typedef struct {
