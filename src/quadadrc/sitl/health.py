@@ -19,7 +19,8 @@ and PID tasks run together from the scheduler's gyro-locked section, so
   ``nanosleep`` on a host, whose jitter moves the period by microseconds at every run
   (measured on 40 fresh starts of 4.6.0 SITL, none of them stalled on that idle
   machine: 9 to 16 distinct values in 16 replies 100 ms apart, mostly 70–160 µs, and
-  never more than 3 equal replies in a row, with or without state packets).
+  never more than 3 equal replies in a row, with or without state packets; then 105
+  starts under two CPU hogs: no false alarm, each check decided in 30–40 ms).
 
 So the loop is *running* once two replies report different cycle times and the newest
 is not 0, and *stalled* when :data:`PID_LOOP_MIN_SAMPLES` replies over at least
