@@ -58,3 +58,20 @@ def test_closes_the_loop_on_double_integrators_with_unknown_disturbance(method, 
     assert worst < bound
     if method != "rk4":
         np.testing.assert_allclose(out.xi_hat, xi, atol=0.02)
+
+
+def test_latency_compensation_set_in_flight_is_bounded_and_refusals_keep_the_loop():
+    from quadadrc.core import ConfigError, CoreError
+    loop = OuterLoop(params(observer_method="sampled"), pos=(0, 0, 1))
+    assert loop.delay_samples == 0
+    loop.set_latency(0.030, 0.015)
+    assert loop.delay_samples == 9                      # round(45 ms / 5 ms)
+    with pytest.raises(ConfigError, match="beyond the 40 periods"):
+        loop.set_latency(0.5)
+    with pytest.raises(CoreError):
+        loop.set_latency(float("nan"))
+    with pytest.raises(CoreError):
+        loop.set_latency(-0.01)
+    assert loop.delay_samples == 9
+    out = loop.step((0, 0, 1, 0, 0, 0), {"pos": (0, 0, 1), "vel": (0, 0, 0), "acc": (0, 0, 0)})
+    assert np.isfinite(out.thrust_n) and abs(out.thrust_n - 0.45 * 9.81) < 1e-6   # hover: the history holds u_z = g

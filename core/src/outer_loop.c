@@ -64,6 +64,22 @@ int qa_outer_init(qa_outer *c, const qa_outer_params *p, const qa_real pos[3], c
     return QA_OK;
 }
 
+int qa_outer_set_latency(qa_outer *c, qa_real pose_latency_s, qa_real input_latency_s)
+{
+    qa_outer_params p;
+    int st;
+    if (!c) return QA_ERR_NULL;
+    p = c->p;
+    p.pose_latency_s = pose_latency_s;
+    p.input_latency_s = input_latency_s;
+    if (!qa_isfinite(pose_latency_s) || !qa_isfinite(input_latency_s)) return QA_ERR_NONFINITE;
+    if (pose_latency_s < 0 || input_latency_s < 0) return QA_ERR_PARAM;
+    if ((st = (outer_delay(&p) > QA_OUTER_MAX_DELAY) ? QA_ERR_CAPACITY : QA_OK) != QA_OK) return st;
+    c->p = p;
+    c->delay = (int)outer_delay(&p);
+    return QA_OK;
+}
+
 void qa_outer_step(qa_outer *c, const qa_real pose[6], int fresh, const qa_ref_sample *r,
                    qa_outer_output *out)
 {

@@ -526,6 +526,17 @@ static void test_loop_delay(void)
                 CHECK(worst > 1e-3);        /* the lag the compensation removes */
             }
         }
+    {   /* the latency changed in flight: refused values leave the loop as it was */
+        qa_outer_params p = params(QA_DISC_SAMPLED, 1);
+        qa_outer c;
+        qa_real pos0[3] = { 0, 0, 1 };
+        CHECK(qa_outer_init(&c, &p, pos0, 0) == QA_OK && c.delay == 0);
+        CHECK(qa_outer_set_latency(&c, (qa_real)(DP * TS), (qa_real)(DI * TS)) == QA_OK && c.delay == DP + DI);
+        CHECK(qa_outer_set_latency(&c, (qa_real)1.0, 0) == QA_ERR_CAPACITY && c.delay == DP + DI);
+        CHECK(qa_outer_set_latency(&c, (qa_real)-1e-3, 0) == QA_ERR_PARAM && c.delay == DP + DI);
+        CHECK(qa_outer_set_latency(&c, (qa_real)NAN, 0) == QA_ERR_NONFINITE && c.delay == DP + DI);
+        CHECK(qa_outer_set_latency(&c, 0, 0) == QA_OK && c.delay == 0);
+    }
     {   /* bounds: a delay beyond the history is refused */
         qa_outer_params p = params(QA_DISC_SAMPLED, 1);
         p.pose_latency_s = (qa_real)((QA_OUTER_MAX_DELAY + 1) * TS);

@@ -78,6 +78,10 @@ typedef struct {
 int qa_outer_check(const qa_outer_params *p);
 /* Set gains and discretize the observers; estimates start at pos (velocity 0, ẑ3 = −g). */
 int qa_outer_init(qa_outer *c, const qa_outer_params *p, const qa_real pos[3], const qa_real vel[3]);
+/* Change the compensated loop delay in flight (e.g. to the latency a runtime measured):
+ * QA_OK, or the refusal of qa_outer_check for these latencies (the loop is unchanged).
+ * The input history is kept, so the next samples use the inputs actually sent. */
+int qa_outer_set_latency(qa_outer *c, qa_real pose_latency_s, qa_real input_latency_s);
 /* One controller sample. pose = (x, y, z, ψ, θ, φ) measured; fresh = 0 when no new
  * measurement arrived (observers then predict without correction). The laws use the
  * estimates of this instant; the observers then advance with the applied inputs. */
