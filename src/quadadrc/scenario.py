@@ -36,7 +36,7 @@ __all__ = [
 Scenario = ScenarioSpec
 FlightScenario = FlightScenarioSpec
 
-_RENAMED = RENAMED + _FLIGHT_RENAMED
+_RENAMED = tuple(dict.fromkeys(RENAMED + _FLIGHT_RENAMED))
 
 
 def current_key(key: str) -> str:

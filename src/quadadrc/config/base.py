@@ -25,7 +25,7 @@ __all__ = ["ProblemsError", "Strict", "format_value", "parse_toml_text", "read_t
            "strictly_increasing", "validation_problems", "nesting_depth", "MAX_FILE_BYTES", "MAX_NESTING",
            "MAX_EXTENDS", "parse_overrides", "apply_overrides", "deep_merge", "read_toml_extends", "Renamed",
            "rename_fields", "rename_key", "renamer", "read_config", "name_old_keys", "FileSpec", "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "Vec3",
-           "NonNegativeVec3", "HurwitzGain", "Fraction", "WholeNumber", "multiple_of"]
+           "NonNegativeVec3", "HurwitzGain", "Fraction", "WholeNumber", "multiple_of", "check_table"]
 
 #: Discriminator keys of the tagged unions in our files.
 TAGS = ("model", "kind", "tuning", "source")
@@ -126,6 +126,19 @@ def multiple_of(a: float, b: float) -> bool:
 def strictly_increasing(xs: Sequence[float]) -> bool:
     """Whether every entry is larger than the one before (tables, breakpoints)."""
     return all(b > a for a, b in zip(xs, xs[1:]))
+
+
+def check_table(model: BaseModel, x: str, y: str, increasing: Sequence[str]) -> None:
+    """A table of two columns ``x`` → ``y``: as many entries in each, the ``increasing``
+    columns strictly increasing; raises the one-field validation error otherwise."""
+    xs, ys = getattr(model, x), getattr(model, y)
+    if len(xs) != len(ys):
+        raise PydanticCustomError("table_len", "has {n} entries but {x} has {m}",
+                                  {"field": y, "value": ys, "n": len(ys), "x": x, "m": len(xs)})
+    for key in increasing:
+        if not strictly_increasing(getattr(model, key)):
+            raise PydanticCustomError("increasing", "must be strictly increasing",
+                                      {"field": key, "value": getattr(model, key)})
 
 
 def nesting_depth(value: Any) -> int:

@@ -18,8 +18,8 @@ from pydantic_core import PydanticCustomError
 from quadadrc import core
 from quadadrc._core import lib
 from quadadrc.config.base import (FileSpec, FiniteFloat, Fraction, NonNegativeFloat, NonNegativeVec3, PositiveFloat,
-                                  Renamed, Strict, Vec3, format_value, multiple_of, strictly_increasing)
-from quadadrc.config.outer import OuterLoopSpec, outer_checks, outer_params
+                                  Renamed, Strict, Vec3, check_table, format_value, multiple_of)
+from quadadrc.config.outer import OuterLoopSpec, outer_checks, outer_params, outer_renames
 from quadadrc.config.plant import G_MPS2, PlantSpec, RigidPlantSpec
 from quadadrc.config.reference import ReferenceSpec, max_speeds
 from quadadrc.config.scenario import MAX_LOG_EVERY, MAX_STEPS, MetricSettingsSpec, ScenarioError
@@ -28,9 +28,9 @@ from quadadrc.config.sticks import FIELD_NAMES, StickMapSpec, ThrustFromPlantSpe
 __all__ = ["FlightScenarioSpec", "flight_config", "flight_variants", "check_flight_with_core", "WIND_RUN",
            "NO_WIND_RUN", "RENAMED"]
 
-#: Old names of the flight scenario's fields (none yet: its tables became the shared specs
-#: with their names).
-RENAMED: tuple[Renamed, ...] = ()
+#: Old names of the flight scenario's fields: the outer loop's names elsewhere, refused
+#: with the current name (the flight scenario's tables kept their names).
+RENAMED: tuple[Renamed, ...] = outer_renames()
 
 OptNonNeg = NonNegativeFloat | None
 OptPos = PositiveFloat | None
@@ -113,13 +113,7 @@ class FanTableSpec(Strict):
 
     @model_validator(mode="after")
     def _table(self) -> "FanTableSpec":
-        if len(self.distance_m) != len(self.speed_mps):
-            raise PydanticCustomError("table_len", "has {n} entries but distance_m has {m}",
-                                      {"field": "speed_mps", "value": self.speed_mps, "n": len(self.speed_mps),
-                                       "m": len(self.distance_m)})
-        if not strictly_increasing(self.distance_m):
-            raise PydanticCustomError("increasing", "must be strictly increasing",
-                                      {"field": "distance_m", "value": self.distance_m})
+        check_table(self, "distance_m", "speed_mps", ["distance_m"])
         return self
 
 

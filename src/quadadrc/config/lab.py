@@ -40,10 +40,10 @@ from typing import Annotated, Any, Literal, Mapping, Sequence, Union
 from pydantic import Field, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
-from quadadrc.config.base import (FileSpec, FiniteFloat, NonNegativeFloat, PositiveFloat, ProblemsError, Renamed,
+from quadadrc.config.base import (FileSpec, NonNegativeFloat, PositiveFloat, ProblemsError, Renamed,
                                   Strict, Vec3, format_value, name_old_keys, read_config, rename_fields,
                                   validation_problems)
-from quadadrc.config.outer import OuterLoopSpec, outer_checks
+from quadadrc.config.outer import OuterLoopSpec, outer_checks, outer_renames
 from quadadrc.config.outer import outer_params as spec_outer_params
 from quadadrc.config.plant import G_MPS2
 from quadadrc.config.reference import FlightPlanSpec, max_speeds
@@ -449,7 +449,9 @@ RENAMED = (
     Renamed("gains.k_psi", "outer_loop.heading.k_psi_per_s"),
     Renamed("gains.yaw_rate_max_radps", "outer_loop.heading.yaw_rate_max_radps"),
     Renamed("gains.observer.method", "outer_loop.observer_method"),
-)
+    Renamed("gains.yaw_rate_max", "outer_loop.heading.yaw_rate_max_radps", keep=False),
+    Renamed("gains.yaw_rate_max_rad_s", "outer_loop.heading.yaw_rate_max_radps", keep=False),
+) + outer_renames()
 
 #: Old ``[stick_map]`` thrust fields → ``stick_map.thrust = {source = ...}`` keys.
 _OLD_THRUST = {"thrust_table": "table", "thrust_hover": "hover"}

@@ -30,12 +30,12 @@ from pydantic_core import PydanticCustomError
 
 from quadadrc import core
 from quadadrc._core import lib
-from quadadrc.config.base import HurwitzGain, NonNegativeFloat, PositiveFloat, Strict
+from quadadrc.config.base import HurwitzGain, NonNegativeFloat, PositiveFloat, Renamed, Strict
 
 __all__ = ["OuterLoopSpec", "ObserverSpec", "PositionObserversSpec", "PositionGainsSpec", "HeadingSpec",
            "IMPROVED_DEFAULTS", "PAPER_CHOICES", "OBSERVER_METHODS", "ESTIMATOR_FORMS", "OBSERVER_INPUTS",
            "HOLD_BIAS_POLICIES", "outer_params", "observer_gains", "observer_poles", "hold_bias_per_speed",
-           "outer_checks", "observer_check"]
+           "outer_checks", "observer_check", "outer_renames"]
 
 
 def _core_enum(names: Sequence[str], prefix: str) -> dict[str, int]:
@@ -72,6 +72,19 @@ IMPROVED_DEFAULTS: dict[str, Any] = {
 #: The paper's choices (reproduction mode), written out by ``scenarios/paper-*.toml``;
 #: the paper's discretization is per experiment: "euler" (§7 simulation), "rk4" (§8 flight).
 PAPER_CHOICES: dict[str, Any] = {"estimator_form": "predictor", "observer_input": "commanded", "inner_lag_s": 0.0}
+
+
+def outer_renames(where: str = "outer_loop") -> tuple[Renamed, ...]:
+    """Names the outer loop's fields have had elsewhere (the core's structs, LAB.toml's
+    ``[gains]``), refused inside ``[outer_loop]`` with the current name in the message."""
+    old = {"yaw_rate_max": "heading.yaw_rate_max_radps", "yaw_rate_max_rad_s": "heading.yaw_rate_max_radps",
+           "yaw_rate_max_radps": "heading.yaw_rate_max_radps", "k_psi": "heading.k_psi_per_s",
+           "k_psi_per_s": "heading.k_psi_per_s", "heading.yaw_rate_max": "heading.yaw_rate_max_radps",
+           "heading.yaw_rate_max_rad_s": "heading.yaw_rate_max_radps", "heading.k_psi": "heading.k_psi_per_s",
+           "observer.method": "observer_method", "outer_period_s": "period_s", "ts_s": "period_s",
+           "nominal_mass_kg": "mass_kg", "observer.x.method": "observer_method",
+           "observer.y.method": "observer_method", "observer.z.method": "observer_method"}
+    return tuple(Renamed(f"{where}.{a}", f"{where}.{b}", keep=False) for a, b in old.items())
 
 
 def _default(key: str):

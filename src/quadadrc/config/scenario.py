@@ -34,7 +34,8 @@ from quadadrc._core import lib
 from quadadrc.config.base import (FileSpec, FiniteFloat, HurwitzGain, NonNegativeFloat, PositiveFloat, ProblemsError,
                                   Renamed, Strict, Vec3, multiple_of, name_old_keys, read_config, rename_fields,
                                   validation_problems)
-from quadadrc.config.outer import OuterLoopSpec, ObserverSpec, observer_check, outer_checks, outer_params
+from quadadrc.config.outer import (ObserverSpec, OuterLoopSpec, observer_check, outer_checks, outer_params,
+                                   outer_renames)
 from quadadrc.config.plant import PaperPlantSpec, PlantSpec
 from quadadrc.config.reference import ReferenceSpec, max_speeds
 
@@ -68,7 +69,7 @@ RENAMED = (
     Renamed("controller.adrc.observer.x", "outer_loop.observer.x"),
     Renamed("controller.adrc.observer.y", "outer_loop.observer.y"),
     Renamed("controller.adrc.observer.z", "outer_loop.observer.z"),
-)
+) + outer_renames()
 
 
 # --------------------------------------------------------------------------- state, disturbances
@@ -375,7 +376,7 @@ def read_scenario(path: str | Path, overrides: Sequence[str] = ()) -> tuple[dict
     name (new key → old key)."""
     from quadadrc.config import flight
 
-    return read_config(path, overrides, ScenarioError, RENAMED + flight.RENAMED, extends=True)
+    return read_config(path, overrides, ScenarioError, tuple(dict.fromkeys(RENAMED + flight.RENAMED)), extends=True)
 
 
 def load_scenario(path: str | Path, overrides: Sequence[str] = (), check: bool = True):

@@ -22,11 +22,10 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal, Union
 
 from pydantic import Field, model_validator
-from pydantic_core import PydanticCustomError
 
 from quadadrc._core import lib
 from quadadrc.config.base import (FiniteFloat, Fraction, NonNegativeFloat, PositiveFloat, Strict, WholeNumber,
-                                  strictly_increasing)
+                                  check_table)
 
 __all__ = ["RateCurveSpec", "AxisRatesSpec", "ThrustFromPlantSpec", "ThrustTableSpec", "ThrustCurveSpec",
            "ThrustHoverSpec", "ThrustSpec", "StickMapSpec", "RATES_TYPES", "stick_map_fields", "new_stick_map"]
@@ -86,14 +85,7 @@ class ThrustTableSpec(Strict):
 
     @model_validator(mode="after")
     def _table(self) -> "ThrustTableSpec":
-        if len(self.us) != len(self.thrust_n):
-            raise PydanticCustomError("table_len", "has {n} entries but us has {m}",
-                                      {"field": "thrust_n", "value": self.thrust_n, "n": len(self.thrust_n),
-                                       "m": len(self.us)})
-        for key in ("us", "thrust_n"):
-            if not strictly_increasing(getattr(self, key)):
-                raise PydanticCustomError("increasing", "must be strictly increasing",
-                                          {"field": key, "value": getattr(self, key)})
+        check_table(self, "us", "thrust_n", ["us", "thrust_n"])
         return self
 
 

@@ -73,7 +73,7 @@ def tune(scenario: str | os.PathLike, out: str | os.PathLike, params: Mapping[st
     """Tune gains over an ensemble (see :mod:`quadadrc.study.tuning`); the report as a dict
     (``trials_frame`` and ``held_out_frame`` are DataFrames).
 
-    ``params``: ``{"controller.adrc.position.k0xy": (0.5, 50), ...}`` (log-uniform ranges);
+    ``params``: ``{"outer_loop.gains.k0xy": (0.5, 50), ...}`` (log-uniform ranges);
     default :func:`quadadrc.study.tuning.default_params`.
     """
     from quadadrc.study.spec import StudySpec, parse_random

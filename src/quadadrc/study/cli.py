@@ -37,10 +37,10 @@ different study in DIR is refused (exit 2).
 
 examples:
   quadadrc sweep scenarios/paper-sim.toml --grid plant.mass_kg=0.7:1.3:7 \\
-      --grid disturbances.x.sines.0.amp=0:1:5 --set outer_loop.nominal_mass_kg=1 --n 4 \\
+      --grid disturbances.x.sines.0.amp=0:1:5 --set outer_loop.mass_kg=1 --n 4 \\
       --random disturbances.y.sines.0.amp=uniform(0,0.4) --seed 1
   quadadrc sweep scenarios/paper-flight.toml --grid plant.mass_kg=0.35:0.55:5 --n 8
-  quadadrc sweep scenarios/paper-sim.toml --grid controller.adrc.observer.z.wn=10:60:11 \\
+  quadadrc sweep scenarios/paper-sim.toml --grid outer_loop.observer.z.wn=10:60:11 \\
       --scheduler tcp://10.0.0.5:8786 --chunk 2000
 """
 
