@@ -19,9 +19,22 @@ Every tick (``--rate``, default 500 Hz, drift-free on the monotonic clock):
    NED with N = x, E = −y, D = −z): gyro (p, −q, −r); quaternion (w, x, −y, −z) (the
    conjugation by a half turn about x); accelerometer the negated FLU specific force
    ((0, 0, −9.80665) at rest); velocity and position (x, −y, −z);
-4. every ``1 / --pose-hz`` s publish the true pose as motion capture to the fly loop
+4. every ``1 / --pose-hz`` s capture the true pose as motion capture for the fly loop
    (``quadadrc.runtime.pose`` binary ``QAP1`` datagram, FLU/z-up, to
-   ``--pose-host:--pose-port``), unless the stream is cut.
+   ``--pose-host:--pose-port``), unless the stream is cut; it leaves at once, or after
+   the injected latency (below).
+
+Injected pose latency (``--pose-latency S --pose-jitter J --pose-seed N``,
+:class:`PoseDelayLine`): each captured pose is held and sent ``S + u`` seconds after the
+state it describes, ``u`` uniform in [−J, +J] from a seeded RNG (bounded: "30 ± 5 ms"
+means every sample is 25–35 ms old when it leaves). The datagram keeps the capture time
+as its timestamp (the ``t`` field), so the runtime's pose-age measurement
+(receive − source time) sees the injected latency. Order is preserved: a sample never
+leaves before the one captured before it (departure = max(its own, the previous one's)),
+as on one wire or one UDP path between a motion-capture PC and the flight PC; reordered
+datagrams would be refused by the runtime as not newer (counted as dropped, not as
+latency). The loop wakes for a departure that falls between its ticks, so the latency is
+not quantised to the tick.
 
 Cutting the pose stream (failsafe tests): it stops for good once the file
 ``--cut-file`` exists, or ``--cut-after-airborne S`` seconds after the body first rose
@@ -33,12 +46,17 @@ truth log's header line and to stderr.
 which every process on the machine shares).
 
 Plant parameters: ``qa_rigid_params_default`` with ``--set field=value`` overrides
-(e.g. ``--set motor_tau_s=0.02``). SIGTERM / SIGINT end the bridge cleanly.
+(e.g. ``--set motor_tau_s=0.02``); ``--yaw-deg`` is the heading the body starts with
+(take-off heading; the firmware takes the attitude as sent). ``--motor-port`` /
+``--sitl-port`` move the UDP ports (tests of the bridge without SITL). SIGTERM / SIGINT
+end the bridge cleanly.
 """
 from __future__ import annotations
 
 import argparse
+import collections
 import math
+import random
 import signal
 import socket
 import sys
@@ -56,7 +74,7 @@ from quadadrc.sitl.packets import (
     unpack_motor_packet,
 )
 
-__all__ = ["Plant", "frd_ned_state", "sitl_to_quadx", "main", "TRUTH_COLUMNS"]
+__all__ = ["Plant", "PoseDelayLine", "frd_ned_state", "sitl_to_quadx", "main", "TRUTH_COLUMNS"]
 
 TRUTH_COLUMNS = ("t", "x", "y", "z", "vx", "vy", "vz", "psi", "theta", "phi", "m0", "m1", "m2", "m3",
                  "pose_sent")
@@ -84,6 +102,63 @@ def frd_ned_state(pos: Sequence[float], vel: Sequence[float], quat: Sequence[flo
         "velocity_m_s": (vel[0], -vel[1], -vel[2]),
         "position_m": (pos[0], -pos[1], -pos[2]),
     }
+
+
+class PoseDelayLine:
+    """Holds pose datagrams for an injected latency (module docstring).
+
+    Parameters
+    ----------
+    latency_s : float
+        Mean delay from capture to departure, s (>= 0).
+    jitter_s : float
+        Half-width of the uniform jitter, s (0 <= jitter_s <= latency_s).
+    seed : int
+        Seed of the jitter's RNG (one seed, one sequence of delays).
+
+    ``push(t_capture, data)`` queues a datagram; ``due(now)`` returns those whose
+    departure time has come, in capture order; ``next_departure_s`` is the earliest
+    pending one (None: empty). ``delays`` (capture → departure) of every datagram pushed
+    are kept for the bridge's summary.
+    """
+
+    def __init__(self, latency_s: float = 0.0, jitter_s: float = 0.0, seed: int = 0):
+        latency_s, jitter_s = float(latency_s), float(jitter_s)
+        if not (math.isfinite(latency_s) and latency_s >= 0):
+            raise ValueError(f"pose latency must be a finite number >= 0 s, got {latency_s!r}")
+        if not (math.isfinite(jitter_s) and 0 <= jitter_s <= latency_s):
+            raise ValueError(f"pose jitter must be within 0 … latency ({latency_s:g} s), got {jitter_s!r}")
+        self.latency_s, self.jitter_s = latency_s, jitter_s
+        self._rng = random.Random(seed)
+        self._queue: collections.deque = collections.deque()
+        self._last_departure = -math.inf
+        self.delays: list[float] = []
+
+    def push(self, t_capture_s: float, data: bytes) -> float:
+        """Queue ``data`` captured at ``t_capture_s``; returns its departure time."""
+        u = self._rng.uniform(-self.jitter_s, self.jitter_s) if self.jitter_s > 0 else 0.0
+        depart = max(t_capture_s + self.latency_s + u, self._last_departure)   # order kept
+        self._last_departure = depart
+        self._queue.append((depart, data))
+        self.delays.append(depart - t_capture_s)
+        return depart
+
+    @property
+    def next_departure_s(self) -> float | None:
+        return self._queue[0][0] if self._queue else None
+
+    def due(self, now_s: float) -> list[bytes]:
+        """Datagrams whose departure time is at or before ``now_s``, oldest first."""
+        out = []
+        while self._queue and self._queue[0][0] <= now_s:
+            out.append(self._queue.popleft()[1])
+        return out
+
+    def clear(self) -> int:
+        """Drop what is pending (the stream was cut); returns how many."""
+        n = len(self._queue)
+        self._queue.clear()
+        return n
 
 
 class Plant:
@@ -171,6 +246,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--pose-port", type=int, default=9100)
     ap.add_argument("--pose-hz", type=float, default=200.0)
     ap.add_argument("--sitl-host", default="127.0.0.1")
+    ap.add_argument("--sitl-port", type=int, default=SITL_STATE_UDP_PORT, help="SITL's state port (default 9003)")
+    ap.add_argument("--motor-port", type=int, default=SITL_PWM_UDP_PORT,
+                    help="local UDP port for SITL's motor packets (default 9002)")
+    ap.add_argument("--pose-latency", type=float, default=0.0, metavar="S",
+                    help="send each pose S seconds after the state it describes (its timestamp stays the state's)")
+    ap.add_argument("--pose-jitter", type=float, default=0.0, metavar="S",
+                    help="uniform jitter ± S on that latency (order kept)")
+    ap.add_argument("--pose-seed", type=int, default=1, help="seed of the jitter")
+    ap.add_argument("--yaw-deg", type=float, default=0.0, help="heading the body starts with (degrees)")
     ap.add_argument("--cut-file", type=Path, default=None, help="stop the pose stream once this file exists")
     ap.add_argument("--cut-after-airborne", type=float, default=None, metavar="S",
                     help="stop the pose stream S seconds after first rising above --airborne-height")
@@ -181,16 +265,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="FIELD=VALUE",
                     help="qa_rigid_params override (numeric)")
     args = ap.parse_args(argv)
+    try:
+        delay_line = PoseDelayLine(args.pose_latency, args.pose_jitter, args.pose_seed)
+    except ValueError as exc:
+        ap.error(str(exc))
 
     from quadadrc.runtime.pose import pack_udp_pose
 
-    plant = Plant(_parse_sets(args.sets))
+    plant = Plant(_parse_sets(args.sets), yaw_rad=math.radians(args.yaw_deg))
     motors = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    motors.bind(("127.0.0.1", SITL_PWM_UDP_PORT))
+    motors.bind(("127.0.0.1", args.motor_port))
     motors.setblocking(False)
     state = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     pose = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sitl_addr = (args.sitl_host, SITL_STATE_UDP_PORT)
+    sitl_addr = (args.sitl_host, args.sitl_port)
     pose_addr = (args.pose_host, args.pose_port)
 
     running = [True]
@@ -203,7 +291,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     truth = open(args.truth, "w", buffering=1) if args.truth else None
     if truth:
-        truth.write("# quadadrc.sitl.bridge truth log; monotonic clock; rate %g Hz\n" % args.rate)
+        truth.write("# quadadrc.sitl.bridge truth log; monotonic clock; rate %g Hz; pose latency %g s "
+                    "± %g s (seed %d); start heading %g deg\n"
+                    % (args.rate, args.pose_latency, args.pose_jitter, args.pose_seed, args.yaw_deg))
         truth.write(",".join(TRUTH_COLUMNS) + "\n")
     period = 1.0 / args.rate
     pose_period = 1.0 / args.pose_hz
@@ -252,6 +342,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     or (args.cut_after_airborne is not None and airborne_at is not None
                         and now - airborne_at >= args.cut_after_airborne)):
                 cut_at = now
+                delay_line.clear()   # what was captured before the cut and not yet sent is lost too
                 msg = f"pose stream cut at t = {now:.3f} (z = {z:.3f} m)"
                 print(f"bridge: {msg}", file=sys.stderr, flush=True)
                 if truth:
@@ -263,10 +354,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if cut_at is None:
                     frame += 1
                     s = plant.s
-                    pose.sendto(pack_udp_pose(frame, now, tuple(s.pos_m), tuple(s.quat)), pose_addr)
+                    datagram = pack_udp_pose(frame, now, tuple(s.pos_m), tuple(s.quat))
+                    if delay_line.latency_s > 0:
+                        delay_line.push(now, datagram)
+                    else:
+                        pose.sendto(datagram, pose_addr)
                     pose_sent = 1
                 else:
                     pose_sent = 0
+            for datagram in delay_line.due(now):
+                pose.sendto(datagram, pose_addr)
             if truth and now >= next_truth:
                 next_truth += truth_period
                 if next_truth < now:
@@ -276,14 +373,28 @@ def main(argv: Sequence[str] | None = None) -> int:
                 truth.write(",".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in (
                     now, *s.pos_m, *s.vel_m_s, *e, *cmd, pose_sent)) + "\n")
             next_tick += period
-            delay = next_tick - time.monotonic()
+            wake = next_tick
+            departure = delay_line.next_departure_s
+            while departure is not None and departure < wake:
+                # a delayed pose leaves between two ticks: wake for it, send, sleep on
+                pause = departure - time.monotonic()
+                if pause > 0:
+                    time.sleep(pause)
+                for datagram in delay_line.due(time.monotonic()):
+                    pose.sendto(datagram, pose_addr)
+                departure = delay_line.next_departure_s
+            delay = wake - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
             elif delay < -0.1:
                 next_tick = time.monotonic()
     finally:
+        lat = ""
+        if delay_line.delays:
+            d = sorted(delay_line.delays)
+            lat = (f", pose delay min/median/max {d[0] * 1e3:.1f}/{d[len(d) // 2] * 1e3:.1f}/{d[-1] * 1e3:.1f} ms")
         print(f"bridge: {n_state} state packets, {motor_packets} motor packets, {frame} poses, "
-              f"{time.monotonic() - t0:.1f} s", file=sys.stderr, flush=True)
+              f"{time.monotonic() - t0:.1f} s{lat}", file=sys.stderr, flush=True)
         if truth:
             truth.close()
         for sk in (motors, state, pose):
