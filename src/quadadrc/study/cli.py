@@ -15,10 +15,17 @@ INSTALL_HINT = "pip install 'quadadrc[study]'"
 _SWEEP_EPILOG = """\
 KEY is a dotted scenario key, as in `simulate --set` (list entries by index).
   --grid KEY=START:STOP:N     N values, ends included (integers stay integers)
-  --grid KEY=V1,V2,...        the values given
+  --grid KEY=V1,V2,...        the values given: numbers, true/false, or words for a
+                              string field (a categorical axis: observer_method=rk4,sampled)
   --random KEY=DIST(...)      drawn per run: normal(mu, sigma), uniform(a, b),
                               loguniform(a, b) (0 < a < b), choice(v1, v2, ...)
   --set KEY=VALUE             fixed for the whole study
+  --index NAME                a column from the run's logged signals (repeatable; the
+                              first one is the figures' index): max_rms_position_error_m,
+                              final_rms_position_error_m, circle_rms_m, tilt_max_deg,
+                              position_rms_m@T0:T1, thrust_hf_fraction, ... or `default`;
+                              a core summary name (position_error_rms_m) needs no log.
+                              Each run's log is reduced and dropped (memory stays bounded).
 Runs = (product of the grid sizes) × --n. Run i draws from SeedSequence([--seed, i]), so
 results do not depend on --chunk, --workers or --scheduler. Flight scenarios also give
 each run its own sensing.mocap.seed, sensing.link.seed and wind.seed unless fixed.
@@ -28,7 +35,8 @@ outputs (in DIR, default out/sweep-<scenario name>/):
   parts/part-NNNNNN.parquet  one per chunk, written atomically
   runs.parquet               one row per run: run, point, rep, seed, the varied keys,
                              status (ok / invalid / refused) and error, stable, diverged,
-                             saturated, every index of the core's summary
+                             saturated, every index of the core's summary, the --index
+                             columns
   figures/                   with two grid axes: heatmap and stability map of the first
                              two; always: the Pareto front (position RMS vs thrust RMS)
 
@@ -76,7 +84,9 @@ def add_sweep(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--chunk", type=int, default=256, help="runs per task / core call (default 256)")
     p.add_argument("--scheduler", metavar="tcp://HOST:8786", default=None,
                    help="run on an existing Dask distributed scheduler")
-    p.add_argument("--index", default="position_error_rms_m", help="index of the heatmap (default position_error_rms_m)")
+    p.add_argument("--index", metavar="NAME", action="append", default=[],
+                   help="an index from the logged signals as a column, or a summary index (repeatable; the first "
+                        "is the figures' index, default position_error_rms_m); `default`: a set")
     p.set_defaults(func=run_sweep)
 
 
@@ -135,6 +145,21 @@ def build_spec(args: argparse.Namespace):
         raise ScenarioError(["--n and --chunk must be >= 1"], "study")
     spec = StudySpec.from_file(args.scenario, fixed=list(args.overrides), axes=axes, draws=draws, n=n,
                                seed=args.seed, controller=args.controller, chunk=chunk)
+    wanted = getattr(args, "index", None) or []
+    if wanted:
+        from quadadrc.study.indices import expand, log_indices
+        from quadadrc.study.runner import summary_columns
+
+        base = spec.base()
+        items = expand(wanted, base)
+        flight = spec.flight()
+        logged = log_indices(items, flight)
+        summary = set(summary_columns(flight))
+        from quadadrc.study.indices import check_indices
+
+        check_indices([n for n in items if n not in summary and n not in logged] + logged, base)
+        spec.indices = logged
+        args.figure_index = items[0]
     spec.check()
     return spec
 
@@ -164,7 +189,7 @@ def run_sweep(args: argparse.Namespace) -> int:
         with abort_on_signals(), _Bar(args.quiet, f"sweep {name}") as bar:
             table = run_study(spec, out, workers=args.workers, scheduler=args.scheduler, progress=bar)
             df = table.to_pandas()
-            figures = _sweep_figures(spec, df, out, args.index)
+            figures = _sweep_figures(spec, df, out, getattr(args, "figure_index", "position_error_rms_m"))
     except StudyError as exc:
         _err(f"error: {exc}")
         return EXIT_USAGE
@@ -187,13 +212,18 @@ def run_sweep(args: argparse.Namespace) -> int:
 def _sweep_figures(spec, df, out: Path, index: str) -> list[Path]:
     from quadadrc.study import figures
 
+    import re
+
     made = []
     if index not in df.columns:
         index = "position_error_rms_m"
+    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", index)
     if len(spec.axes) >= 2 and df["stable"].any():
         x, y = spec.axes[0].key, spec.axes[1].key
-        made.append(figures.save(figures.heatmap(df, x, y, index), out / "figures" / f"heatmap_{index}.png"))
+        made.append(figures.save(figures.heatmap(df, x, y, index), out / "figures" / f"heatmap_{stem}.png"))
         made.append(figures.save(figures.stability_map(df, x, y), out / "figures" / "stability.png"))
+    elif len(spec.axes) == 1 and df["stable"].any():
+        made.append(figures.save(figures.by_axis(df, spec.axes[0].key, index), out / "figures" / f"by_axis_{stem}.png"))
     cost = "thrust_rms_n"
     if df["stable"].any() and index in df and cost in df:
         made.append(figures.save(figures.pareto_front(df, index, cost, color=spec.keys[0] if spec.keys else None),
@@ -211,7 +241,9 @@ def add_tune(subparsers: argparse._SubParsersAction) -> None:
                     "scenarios, under a controller engineer's constraints; report on held-out seeds.",
         epilog=TUNE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     _common(p)
-    p.add_argument("--objective", default="position_error_rms_m", help="summary index to minimise (mean)")
+    p.add_argument("--objective", default="position_error_rms_m",
+                   help="index to minimise (ensemble mean): a summary index, or a log index as in sweep --index "
+                        "(e.g. circle_rms_m)")
     p.add_argument("--robust", type=int, default=8, help="ensemble size per trial (default 8)")
     p.add_argument("--trials", type=int, default=40, help="trials the study should hold (default 40)")
     p.add_argument("--held-out", type=int, default=16, help="held-out seeds for the report (default 16)")
@@ -219,6 +251,10 @@ def add_tune(subparsers: argparse._SubParsersAction) -> None:
                    help="a tuned gain and its (log-uniform) range; default: the ADRC position observers' wn and "
                         "the position gains")
     p.add_argument("--sampler", choices=["tpe", "cmaes"], default="tpe", help="Optuna sampler (default tpe)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:8786", default=None,
+                   help="evaluate the trials on an existing Dask distributed scheduler's workers")
+    p.add_argument("--batch", type=int, default=None,
+                   help="trials proposed and evaluated together (default: --workers, or the cluster's threads)")
     p.add_argument("--margin", type=float, default=3.0,
                    help="observer ωn >= margin × controller ωc = sqrt(k0) (default 3)")
     p.add_argument("--pole-reach", type=float, default=0.5,

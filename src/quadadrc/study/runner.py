@@ -55,8 +55,9 @@ def _part_name(index: int) -> str:
 def _schema(spec: StudySpec, flight: bool) -> pa.Schema:
     fields = [pa.field("run", pa.int64()), pa.field("point", pa.int64()), pa.field("rep", pa.int64()),
               pa.field("seed", pa.int64())]
-    for k in spec.keys:
-        fields.append(pa.field(k, pa.float64()))
+    kinds = {"number": pa.float64(), "bool": pa.bool_(), "string": pa.string()}
+    for var in [*spec.axes, *spec.draws]:
+        fields.append(pa.field(var.key, kinds[var.kind]))
     fields += [pa.field("status", pa.string()), pa.field("error", pa.string()),
                pa.field("stable", pa.bool_()), pa.field("diverged", pa.bool_()), pa.field("saturated", pa.bool_())]
     for name in summary_columns(flight):
@@ -65,6 +66,8 @@ def _schema(spec: StudySpec, flight: bool) -> pa.Schema:
         ctype = dict(ffi.typeof("qa_flight_summary" if flight else "qa_sim_summary").fields)[name].type
         kind = pa.int64() if ctype.cname in ("int", "long") else pa.float64()
         fields.append(pa.field(name, kind))
+    for name in spec.indices:  # from the logged signals (quadadrc.study.indices)
+        fields.append(pa.field(name, pa.float64()))
     return pa.schema(fields)
 
 
@@ -77,13 +80,15 @@ def run_chunk(spec_dict: Mapping[str, Any], index: int) -> pa.Table:
     """Compute chunk ``index`` of a study (a picklable task for processes or Dask).
 
     Paper-model runs go to :func:`quadadrc.core.simulate_batch` together (summary only);
-    flight runs to :func:`quadadrc.flight.simulate_flight` one by one. A run whose
-    scenario does not validate, or that the core refuses, is a row with its status and
-    the reason, and NaN indices.
+    flight runs to :func:`quadadrc.flight.simulate_flight` one by one. With log indices
+    (``spec.indices``) each run keeps its log only until its indices are computed (the
+    paper model's batch split to :data:`quadadrc.study.indices.LOG_BUDGET_BYTES`). A run
+    whose scenario does not validate, or that the core refuses, is a row with its status
+    and the reason, and NaN indices.
     """
     spec = StudySpec.from_dict(spec_dict)
     flight = spec.flight()
-    rows, configs, where = [], [], []
+    rows, configs, where, scns = [], [], [], []
     for run in spec.chunk_runs(index):
         values, seed = spec.run_values(run)
         row = {"run": run, "point": run // spec.n, "rep": run % spec.n, "seed": seed, **values,
@@ -104,24 +109,47 @@ def run_chunk(spec_dict: Mapping[str, Any], index: int) -> pa.Table:
         if cfg is not None:
             configs.append(cfg)
             where.append(len(rows) - 1)
-    summaries = _simulate(configs, flight, rows, where)
+            scns.append(scn)
+    summaries = _simulate(configs, flight, rows, where, scns, spec.indices)
     for i, s in zip(where, summaries):
         if s is not None:
             rows[i].update({k: v for k, v in s.items() if k != "status"})
     return _table(spec, flight, rows)
 
 
-def _simulate(configs: list, flight: bool, rows: list, where: list) -> list:
+def _reduce(result, scn, indices: list) -> dict:
+    """A run's summary with its log indices; the log is not kept."""
+    from quadadrc.study.indices import compute
+
+    return {**result.summary, **(compute(indices, result.signals, scn) if indices else {})}
+
+
+def _batch_size(configs: list, indices: list) -> int:
+    """Vehicles per core call: every one without a log; with one, as many as fit the budget."""
+    from quadadrc.study.indices import LOG_BUDGET_BYTES
+
+    if not indices:
+        return max(1, len(configs))
+    rows = max(int(core.lib.qa_sim_rows(core.new_sim_config(c))) for c in configs)
+    return max(1, min(len(configs), LOG_BUDGET_BYTES // max(1, rows * len(core.SIGNALS) * 8)))
+
+
+def _simulate(configs: list, flight: bool, rows: list, where: list, scns: list, indices: list) -> list:
     if not configs:
         return []
     if not flight:
-        return [r.summary for r in core.simulate_batch(configs, log=False)]
+        out, step = [], _batch_size(configs, indices)
+        for j in range(0, len(configs), step):
+            results = core.simulate_batch(configs[j:j + step], log=bool(indices))
+            out += [_reduce(r, scn, indices) for r, scn in zip(results, scns[j:j + step])]
+            del results  # the logs go before the next batch
+        return out
     from quadadrc.flight import simulate_flight
 
     out = []
-    for cfg, i in zip(configs, where):
+    for cfg, i, scn in zip(configs, where, scns):
         try:
-            out.append(simulate_flight(cfg, log=False).summary)
+            out.append(_reduce(simulate_flight(cfg, log=bool(indices)), scn, indices))
         except (core.ConfigError, core.CoreError) as exc:
             rows[i].update(status=REFUSED, error=_one_line(exc))
             out.append(None)

@@ -25,7 +25,7 @@ from quadadrc.scenario import (ScenarioError, _read_toml, apply_overrides, is_fl
                                validate_scenario)
 
 __all__ = ["Axis", "Draw", "StudySpec", "parse_grid", "parse_random", "DISTRIBUTIONS", "run_seed",
-           "SEED_FIELDS"]
+           "SEED_FIELDS", "value_kind"]
 
 #: Random distributions of ``--random KEY=DIST(...)``: name → number of arguments.
 #: normal(mu, sigma); uniform(a, b) on [a, b); loguniform(a, b), 0 < a < b (log-uniform);
@@ -56,12 +56,49 @@ def _number(text: str, what: str) -> float | int:
     return int(text) if re.fullmatch(r"[-+]?\d+", text) else value
 
 
+def _word(text: str, what: str) -> float | int | bool | str:
+    """A listed value: a number, ``true``/``false``, or a word (a string field's value,
+    e.g. ``rk4``; quotes optional)."""
+    text = text.strip()
+    if re.fullmatch(_NUMBER, text):
+        return _number(text, what)
+    if text in ("true", "false"):
+        return text == "true"
+    if len(text) >= 2 and text[0] == text[-1] and text[0] in "'\"":
+        text = text[1:-1]
+    if not text or not re.fullmatch(r"[A-Za-z0-9_.+\-]+", text):
+        raise ScenarioError([f"{what}: {text!r} is neither a number nor a word (letters, digits, _ . + -)"],
+                            "study")
+    return text
+
+
+def value_kind(values: Sequence[Any], what: str = "values") -> str:
+    """``"number"``, ``"bool"`` or ``"string"``: the one type of a grid axis's or a
+    choice's values (the column type of the dataset).
+
+    Raises
+    ------
+    ScenarioError
+        The values mix types (``1,rk4``).
+    """
+    kinds = {"bool" if isinstance(v, bool) else "string" if isinstance(v, str) else "number" for v in values}
+    if len(kinds) > 1:
+        raise ScenarioError([f"{what}: the values mix {' and '.join(sorted(kinds))}s; give one kind"], "study")
+    return kinds.pop() if kinds else "number"
+
+
 @dataclass(frozen=True)
 class Axis:
-    """A grid axis: ``key`` takes each of ``values`` (``--grid KEY=START:STOP:N`` or ``KEY=v1,v2``)."""
+    """A grid axis: ``key`` takes each of ``values`` (``--grid KEY=START:STOP:N`` or
+    ``KEY=v1,v2``; listed values may be words, a categorical axis: ``KEY=rk4,sampled``)."""
 
     key: str
     values: tuple
+
+    @property
+    def kind(self) -> str:
+        """``number``, ``bool`` or ``string``."""
+        return value_kind(self.values, f"--grid {self.key}")
 
     def as_dict(self) -> dict:
         return {"key": self.key, "values": list(self.values)}
@@ -75,7 +112,12 @@ class Draw:
     dist: str
     args: tuple
 
-    def sample(self, rng: np.random.Generator) -> float:
+    @property
+    def kind(self) -> str:
+        """``number``, or for ``choice`` of words / booleans ``string`` / ``bool``."""
+        return value_kind(self.args, f"--random {self.key}") if self.dist == "choice" else "number"
+
+    def sample(self, rng: np.random.Generator) -> Any:
         a = self.args
         if self.dist == "normal":
             return float(rng.normal(a[0], a[1]))
@@ -92,7 +134,8 @@ class Draw:
 def parse_grid(item: str) -> Axis:
     """``KEY=START:STOP:N`` (N evenly spaced values, ends included, to 12 significant
     digits; integers stay integers when every value is whole and START and STOP are
-    written as integers) or ``KEY=v1,v2,...``."""
+    written as integers) or ``KEY=v1,v2,...`` (numbers, ``true``/``false``, or words for
+    a string field: ``outer_loop.observer_method=rk4,sampled``; one kind per axis)."""
     key, raw = _key(item, "--grid")
     what = f"--grid {key}"
     if ":" in raw:
@@ -109,7 +152,8 @@ def parse_grid(item: str) -> Axis:
         else:
             values = tuple(float(f"{v:.12g}") for v in vals)  # 0.8, not linspace's 0.7999999999999999
     else:
-        values = tuple(_number(v, what) for v in raw.split(","))
+        values = tuple(_word(v, what) for v in raw.split(","))
+        value_kind(values, f"{what}={raw}")
     if len(set(values)) != len(values):
         raise ScenarioError([f"{what}={raw}: values repeat"], "study")
     return Axis(key, values)
@@ -124,7 +168,10 @@ def parse_random(item: str) -> Draw:
         raise ScenarioError([f"{what}={raw}: expected one of {', '.join(f'{d}(...)' for d in DISTRIBUTIONS)}"],
                             "study")
     name = m["name"]
-    args = tuple(_number(a, what) for a in m["args"].split(",")) if m["args"].strip() else ()
+    conv = _word if name == "choice" else _number
+    args = tuple(conv(a, what) for a in m["args"].split(",")) if m["args"].strip() else ()
+    if name == "choice":
+        value_kind(args, f"{what}={raw}")
     need = DISTRIBUTIONS[name]
     if need is not None and len(args) != need:
         raise ScenarioError([f"{what}={raw}: {name} takes {need} arguments"], "study")
@@ -165,6 +212,9 @@ class StudySpec:
         The paper model's controller (flight scenarios run the outer ADRC loop).
     chunk : int
         Runs per task (one core call for the paper model).
+    indices : list of str
+        Indices computed from each run's logged signals (:mod:`quadadrc.study.indices`),
+        columns beside the core summary; empty: no log is kept.
     """
 
     scenario: dict
@@ -176,6 +226,7 @@ class StudySpec:
     seed: int = 0
     controller: str = "adrc"
     chunk: int = 256
+    indices: list = field(default_factory=list)
 
     @classmethod
     def from_file(cls, path: str | Path, **kw: Any) -> "StudySpec":
@@ -189,14 +240,16 @@ class StudySpec:
     def as_dict(self) -> dict:
         return {"scenario": self.scenario, "fixed": list(self.fixed), "axes": [a.as_dict() for a in self.axes],
                 "draws": [d.as_dict() for d in self.draws], "n": self.n, "seed": self.seed,
-                "controller": self.controller, "chunk": self.chunk}
+                "controller": self.controller, "chunk": self.chunk,
+                **({"indices": list(self.indices)} if self.indices else {})}  # old studies keep their digest
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], source: str = "manifest") -> "StudySpec":
         return cls(scenario=d["scenario"], source=source, fixed=list(d["fixed"]),
                    axes=[Axis(a["key"], tuple(a["values"])) for a in d["axes"]],
                    draws=[Draw(x["key"], x["dist"], tuple(x["args"])) for x in d["draws"]],
-                   n=int(d["n"]), seed=int(d["seed"]), controller=d["controller"], chunk=int(d["chunk"]))
+                   n=int(d["n"]), seed=int(d["seed"]), controller=d["controller"], chunk=int(d["chunk"]),
+                   indices=list(d.get("indices", [])))
 
     def digest(self) -> str:
         """SHA-256 of the canonical JSON of :meth:`as_dict` (a study's identity)."""
@@ -265,7 +318,10 @@ class StudySpec:
         and last grid point with their first draws (a bad key or value names itself)."""
         from quadadrc.scenario import check_with_core
 
-        self.base()
+        from quadadrc.study.indices import check_indices
+
+        base = self.base()
+        check_indices(self.indices, base)
         for run in sorted({0, self.runs - 1}):
             values, seed = self.run_values(run)
             scn = self.scenario_for(values, seed)

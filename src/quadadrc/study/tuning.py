@@ -15,8 +15,16 @@ Constraints (each a number, feasible when <= 0; given to Optuna with
 * no divergence: every run validates, runs and stays finite.
 
 An infeasible trial's value is 1000 × (1 + its violations), so it never ranks above a
-feasible one. The study lives in ``OUT/tune.sqlite3``: a rerun resumes it, and several
-``quadadrc tune`` processes (``--workers``) share it until it holds ``--trials`` trials.
+feasible one. The study lives in ``OUT/tune.sqlite3``: a rerun resumes it. One driver
+(this process, holding ``OUT/tune.lock``) asks Optuna for ``--batch`` trials at a time
+and tells their results in trial order; the trials are evaluated by ``--workers`` local
+processes or by the workers of a Dask cluster (``--scheduler``), which never touch the
+study (so a remote worker needs no shared file system; this is the ask-and-tell pattern of
+``optuna-distributed``, where ``optuna.integration.DaskStorage`` would instead keep the
+study in the scheduler's memory or on its disk). The sampler proposing trial n is seeded
+from (seed, n), so the trials depend on the seed and the batch size only: a Dask run equals
+a local one, and a killed tune resumed (its RUNNING trials evaluated again with their
+values) equals an uninterrupted one.
 Trial 0 is the starting gains (clipped to the ranges), so the best trial is never worse
 than the start on the tuning ensemble. The report compares the starting and the tuned gains on ``--held-out`` runs drawn from a
 different seed (study seed + 1 000 003), never seen while tuning.
@@ -49,11 +57,18 @@ TUNE_EPILOG = """\
 The ensemble: --random KEY=DIST(...) draws (as in `quadadrc sweep`), --robust runs each.
 
 outputs (in DIR, default out/tune-<scenario name>/):
-  tune.sqlite3     the Optuna study (a rerun resumes it; --workers K share it)
+  tune.sqlite3     the Optuna study (a rerun resumes it; one tune drives it at a time)
   trials.parquet   every trial: number, value, feasible, constraints, the gains
   heldout.parquet  the start and the tuned gains on the held-out runs (one row per run)
   tune.json        the tuned gains, their margins, the improvement on held-out runs
   figures/tuning_history.png
+
+Parallel: --batch B trials are proposed together and evaluated by --workers K local
+processes or, with --scheduler tcp://HOST:8786, by a Dask cluster's workers (the study
+stays here, in DIR/tune.sqlite3: the workers need no shared file). The trials depend on
+--seed and --batch only (default batch: the workers, or the cluster's threads): a Dask run
+equals a local one with the same --batch, and a killed tune resumes to the same trials
+(the trials it was running are evaluated again with their values).
 
 examples:
   quadadrc tune scenarios/paper-sim.toml --objective position_error_rms_m --robust 8 --trials 60 \\
@@ -106,7 +121,7 @@ class TuneSetup:
         seed = b.seed if held_out is None else b.seed + HELD_OUT_OFFSET
         fixed = list(b.fixed) + [f"{k}={float(v)!r}" for k, v in gains.items()]
         return StudySpec(scenario=b.scenario, source=b.source, fixed=fixed, draws=list(b.draws), n=n, seed=seed,
-                         controller=b.controller, chunk=n)
+                         controller=b.controller, chunk=n, indices=list(b.indices))
 
     def start(self) -> dict:
         """The starting gains: the scenario's own values of the tuned keys (with --set)."""
@@ -154,14 +169,17 @@ def evaluate(setup: TuneSetup, gains: dict, held_out: int | None = None):
     return run_chunk(spec.as_dict(), 0).to_pandas()
 
 
-def _objective(setup: TuneSetup, trial) -> float:
-    gains = {k: trial.suggest_float(k, lo, hi, log=True) for k, lo, hi in setup.params}
+def trial_result(setup: TuneSetup, gains: dict) -> dict:
+    """One trial's evaluation, away from the study (a picklable task for a process or a
+    Dask worker): ``value`` (the ensemble mean, or the penalty), ``constraints``,
+    ``feasible`` and ``error``."""
+    error = ""
     try:
         scn = setup.spec(gains).scenario_for({})
         cons = constraints(scn, setup.margin, setup.reach)
     except ScenarioError as exc:
         cons = {"invalid": 1.0}
-        trial.set_user_attr("error", str(exc))
+        error = str(exc)
     design_ok = all(v <= 0 for v in cons.values())
     if design_ok:
         df = evaluate(setup, gains)
@@ -173,11 +191,25 @@ def _objective(setup: TuneSetup, trial) -> float:
         value = math.nan
     violation = sum(max(v, 0.0) for v in cons.values())
     feasible = violation == 0 and math.isfinite(value)
-    for name, v in cons.items():
-        trial.set_constraint(name, float(v))
-    trial.set_user_attr("constraints", {k: float(v) for k, v in cons.items()})
-    trial.set_user_attr("feasible", bool(feasible))
-    return value if feasible else PENALTY * (1.0 + violation)
+    return {"value": value if feasible else PENALTY * (1.0 + violation), "feasible": bool(feasible),
+            "constraints": {k: float(v) for k, v in cons.items()}, "error": error}
+
+
+def _record(trial, result: dict) -> float:
+    for name, v in result["constraints"].items():
+        trial.set_constraint(name, v)
+    trial.set_user_attr("constraints", result["constraints"])
+    trial.set_user_attr("feasible", result["feasible"])
+    if result["error"]:
+        trial.set_user_attr("error", result["error"])
+    return result["value"]
+
+
+def _sampler_seed(seed: int, number: int) -> int:
+    """The sampler's seed when it proposes trial ``number``: a function of the study seed
+    and the history's length only, so a resumed study proposes what an uninterrupted one
+    would have."""
+    return int(np.random.SeedSequence([int(seed), int(number)]).generate_state(1)[0])
 
 
 def _study(setup: TuneSetup, out: Path, sampler: str, seed: int):
@@ -195,17 +227,93 @@ def _study(setup: TuneSetup, out: Path, sampler: str, seed: int):
                                load_if_exists=True)
 
 
-def _work(setup: TuneSetup, out: Path, sampler: str, seed: int, trials: int) -> None:
-    import optuna
-    from optuna.study import MaxTrialsCallback
-    from optuna.trial import TrialState
+class TuneBusy(RuntimeError):
+    """Another ``quadadrc tune`` drives the study in this directory."""
 
+
+def _lock(out: Path):
+    """An exclusive lock on ``OUT/tune.lock`` for the driver's lifetime (released by the
+    OS if it dies): one driver per study, so a RUNNING trial found at start is a killed
+    driver's and is evaluated again."""
+    import fcntl
+
+    fh = open(out / "tune.lock", "a+")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        raise TuneBusy(f"{out}: another quadadrc tune is running this study (tune.lock is held)") from None
+    return fh
+
+
+class _Executor:
+    """Where trials are evaluated: this process, local processes, or a Dask cluster.
+    ``map`` keeps the order of its inputs (results do not depend on who finishes first)."""
+
+    def __init__(self, workers: int = 1, scheduler: Any = None):
+        self.pool = self.client = self._own = None
+        if scheduler is not None:
+            try:
+                from distributed import Client
+            except ImportError:
+                raise ImportError("--scheduler needs Dask distributed: pip install 'quadadrc[study]'") from None
+            self.client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+            self._own = self.client is not scheduler
+        elif workers > 1:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+        self.workers = workers
+
+    def slots(self) -> int:
+        """Trials worth evaluating at once (the cluster's threads, or the local workers)."""
+        if self.client is not None:
+            return max(1, sum(self.client.nthreads().values()))
+        return max(1, self.workers)
+
+    def map(self, fn, args: list) -> list:
+        if self.client is not None:
+            futures = [self.client.submit(fn, *a, pure=False) for a in args]
+            return self.client.gather(futures)
+        if self.pool is not None:
+            return [f.result() for f in [self.pool.submit(fn, *a) for a in args]]
+        return [fn(*a) for a in args]
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+        if self.client is not None and self._own:
+            self.client.close()
+
+
+def _drive(setup: TuneSetup, out: Path, sampler: str, seed: int, trials: int, batch: int, ex: _Executor,
+           progress=None) -> None:
+    """Ask-and-tell until the study holds ``trials`` complete trials: ``batch`` trials are
+    asked (each by a sampler seeded from the history's length), evaluated together by
+    ``ex``, and told in trial order. Trials left RUNNING by a killed driver are evaluated
+    again with their own values first. The sequence of trials depends on the study seed
+    and ``batch`` only: not on the executor, the workers or an interruption."""
+    from optuna.distributions import FloatDistribution
+    from optuna.trial import Trial, TrialState
+
+    dists = {k: FloatDistribution(lo, hi, log=True) for k, lo, hi in setup.params}
     study = _study(setup, out, sampler, seed)
-    left = trials - len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
-    if left > 0:
-        study.optimize(lambda t: _objective(setup, t), n_trials=left,
-                       callbacks=[MaxTrialsCallback(trials, states=(TrialState.COMPLETE,))],
-                       catch=(optuna.exceptions.OptunaError,))
+    while True:
+        done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+        if progress:
+            progress(min(len(done), trials), trials)
+        stale = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+        left = trials - len(done)
+        if left <= 0 and not stale:
+            return
+        asked = [Trial(study, t._trial_id) for t in stale[:batch]]
+        while len(asked) < min(batch, max(left, len(stale))):
+            study = _study(setup, out, sampler, _sampler_seed(seed, len(study.get_trials(deepcopy=False))))
+            asked.append(study.ask(dists))
+        results = ex.map(trial_result, [(setup, {k: t.params[k] for k, _, _ in setup.params}) for t in asked])
+        for t, r in zip(asked, results):
+            study.tell(t, _record(t, r))
 
 
 def trials_frame(study):
@@ -223,8 +331,22 @@ def trials_frame(study):
 
 
 def tune(setup: TuneSetup, out: str | os.PathLike, trials: int = 40, held_out: int = 16, sampler: str = "tpe",
-         workers: int = 1, seed: int = 0) -> dict:
+         workers: int = 1, seed: int = 0, scheduler: Any = None, batch: int | None = None,
+         progress=None) -> dict:
     """Run (or resume) the tuning study in ``out`` and write its report.
+
+    Parameters
+    ----------
+    workers : int
+        Local processes evaluating trials (1: this process).
+    scheduler : str or distributed.Client, optional
+        A Dask scheduler address (``tcp://HOST:8786``) or client: trials are evaluated on
+        its workers; the study stays in ``OUT/tune.sqlite3`` on this machine.
+    batch : int, optional
+        Trials proposed and evaluated together (default: ``workers``, or the cluster's
+        threads). The trials depend on the seed and ``batch`` only, so a Dask run equals
+        a local one with the same ``batch``, and a resumed one an uninterrupted one.
+    progress : callable(done, total), optional
 
     Returns
     -------
@@ -235,8 +357,6 @@ def tune(setup: TuneSetup, out: str | os.PathLike, trials: int = 40, held_out: i
         drop of the held-out mean) and ``trials``; ``trials_frame`` and ``held_out_frame``
         as DataFrames.
     """
-    from concurrent.futures import ProcessPoolExecutor
-
     import pandas as pd
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -246,29 +366,31 @@ def tune(setup: TuneSetup, out: str | os.PathLike, trials: int = 40, held_out: i
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    start = setup.start()
-    first = _study(setup, out, sampler, seed)
-    if not first.trials:  # trial 0 is the start (clipped to the ranges): tuning can only improve on it
-        first.enqueue_trial({k: min(max(start[k], lo), hi) for k, lo, hi in setup.params})
-    if workers > 1:  # spawned, not forked: each worker opens its own connection to the SQLite study
-        import multiprocessing
-
+    lock = _lock(out)
+    ex = _Executor(workers, scheduler)
+    try:
+        batch = int(batch) if batch else ex.slots()
+        if batch < 1:
+            raise ValueError("batch must be >= 1")
+        start = setup.start()
+        first = _study(setup, out, sampler, seed)
+        if not first.trials:  # trial 0 is the start (clipped to the ranges): tuning can only improve on it
+            first.enqueue_trial({k: min(max(start[k], lo), hi) for k, lo, hi in setup.params})
         del first
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            for f in [pool.submit(_work, setup, out, sampler, seed + i, trials) for i in range(workers)]:
-                f.result()
-    else:
-        _work(setup, out, sampler, seed, trials)
-    study = _study(setup, out, sampler, seed)
-    frame = trials_frame(study)
-    feasible = frame[frame["feasible"]]
-    tuned = ({k: float(feasible.sort_values(["value", "number"]).iloc[0][k]) for k, _, _ in setup.params}
-             if len(feasible) else None)
+        _drive(setup, out, sampler, seed, trials, batch, ex, progress)
+        study = _study(setup, out, sampler, seed)
+        frame = trials_frame(study)
+        feasible = frame[frame["feasible"]]
+        tuned = ({k: float(feasible.sort_values(["value", "number"]).iloc[0][k]) for k, _, _ in setup.params}
+                 if len(feasible) else None)
+        todo = [(label, g) for label, g in (("start", start), ("tuned", tuned)) if g is not None]
+        frames = ex.map(evaluate, [(setup, g, held_out) for _, g in todo])
+    finally:
+        ex.close()
+        lock.close()
     reports, held = {}, []
-    for label, gains in (("start", start), ("tuned", tuned)):
-        if gains is None:
-            continue
-        df = evaluate(setup, gains, held_out).assign(gains=label)
+    for (label, gains), df in zip(todo, frames):
+        df = df.assign(gains=label)
         held.append(df)
         vals = df[setup.objective].where(df["stable"])
         reports[label] = {"gains": gains, "mean": float(vals.mean()), "p95": float(vals.quantile(0.95)),
@@ -276,7 +398,7 @@ def tune(setup: TuneSetup, out: str | os.PathLike, trials: int = 40, held_out: i
                           "saturated_runs": int(df["saturated"].fillna(False).sum()),
                           "margins": constraints(setup.spec(gains).scenario_for({}), setup.margin, setup.reach)}
     report = {"objective": setup.objective, "robust": setup.robust, "held_out": held_out, "trials": len(frame),
-              "feasible_trials": int(len(feasible)), "sampler": sampler,
+              "feasible_trials": int(len(feasible)), "sampler": sampler, "batch": batch,
               "best_value": float(feasible["value"].min()) if len(feasible) else None, **reports,
               "improvement": (1 - reports["tuned"]["mean"] / reports["start"]["mean"]) if tuned else None}
     held_df = pd.concat(held, ignore_index=True)
@@ -304,14 +426,21 @@ def run_tune_command(args: argparse.Namespace) -> int:
     try:
         if args.robust < 1 or args.trials < 1 or args.held_out < 1:
             raise ScenarioError(["--robust, --trials and --held-out must be >= 1"], "tune")
+        if args.batch is not None and args.batch < 1:
+            raise ScenarioError(["--batch must be >= 1"], "tune")
         base = build_spec(args)
         params = [parse_param(p) for p in args.param] or default_params(base.flight())
-        setup = TuneSetup(base, params, args.objective, args.robust, args.margin, args.pole_reach)
+        from quadadrc.study.indices import check_indices, log_indices
         from quadadrc.study.runner import summary_columns
 
         if args.objective not in summary_columns(base.flight()):
-            raise ScenarioError([f"--objective {args.objective}: not an index; allowed: "
-                                 f"{', '.join(summary_columns(base.flight()))}"], "tune")
+            if not log_indices([args.objective], base.flight()):
+                raise ScenarioError([f"--objective {args.objective}: not an index; allowed: "
+                                     f"{', '.join(summary_columns(base.flight()))}, or a log index of "
+                                     "`quadadrc sweep --index` (circle_rms_m, tilt_max_deg, ...)"], "tune")
+            check_indices([args.objective], base.base())
+            base.indices = [args.objective]  # computed from each run's log, then dropped
+        setup = TuneSetup(base, params, args.objective, args.robust, args.margin, args.pole_reach)
         start_scn = setup.spec(setup.start()).scenario_for({})
         constraints(start_scn, setup.margin, setup.reach)
     except ScenarioError as exc:
@@ -319,12 +448,27 @@ def run_tune_command(args: argparse.Namespace) -> int:
         return 2
     name = base.scenario.get("name", Path(args.scenario).stem)
     out = args.out if args.out is not None else Path("out") / f"tune-{outputs.check_name(str(name), 'scenario name')}"
+    if args.scheduler is not None:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            _err(f"error: --scheduler needs Dask distributed: {INSTALL_HINT}")
+            return 2
+    from quadadrc.study.cli import _Bar
+
     try:
-        with abort_on_signals():
-            rep = tune(setup, out, args.trials, args.held_out, args.sampler, args.workers or 1, args.seed)
+        with abort_on_signals(), _Bar(args.quiet, f"tune {name}") as bar:
+            rep = tune(setup, out, args.trials, args.held_out, args.sampler, args.workers or 1, args.seed,
+                       scheduler=args.scheduler, batch=args.batch, progress=bar)
+    except TuneBusy as exc:
+        _err(f"error: {exc}")
+        return 2
     except Interrupted as exc:
         _err(f"interrupted by {exc.name}: the study in {out}/tune.sqlite3 keeps its finished trials; rerun to resume")
         return exc.exit_code
+    except OSError as exc:
+        _err(f"error: {args.scheduler or out}: {exc}")
+        return 2
     if not args.quiet:
         _print_report(rep, out)
     return 0
