@@ -113,11 +113,13 @@ def test_paper_scenarios_state_the_papers_choices(path, monkeypatch):
     for key in IMPROVED_DEFAULTS:           # whatever the defaults become, the paper's loop stays
         monkeypatch.setitem(IMPROVED_DEFAULTS, key, {"observer_method": "zoh", "estimator_form": "current",
                                                       "observer_input": "attitude", "inner_lag_s": 0.05,
+                                                      "pose_latency_s": 0.01, "input_latency_s": 0.02,
                                                       "hold_bias": "refuse"}[key])
     ol = load_scenario(path).outer_loop
     method = "rk4" if "flight" in path.name else "euler"
     assert (ol.observer_method, ol.estimator_form, ol.observer_input, ol.inner_lag_s) == \
         (method, "predictor", "commanded", 0.0)
+    assert {k: getattr(ol, k) for k in outer.PAPER_CHOICES} == outer.PAPER_CHOICES
 
 
 # ------------------------------------------------------------------ acceptance checks, hold bias
@@ -169,8 +171,7 @@ def test_the_old_paper_scenario_layout_loads_with_deprecations_and_gives_the_sam
     new = load_scenario(SIM)
     # the old file leaves the new choices out (improved defaults); with the paper's, identical
     paper = [f"outer_loop.{k}={v!r}".replace("'", '"') for k, v in
-             {"estimator_form": "predictor", "observer_input": "commanded", "inner_lag_s": 0.0,
-              "hold_bias": "warn"}.items()]
+             {**outer.PAPER_CHOICES, "hold_bias": "warn"}.items()]
     for name in ("adrc", "ct", "pid"):
         assert core_config(load_scenario(old, paper), name) == core_config(new, name)
 

@@ -6,7 +6,8 @@ A scenario's ``[outer_loop]`` table pastes into a LAB.toml unchanged and means t
 observers on x, y, z (eq. 10 or the bandwidth form), the gains of s² + k1 s + k0 for z
 (12) and x–y (23), the mass the laws use, the saturations and guards, the heading loop,
 the period, the observer discretization and the three choices beyond the paper
-(``estimator_form``, ``observer_input``, ``inner_lag_s``).
+(``estimator_form``, ``observer_input``, ``inner_lag_s``, ``pose_latency_s``,
+``input_latency_s``).
 
 Fields a file leaves out take :data:`IMPROVED_DEFAULTS` (the one place the defaults of
 new configurations live); the paper's scenarios state the paper's choices instead.
@@ -66,12 +67,15 @@ IMPROVED_DEFAULTS: dict[str, Any] = {
     "estimator_form": "current",
     "observer_input": "commanded",
     "inner_lag_s": 0.0,
+    "pose_latency_s": 0.0,
+    "input_latency_s": 0.0,
     "hold_bias": "refuse",
 }
 
 #: The paper's choices (reproduction mode), written out by ``scenarios/paper-*.toml``;
 #: the paper's discretization is per experiment: "euler" (§7 simulation), "rk4" (§8 flight).
-PAPER_CHOICES: dict[str, Any] = {"estimator_form": "predictor", "observer_input": "commanded", "inner_lag_s": 0.0}
+PAPER_CHOICES: dict[str, Any] = {"estimator_form": "predictor", "observer_input": "commanded", "inner_lag_s": 0.0,
+                                 "pose_latency_s": 0.0, "input_latency_s": 0.0}
 
 
 def outer_renames(where: str = "outer_loop") -> tuple[Renamed, ...]:
@@ -185,7 +189,9 @@ class OuterLoopSpec(Strict):
     plant's). ``thrust_min_n`` / ``thrust_max_n``: the controller's thrust saturation
     (defaults depend on the file: the flight scenario's stick map, LAB.toml's 0 and 2 m g).
     ``tilt_cos_min``: floor on cθcφ before dividing, eq. (12); ``angle_max_rad``: |θ*|, |φ*|
-    limit of (24)–(25); ``u_z_min_mps2``: floor on u_z, eq. (14). ``hold_bias`` /
+    limit of (24)–(25); ``u_z_min_mps2``: floor on u_z, eq. (14). ``pose_latency_s`` /
+    ``input_latency_s``: the loop delay compensated by prediction (``qa_outer_params``;
+    0: none, the paper). ``hold_bias`` /
     ``hold_bias_max_mps2``: what loading does with a design whose held measurement biases
     ξ̂ by more than the bound at the reference's speed (:func:`outer_checks`); 0.02 m/s²
     is a steady error of about 1 cm with k0xy = 2.25 (the error is bias / k0).
@@ -197,6 +203,8 @@ class OuterLoopSpec(Strict):
     estimator_form: Literal[tuple(ESTIMATOR_FORMS)] = _default("estimator_form")  # type: ignore[valid-type]
     observer_input: Literal[tuple(OBSERVER_INPUTS)] = _default("observer_input")  # type: ignore[valid-type]
     inner_lag_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = _default("inner_lag_s")
+    pose_latency_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = _default("pose_latency_s")
+    input_latency_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = _default("input_latency_s")
     observer_init_from_state: bool = True
     observer: PositionObserversSpec
     gains: PositionGainsSpec
@@ -251,6 +259,8 @@ def outer_params(spec: OuterLoopSpec, *, g: float, mass_kg: float | None = None,
         "estimator_form": ESTIMATOR_FORMS[spec.estimator_form],
         "observer_input": OBSERVER_INPUTS[spec.observer_input],
         "inner_lag_s": spec.inner_lag_s,
+        "pose_latency_s": spec.pose_latency_s,
+        "input_latency_s": spec.input_latency_s,
         "obs": obs,
         "z": {"mass_kg": mass, "k0z": k.k0z, "k1z": k.k1z, "tilt_cos_min": spec.tilt_cos_min,
               **({"thrust_min_n": tmin} if tmin is not None else {}),
