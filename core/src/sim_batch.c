@@ -1,10 +1,13 @@
 /* Data-parallel batch of the paper closed loop (ADRC position loop + attitude ADRC, forward
  * Euler plant): the operations of qa_sim_run in the same order, on QA_SIM_BLOCK vehicles
  * at a time in structure-of-arrays form, so that every per-vehicle loop below is a plain
- * loop over lanes that the compiler turns into SIMD. sin, cos and atan of the state and
- * of the angle references are the polynomial kernels here (accurate to a few units in
- * the last place, see vsincos and vatan); everything else is the scalar path's arithmetic,
- * term for term. Host builds only: the embedded build keeps the scalar qa_sim_run. */
+ * loop over lanes that the compiler turns into SIMD. Every sin, cos and atan (state, angle
+ * references, reference trajectory, disturbance sines) is a polynomial kernel here (within
+ * a few units in the last place of libm, see vsincos and vatan); the rest is the scalar
+ * path's arithmetic, term for term. Rare cases (saturated angles, |ψ error| > 3π, dead
+ * lanes) are tested for the whole block at once and only then handled lane by lane. Host
+ * builds only: the embedded build keeps the scalar qa_sim_run. */
+#include <stdint.h>
 #include <string.h>
 #include "quadadrc/sim.h"
 
@@ -14,14 +17,14 @@
 #define TRIG_LIMIT QA_R(1e5)     /* |x| beyond this: libm (the reduction below is exact to here) */
 #define TWO_OVER_PI QA_R(0.6366197723675814)
 #if defined(QUADADRC_FLOAT) && QUADADRC_FLOAT
-#define ATAN_LIMIT QA_R(1e18)    /* |x| beyond this: libm (1 + x² would overflow) */
+typedef int32_t lane_int;        /* a flag per lane, as wide as a real: one vector type per loop */
 #define ROUND_MAGIC QA_R(12582912.0)          /* 1.5·2^23: (x + M) − M rounds x to an integer */
 /* π/2 = PIO2_A + PIO2_B + PIO2_C: PIO2_A has 8 significant bits, so n·PIO2_A is exact */
 #define PIO2_A QA_R(1.5703125)
 #define PIO2_B QA_R(0.0004838267923332751)
 #define REDUCE(x, n) ((((x) - (n) * PIO2_A) - (n) * PIO2_B) - (n) * QA_R(2.5633440682570896e-12))
 #else
-#define ATAN_LIMIT QA_R(1e150)
+typedef int64_t lane_int;
 #define ROUND_MAGIC QA_R(6755399441055744.0)  /* 1.5·2^52 */
 /* π/2 = PIO2_A + PIO2_B (+ 2.7e-24): PIO2_A has 24 significant bits, so n·PIO2_A is exact */
 #define PIO2_A QA_R(1.5707963705062866)
@@ -29,35 +32,40 @@
 #define REDUCE(x, n) (((x) - (n) * PIO2_A) - (n) * PIO2_B)
 #endif
 
-/* sin and cos of W angles. x = n π/2 + r with |r| <= π/4 (Cody–Waite), then the Taylor
- * series of sin r to r^17 and of cos r to r^16, whose truncation errors (< 1e-19) are below
- * double round-off on |r| <= π/4; the quadrant n mod 4 picks ±sin r or ±cos r. */
+/* 1 when some lane's flag is set */
+static int any_lane(const lane_int *f)
+{
+    lane_int a = 0;
+    int l;
+    for (l = 0; l < W; l++) a |= f[l];
+    return a != 0;
+}
+
+/* sin and cos of W angles. x = n π/2 + r with |r| <= π/4 (Cody–Waite), then fdlibm's
+ * minimax polynomials (k_sin.c, k_cos.c: sin r to r^13, cos r to r^14, error < 2^-58 on
+ * |r| <= π/4); the quadrant n mod 4 picks ±sin r or ±cos r. */
 static void vsincos(const qa_real *restrict x, qa_real *restrict sn, qa_real *restrict cs)
 {
+    lane_int big[W];
     int l;
     for (l = 0; l < W; l++) {
         qa_real xl = (QA_FABS(x[l]) <= TRIG_LIMIT) ? x[l] : QA_R(0.0);
         qa_real n = (xl * TWO_OVER_PI + ROUND_MAGIC) - ROUND_MAGIC;
         qa_real r = REDUCE(xl, n);
         qa_real z = r * r;
-        qa_real ps = QA_R(1.0) / QA_R(355687428096000.0);
-        qa_real pc = QA_R(1.0) / QA_R(20922789888000.0);
         qa_real f = n - QA_R(4.0) * ((n * QA_R(0.25) + ROUND_MAGIC) - ROUND_MAGIC); /* n mod 4 in −2..2 */
-        qa_real sr, cr, sw_s, sw_c;
-        ps = ps * z - QA_R(1.0) / QA_R(1307674368000.0);
-        ps = ps * z + QA_R(1.0) / QA_R(6227020800.0);
-        ps = ps * z - QA_R(1.0) / QA_R(39916800.0);
-        ps = ps * z + QA_R(1.0) / QA_R(362880.0);
-        ps = ps * z - QA_R(1.0) / QA_R(5040.0);
-        ps = ps * z + QA_R(1.0) / QA_R(120.0);
-        ps = ps * z - QA_R(1.0) / QA_R(6.0);
+        qa_real ps, pc, sr, cr, sw_s, sw_c;
+        ps = QA_R(1.58969099521155010221e-10) * z - QA_R(2.50507602534068634195e-08);
+        ps = ps * z + QA_R(2.75573137070700676789e-06);
+        ps = ps * z - QA_R(1.98412698298579493134e-04);
+        ps = ps * z + QA_R(8.33333333332248946124e-03);
+        ps = ps * z - QA_R(1.66666666666666324348e-01);
         sr = r + r * z * ps;
-        pc = pc * z - QA_R(1.0) / QA_R(87178291200.0);
-        pc = pc * z + QA_R(1.0) / QA_R(479001600.0);
-        pc = pc * z - QA_R(1.0) / QA_R(3628800.0);
-        pc = pc * z + QA_R(1.0) / QA_R(40320.0);
-        pc = pc * z - QA_R(1.0) / QA_R(720.0);
-        pc = pc * z + QA_R(1.0) / QA_R(24.0);
+        pc = QA_R(-1.13596475577881948265e-11) * z + QA_R(2.08757232129817482790e-09);
+        pc = pc * z - QA_R(2.75573143513906633035e-07);
+        pc = pc * z + QA_R(2.48015872894767294178e-05);
+        pc = pc * z - QA_R(1.38888888888741095749e-03);
+        pc = pc * z + QA_R(4.16666666666666019037e-02);
         cr = (QA_R(1.0) - QA_R(0.5) * z) + z * z * pc;
         /* quadrant 0: (sr, cr), 1: (cr, −sr), 2 (f = ±2): (−sr, −cr), 3 (f = −1): (−cr, sr) */
         sw_s = (f * f == QA_R(1.0)) ? cr : sr;
@@ -66,39 +74,41 @@ static void vsincos(const qa_real *restrict x, qa_real *restrict sn, qa_real *re
         sn[l] = (f > QA_R(1.5)) ? -sw_s : sw_s;
         sw_c = (f > QA_R(0.5)) ? -sw_c : sw_c;
         cs[l] = (f < QA_R(-1.5)) ? -sw_c : sw_c;
+        big[l] = (QA_FABS(x[l]) <= TRIG_LIMIT) ? 0 : 1;
     }
-    for (l = 0; l < W; l++)
-        if (!(QA_FABS(x[l]) <= TRIG_LIMIT)) { sn[l] = QA_SIN(x[l]); cs[l] = QA_COS(x[l]); }
+    if (any_lane(big))
+        for (l = 0; l < W; l++)
+            if (big[l]) { sn[l] = QA_SIN(x[l]); cs[l] = QA_COS(x[l]); }
 }
 
-/* atan of W values: three halvings atan x = 2 atan(x / (1 + sqrt(1 + x²))) bring |x| below
- * tan(π/16) ≈ 0.199, where the Taylor series to x^25 is exact to double round-off. */
+/* atan of W values, Cephes' atan.c: |x| > tan(3π/8) → π/2 + atan(−1/|x|), |x| > 0.66 →
+ * π/4 + atan((|x| − 1)/(|x| + 1)), then t + t z P(z)/Q(z) with z = t² (relative error
+ * 1.8e-16 on [−10, 10]); one division for the reduction, one for the rational. */
 static void vatan(const qa_real *restrict x, qa_real *restrict y)
 {
+    const qa_real morebits = QA_R(6.123233995736765886130e-17); /* π/2 − PIO2 in double */
     int l;
     for (l = 0; l < W; l++) {
-        qa_real t = (QA_FABS(x[l]) <= ATAN_LIMIT) ? x[l] : QA_R(0.0);
-        qa_real z, p;
-        t = t / (QA_R(1.0) + QA_SQRT(QA_R(1.0) + t * t));
-        t = t / (QA_R(1.0) + QA_SQRT(QA_R(1.0) + t * t));
-        t = t / (QA_R(1.0) + QA_SQRT(QA_R(1.0) + t * t));
-        z = t * t;
-        p = QA_R(1.0) / QA_R(25.0);
-        p = p * z - QA_R(1.0) / QA_R(23.0);
-        p = p * z + QA_R(1.0) / QA_R(21.0);
-        p = p * z - QA_R(1.0) / QA_R(19.0);
-        p = p * z + QA_R(1.0) / QA_R(17.0);
-        p = p * z - QA_R(1.0) / QA_R(15.0);
-        p = p * z + QA_R(1.0) / QA_R(13.0);
-        p = p * z - QA_R(1.0) / QA_R(11.0);
-        p = p * z + QA_R(1.0) / QA_R(9.0);
-        p = p * z - QA_R(1.0) / QA_R(7.0);
-        p = p * z + QA_R(1.0) / QA_R(5.0);
-        p = p * z - QA_R(1.0) / QA_R(3.0);
-        y[l] = QA_R(8.0) * (t + t * z * p);
+        qa_real ax = QA_FABS(x[l]);
+        qa_real hi = (ax > QA_R(2.41421356237309504880)) ? QA_R(1.0) : QA_R(0.0);
+        qa_real mid = (ax > QA_R(0.66)) ? QA_R(1.0) - hi : QA_R(0.0);
+        qa_real num = (hi != 0) ? QA_R(-1.0) : ((mid != 0) ? ax - QA_R(1.0) : ax);
+        qa_real den = (hi != 0) ? ax : ((mid != 0) ? ax + QA_R(1.0) : QA_R(1.0));
+        qa_real y0 = (hi != 0) ? QA_R(1.57079632679489661923) : ((mid != 0) ? QA_R(0.78539816339744830962) : QA_R(0.0));
+        qa_real mb = (hi != 0) ? morebits : ((mid != 0) ? QA_R(0.5) * morebits : QA_R(0.0));
+        qa_real t = num / den, z = t * t, p, q, r;
+        p = QA_R(-8.750608600031904122785e-1) * z - QA_R(1.615753718733365076637e1);
+        p = p * z - QA_R(7.500855792314704667340e1);
+        p = p * z - QA_R(1.228866684490136173410e2);
+        p = p * z - QA_R(6.485021904942025371773e1);
+        q = z + QA_R(2.485846490142306297962e1);
+        q = q * z + QA_R(1.650270098316988542046e2);
+        q = q * z + QA_R(4.328810604912902668951e2);
+        q = q * z + QA_R(4.853903996359136964868e2);
+        q = q * z + QA_R(1.945506571482613964425e2);
+        r = y0 + ((t + t * (z * p / q)) + mb);
+        y[l] = (x[l] < QA_R(0.0)) ? -r : r;
     }
-    for (l = 0; l < W; l++)
-        if (!(QA_FABS(x[l]) <= ATAN_LIMIT)) y[l] = QA_ATAN(x[l]);
 }
 
 void qa_sim_vsincos(const qa_real x[QA_SIM_BLOCK], qa_real sn[QA_SIM_BLOCK], qa_real cs[QA_SIM_BLOCK])
@@ -114,14 +124,28 @@ void qa_sim_vatan(const qa_real x[QA_SIM_BLOCK], qa_real y[QA_SIM_BLOCK])
 /* One r = 1 observer (n = 3) per lane: x̂ <- ad x̂ + bd u + ld y, as qa_gpio_step. */
 typedef struct {
     qa_real ad[9][W], bd[3][W], ld[3][W], x[3][W];
+    int euler; /* every lane has Euler's pattern ad = [[·, ·, 0], [·, 1, ·], [·, 0, 1]], bd = (0, ·, 0) */
 } obs_lanes;
+
+#define SHARED_TRIG (((4 + QA_CH_N * QA_DIST_SINES) + W - 1) / W * W) /* reference + sines, whole blocks */
+#define SINE_UNUSED (-2)                                             /* no lane has amp != 0 */
+#define SINE_PER_LANE (-1)                                           /* (ω, phase) differ by lane */
+
+/* the controls of one sample, per lane */
+typedef struct {
+    qa_real sps[W], cps[W], sth[W], cth[W], sph[W], cph[W];
+    qa_real thrust[W], tau[3][W], u[3][W], e_att[3][W], theta_ref[W], phi_ref[W];
+    qa_real sat_f[W], sat_a[W], sat_t[W]; /* 1 or 0 */
+} controls;
 
 typedef struct {
     const qa_sim_config *cfg[W];
     int ref_shared;                               /* every lane has the same reference */
-    int sine_shared[QA_CH_N][QA_DIST_SINES];      /* every lane has the same (ω, phase) */
-    int sine_used[QA_CH_N][QA_DIST_SINES];        /* some lane has amp != 0 */
-    int sine_same[QA_CH_N][QA_DIST_SINES];        /* first shared sine with the same (ω, phase) */
+    /* §7 disturbance sines: slot[ch][k] is the index of sin(ω t + phase) in dsin (shared by
+     * every lane, each distinct (ω, phase) once), SINE_PER_LANE (then in lsin) or SINE_UNUSED */
+    int slot[QA_CH_N][QA_DIST_SINES], n_dsine;
+    qa_real dfreq[QA_CH_N * QA_DIST_SINES], dphase[QA_CH_N * QA_DIST_SINES], dsin[QA_CH_N * QA_DIST_SINES];
+    qa_real lsin[QA_CH_N][QA_DIST_SINES][W];
     /* outer and attitude laws */
     qa_real zm[W], k0z[W], k1z[W], fmin[W], fmax[W], tilt[W];
     qa_real k0[2][W], k1[2][W], amax[W], uzmin[W];
@@ -134,12 +158,23 @@ typedef struct {
     qa_real s[QA_STATE_N][W];
     /* reference sample, per lane */
     qa_real rp[3][W], rv[3][W], ra[3][W], ryaw[W];
+    controls u;
     /* summary accumulators */
     qa_real acc_e2[W], acc_o2[W], acc_f2[W], acc_t2[W], max_e[W], diverged_at[W];
     /* counters and flags as reals (exact integers to 2^53 in double, 2^24 in float): the
      * compiler vectorises a loop whose lanes are all of one type */
     qa_real active[W], steps[W], n_stat[W], sat_f[W], sat_a[W], sat_t[W];
+    int n_dead;                                   /* lanes no longer active */
 } block;
+
+/* 1 when some lane of v is not 0 */
+static int any_nonzero(const qa_real *v)
+{
+    lane_int f[W];
+    int l;
+    for (l = 0; l < W; l++) f[l] = (v[l] != 0) ? 1 : 0;
+    return any_lane(f);
+}
 
 static void copy_obs(obs_lanes *o, int l, const qa_gpio *g)
 {
@@ -150,6 +185,16 @@ static void copy_obs(obs_lanes *o, int l, const qa_gpio *g)
         o->ld[i][l] = g->ld[i];
         o->x[i][l] = g->x[i];
     }
+}
+
+static void find_euler(obs_lanes *o)
+{
+    int l;
+    o->euler = 1;
+    for (l = 0; l < W; l++)
+        if (o->ad[2][l] != 0 || o->ad[4][l] != 1 || o->ad[7][l] != 0 || o->ad[8][l] != 1 || o->bd[0][l] != 0 ||
+            o->bd[2][l] != 0)
+            o->euler = 0;
 }
 
 /* lane l of the block from configuration c (the initial state of qa_sim_run's init_memory) */
@@ -197,54 +242,168 @@ static void load_lane(block *b, int l, const qa_sim_config *c)
 
 static void find_shared(block *b)
 {
-    int l, ch, k;
+    int l, ch, k, j;
     const qa_sim_config *c0 = b->cfg[0];
     b->ref_shared = 1;
     for (l = 1; l < W; l++)
         if (memcmp(&b->cfg[l]->reference, &c0->reference, sizeof c0->reference) != 0) b->ref_shared = 0;
+    b->n_dsine = 0;
     for (ch = 0; ch < QA_CH_N; ch++)
         for (k = 0; k < QA_DIST_SINES; k++) {
-            b->sine_shared[ch][k] = 1;
-            b->sine_used[ch][k] = 0;
+            const qa_disturbance *d0 = &c0->plant.dist[ch];
+            int shared = 1, used = 0;
             for (l = 0; l < W; l++) {
                 const qa_disturbance *d = &b->cfg[l]->plant.dist[ch];
-                if (d->freq[k] != c0->plant.dist[ch].freq[k] || d->phase[k] != c0->plant.dist[ch].phase[k])
-                    b->sine_shared[ch][k] = 0;
-                if (d->amp[k] != 0) b->sine_used[ch][k] = 1;
+                if (d->freq[k] != d0->freq[k] || d->phase[k] != d0->phase[k]) shared = 0;
+                if (d->amp[k] != 0) used = 1;
+            }
+            b->slot[ch][k] = !used ? SINE_UNUSED : !shared ? SINE_PER_LANE : b->n_dsine;
+            if (b->slot[ch][k] != b->n_dsine) continue;
+            /* the §7 defaults share sin t across four channels: each distinct sine once */
+            for (j = 0; j < b->n_dsine; j++)
+                if (b->dfreq[j] == d0->freq[k] && b->dphase[j] == d0->phase[k]) b->slot[ch][k] = j;
+            if (b->slot[ch][k] == b->n_dsine) {
+                b->dfreq[b->n_dsine] = d0->freq[k];
+                b->dphase[b->n_dsine++] = d0->phase[k];
             }
         }
-    /* the §7 defaults share sin t across four channels: evaluate each distinct sine once */
-    for (ch = 0; ch < QA_CH_N * QA_DIST_SINES; ch++) {
-        const qa_disturbance *d = c0->plant.dist;
-        int j, c = ch / QA_DIST_SINES, i = ch % QA_DIST_SINES;
-        b->sine_same[c][i] = ch;
-        for (j = 0; j < ch && b->sine_shared[c][i]; j++)
-            if (b->sine_shared[j / QA_DIST_SINES][j % QA_DIST_SINES] &&
-                b->sine_used[j / QA_DIST_SINES][j % QA_DIST_SINES] &&
-                d[j / QA_DIST_SINES].freq[j % QA_DIST_SINES] == d[c].freq[i] &&
-                d[j / QA_DIST_SINES].phase[j % QA_DIST_SINES] == d[c].phase[i]) {
-                b->sine_same[c][i] = j;
-                break;
-            }
-    }
+    for (l = 0; l < 6; l++) find_euler(&b->obs[l]);
+    b->n_dead = 0;
 }
 
-static void reference_lanes(block *b, qa_real t)
+/* the reference segment in force at t, and τ = t − its start (as qa_reference_eval) */
+static const qa_ref_segment *active_segment(const qa_reference *r, qa_real t, qa_real *tau)
 {
-    qa_ref_sample r;
-    int l, i;
+    int i = 0, n = (r->count > QA_REF_MAX_SEGMENTS) ? QA_REF_MAX_SEGMENTS : r->count;
+    while (i + 1 < n && t >= r->seg[i + 1].t_begin) i++;
+    *tau = t - r->seg[i].t_begin;
+    return &r->seg[i];
+}
+
+/* the sin/cos arguments of a Lissajous (3) or circle (1) segment, then its yaw sine;
+ * returns how many, or −1 for the other kinds (qa_reference_eval then) */
+static int segment_args(const qa_ref_segment *g, qa_real tau, qa_real *arg, int stride)
+{
+    int i, n = 0;
+    if (g->kind == QA_REF_LISSAJOUS)
+        for (i = 0; i < 3; i++) arg[(n++) * stride] = g->freq[i] * tau + g->phase[i];
+    else if (g->kind == QA_REF_CIRCLE)
+        arg[(n++) * stride] = g->omega * tau + g->phase0;
+    else
+        return -1;
+    if (g->yaw_amp != 0) arg[(n++) * stride] = g->yaw_freq * tau + g->yaw_phase;
+    return n;
+}
+
+/* eval_segment of reference.c (§7, §8) from those sines and cosines: position, velocity,
+ * acceleration and yaw, the terms in its order */
+static void segment_sample(const qa_ref_segment *g, qa_real tau, const qa_real *sn, const qa_real *cs,
+                           int stride, qa_ref_sample *o)
+{
+    int i, n = 3;
+    for (i = 0; i < 3; i++) { o->pos[i] = g->p0[i]; o->vel[i] = 0; o->acc[i] = 0; }
+    if (g->kind == QA_REF_LISSAJOUS) {
+        for (i = 0; i < 3; i++) {
+            qa_real w = g->freq[i], a = g->amp[i], s = sn[i * stride], c = cs[i * stride];
+            o->pos[i] = g->offset[i] + a * s;
+            o->vel[i] = a * w * c;
+            o->acc[i] = -a * w * w * s;
+        }
+    } else {
+        qa_real w = g->omega, r = g->radius, s = sn[0], c = cs[0];
+        n = 1;
+        o->pos[0] = g->p0[0] + r * c;  o->pos[1] = g->p0[1] + r * s;
+        o->vel[0] = -r * w * s;        o->vel[1] = r * w * c;
+        o->acc[0] = -r * w * w * c;    o->acc[1] = -r * w * w * s;
+    }
+    o->yaw = g->yaw0 + g->yaw_rate * tau;
+    if (g->yaw_amp != 0) o->yaw += g->yaw_amp * sn[n * stride];
+}
+
+static void set_lane_reference(block *b, int l, const qa_ref_sample *r)
+{
+    int i;
+    for (i = 0; i < 3; i++) { b->rp[i][l] = r->pos[i]; b->rv[i][l] = r->vel[i]; b->ra[i][l] = r->acc[i]; }
+    b->ryaw[l] = r->yaw;
+}
+
+/* the reference of every lane at t when it differs by lane: its sines lane-parallel */
+static void reference_per_lane(block *b, qa_real t)
+{
+    qa_real arg[4][W], sn[4][W], cs[4][W], tau[W];
+    const qa_ref_segment *seg[W];
+    int nr[W], l, k, most = 0;
+    memset(arg, 0, sizeof arg);
     for (l = 0; l < W; l++) {
-        if (l == 0 || !b->ref_shared) qa_reference_eval(&b->cfg[l]->reference, t, &r);
-        for (i = 0; i < 3; i++) { b->rp[i][l] = r.pos[i]; b->rv[i][l] = r.vel[i]; b->ra[i][l] = r.acc[i]; }
-        b->ryaw[l] = r.yaw;
+        seg[l] = active_segment(&b->cfg[l]->reference, t, &tau[l]);
+        nr[l] = segment_args(seg[l], tau[l], &arg[0][l], W);
+        most = (nr[l] > most) ? nr[l] : most;
+    }
+    for (k = 0; k < most; k++) vsincos(arg[k], sn[k], cs[k]);
+    for (l = 0; l < W; l++) {
+        qa_ref_sample r;
+        if (nr[l] >= 0) segment_sample(seg[l], tau[l], &sn[0][l], &cs[0][l], W, &r);
+        else qa_reference_eval(&b->cfg[l]->reference, t, &r);
+        set_lane_reference(b, l, &r);
     }
 }
 
-/* qa_gpio_step for r = 1 (finite inputs: the clamps keep every active lane finite) */
+/* the sines of the plant at t (dsin, lsin) and, with_ref, the reference sample of every
+ * lane: the shared arguments (reference, distinct disturbance sines) packed into vectors */
+static void step_trig(block *b, qa_real t, int with_ref)
+{
+    qa_real arg[SHARED_TRIG], sn[SHARED_TRIG], cs[SHARED_TRIG], tau = 0;
+    const qa_ref_segment *seg = 0;
+    int n_ref = 0, n, j, ch, k, l;
+    if (with_ref && b->ref_shared) {
+        seg = active_segment(&b->cfg[0]->reference, t, &tau);
+        n_ref = segment_args(seg, tau, arg, 1);
+    }
+    n = (n_ref > 0) ? n_ref : 0;
+    for (j = 0; j < b->n_dsine; j++) arg[n + j] = b->dfreq[j] * t + b->dphase[j];
+    n += b->n_dsine;
+    for (j = n; j < SHARED_TRIG; j++) arg[j] = 0;
+    for (j = 0; j < n; j += W) vsincos(arg + j, sn + j, cs + j);
+    for (j = 0; j < b->n_dsine; j++) b->dsin[j] = sn[(n_ref > 0 ? n_ref : 0) + j];
+    for (ch = 0; ch < QA_CH_N; ch++)
+        for (k = 0; k < QA_DIST_SINES; k++)
+            if (b->slot[ch][k] == SINE_PER_LANE) {
+                qa_real a[W], c[W];
+                for (l = 0; l < W; l++) {
+                    const qa_disturbance *d = &b->cfg[l]->plant.dist[ch];
+                    a[l] = d->freq[k] * t + d->phase[k];
+                }
+                vsincos(a, b->lsin[ch][k], c);
+            }
+    if (!with_ref) return;
+    if (b->ref_shared) {
+        qa_ref_sample r;
+        if (n_ref >= 0) segment_sample(seg, tau, sn, cs, 1, &r);
+        else qa_reference_eval(&b->cfg[0]->reference, t, &r);
+        for (l = 0; l < W; l++) set_lane_reference(b, l, &r);
+    } else {
+        reference_per_lane(b, t);
+    }
+}
+
+/* qa_gpio_step for r = 1 (finite inputs: the clamps keep every active lane finite); with
+ * Euler's pattern the products by 0 and 1 are left out (the same sums, exactly) */
 static void obs_step(obs_lanes *restrict o, const qa_real *restrict y, const qa_real *restrict u)
 {
     qa_real xn[3][W];
     int i, l;
+    if (o->euler) {
+        for (l = 0; l < W; l++) {
+            qa_real x0 = o->x[0][l], x1 = o->x[1][l], x2 = o->x[2][l];
+            qa_real s0 = (o->ld[0][l] * y[l] + o->ad[0][l] * x0) + o->ad[1][l] * x1;
+            qa_real s1 = (((o->bd[1][l] * u[l] + o->ld[1][l] * y[l]) + o->ad[3][l] * x0) + x1) + o->ad[5][l] * x2;
+            qa_real s2 = (o->ld[2][l] * y[l] + o->ad[6][l] * x0) + x2;
+            o->x[0][l] = qa_clamp(s0, -OBS_LIMIT, OBS_LIMIT);
+            o->x[1][l] = qa_clamp(s1, -OBS_LIMIT, OBS_LIMIT);
+            o->x[2][l] = qa_clamp(s2, -OBS_LIMIT, OBS_LIMIT);
+        }
+        return;
+    }
     for (i = 0; i < 3; i++)
         for (l = 0; l < W; l++) {
             qa_real s = o->bd[i][l] * u[l] + o->ld[i][l] * y[l];
@@ -257,13 +416,6 @@ static void obs_step(obs_lanes *restrict o, const qa_real *restrict y, const qa_
     for (i = 0; i < 3; i++)
         for (l = 0; l < W; l++) o->x[i][l] = xn[i][l];
 }
-
-/* the controls of one sample, per lane */
-typedef struct {
-    qa_real sps[W], cps[W], sth[W], cth[W], sph[W], cph[W];
-    qa_real thrust[W], tau[3][W], u[3][W], e_att[3][W], theta_ref[W], phi_ref[W];
-    qa_real sat_f[W], sat_a[W], sat_t[W]; /* 1 or 0 */
-} controls;
 
 /* qa_outer_step (eqs. (12), (23)–(25)) on every lane; advances the position observers */
 static void outer_lanes(block *b, controls *u)
@@ -305,12 +457,13 @@ static void outer_lanes(block *b, controls *u)
         u->u[0][l] = ux[l];
         u->u[1][l] = uy[l];
     }
-    for (l = 0; l < W; l++)
-        if (u->sat_a[l] != 0) { /* eq. (13) at the saturated angles: rare, scalar */
-            qa_real ta = QA_TAN(u->theta_ref[l]), tb = QA_TAN(u->phi_ref[l]) / QA_COS(u->theta_ref[l]);
-            u->u[0][l] = uzg[l] * (u->cps[l] * ta + u->sps[l] * tb);
-            u->u[1][l] = uzg[l] * (u->sps[l] * ta - u->cps[l] * tb);
-        }
+    if (any_nonzero(u->sat_a))
+        for (l = 0; l < W; l++)
+            if (u->sat_a[l] != 0) { /* eq. (13) at the saturated angles: rare, scalar */
+                qa_real ta = QA_TAN(u->theta_ref[l]), tb = QA_TAN(u->phi_ref[l]) / QA_COS(u->theta_ref[l]);
+                u->u[0][l] = uzg[l] * (u->cps[l] * ta + u->sps[l] * tb);
+                u->u[1][l] = uzg[l] * (u->sps[l] * ta - u->cps[l] * tb);
+            }
     obs_step(&b->obs[0], b->s[QA_S_X], u->u[0]);
     obs_step(&b->obs[1], b->s[QA_S_Y], u->u[1]);
     obs_step(&b->obs[2], b->s[QA_S_Z], u->u[2]);
@@ -320,6 +473,7 @@ static void outer_lanes(block *b, controls *u)
 static void attitude_lanes(block *b, controls *u)
 {
     const qa_real two_pi = QA_R(2.0) * QA_PI;
+    lane_int far[W];
     int i, l;
     for (l = 0; l < W; l++) {
         qa_real e = b->s[QA_S_PSI][l] - b->ryaw[l];
@@ -329,8 +483,10 @@ static void attitude_lanes(block *b, controls *u)
         u->e_att[1][l] = b->s[QA_S_THETA][l] - u->theta_ref[l];
         u->e_att[2][l] = b->s[QA_S_PHI][l] - u->phi_ref[l];
     }
-    for (l = 0; l < W; l++) /* what qa_wrap_pi would still do (|e| beyond 3π) */
-        if (!(u->e_att[0][l] <= QA_PI && u->e_att[0][l] > -QA_PI)) u->e_att[0][l] = qa_wrap_pi(u->e_att[0][l]);
+    for (l = 0; l < W; l++) far[l] = (u->e_att[0][l] <= QA_PI && u->e_att[0][l] > -QA_PI) ? 0 : 1;
+    if (any_lane(far)) /* what qa_wrap_pi would still do (|e| beyond 3π) */
+        for (l = 0; l < W; l++)
+            if (far[l]) u->e_att[0][l] = qa_wrap_pi(u->e_att[0][l]);
     for (l = 0; l < W; l++) u->sat_t[l] = 0;
     for (i = 0; i < 3; i++)
         for (l = 0; l < W; l++) {
@@ -366,69 +522,63 @@ static void statistics(block *b, const controls *u, int in_window)
     }
 }
 
-/* ξ of eqs. (1)–(4) and §7 at time t; sv holds sin(ω t + phase) per channel and sine */
+/* ξ of eqs. (1)–(4) and §7 at time t (its sines from step_trig), then one Euler step */
 static void plant_euler(block *b, const controls *u, qa_real t, qa_real dt)
 {
-    qa_real sv[QA_CH_N][QA_DIST_SINES][W], ds[QA_STATE_N][W];
+    qa_real xi[QA_CH_N][W], ds[QA_STATE_N][W];
     int ch, k, l, i;
-    for (ch = 0; ch < QA_CH_N; ch++)
-        for (k = 0; k < QA_DIST_SINES; k++) {
-            if (!b->sine_used[ch][k]) {
-                for (l = 0; l < W; l++) sv[ch][k][l] = 0;
-            } else if (b->sine_shared[ch][k]) {
-                const qa_disturbance *d = &b->cfg[0]->plant.dist[ch];
-                int same = b->sine_same[ch][k];
-                qa_real v = (same < ch * QA_DIST_SINES + k) ? sv[same / QA_DIST_SINES][same % QA_DIST_SINES][0]
-                                                            : QA_SIN(d->freq[k] * t + d->phase[k]);
-                for (l = 0; l < W; l++) sv[ch][k][l] = v;
-            } else {
-                for (l = 0; l < W; l++) {
-                    const qa_disturbance *d = &b->cfg[l]->plant.dist[ch];
-                    sv[ch][k][l] = QA_SIN(d->freq[k] * t + d->phase[k]);
-                }
+    for (ch = 0; ch < QA_CH_N; ch++) {
+        for (l = 0; l < W; l++)
+            xi[ch][l] = b->dconst[ch][l] + b->dslope[ch][l] * t - b->ddrag[ch][l] * b->s[QA_S_VX + ch][l];
+        for (k = 0; k < QA_DIST_SINES; k++) { /* amp 0 in a lane adds ±0: qa_disturbance_eval's skip */
+            int slot = b->slot[ch][k];
+            if (slot >= 0) {
+                qa_real v = b->dsin[slot];
+                for (l = 0; l < W; l++) xi[ch][l] += b->damp[ch][k][l] * v;
+            } else if (slot == SINE_PER_LANE) {
+                for (l = 0; l < W; l++) xi[ch][l] += b->damp[ch][k][l] * b->lsin[ch][k][l];
             }
         }
+    }
     for (l = 0; l < W; l++) {
-        qa_real xi[QA_CH_N], a = u->thrust[l] / b->mass[l];
+        qa_real a = u->thrust[l] / b->mass[l];
         qa_real dpsi = b->s[QA_S_DPSI][l], dth = b->s[QA_S_DTHETA][l], dphi = b->s[QA_S_DPHI][l];
-        for (ch = 0; ch < QA_CH_N; ch++) {
-            qa_real v = b->dconst[ch][l] + b->dslope[ch][l] * t - b->ddrag[ch][l] * b->s[QA_S_VX + ch][l];
-            for (k = 0; k < QA_DIST_SINES; k++) v += b->damp[ch][k][l] * sv[ch][k][l];
-            xi[ch] = v;
-        }
-        xi[QA_CH_Z] -= b->g[l];
-        xi[QA_CH_PSI] += dth * dphi * b->gyro_num[0][l] / b->gyro_den[0][l];
-        xi[QA_CH_THETA] += dphi * dpsi * b->gyro_num[1][l] / b->gyro_den[1][l];
-        xi[QA_CH_PHI] += dth * dpsi * b->gyro_num[2][l] / b->gyro_den[2][l];
+        xi[QA_CH_Z][l] -= b->g[l];
+        xi[QA_CH_PSI][l] += dth * dphi * b->gyro_num[0][l] / b->gyro_den[0][l];
+        xi[QA_CH_THETA][l] += dphi * dpsi * b->gyro_num[1][l] / b->gyro_den[1][l];
+        xi[QA_CH_PHI][l] += dth * dpsi * b->gyro_num[2][l] / b->gyro_den[2][l];
         for (i = 0; i < 6; i++) ds[i][l] = b->s[6 + i][l];
-        ds[QA_S_VX][l] = a * (u->cps[l] * u->sth[l] * u->cph[l] + u->sps[l] * u->sph[l]) + xi[QA_CH_X]; /* (1) */
-        ds[QA_S_VY][l] = a * (u->sps[l] * u->sth[l] * u->cph[l] - u->cps[l] * u->sph[l]) + xi[QA_CH_Y]; /* (2) */
-        ds[QA_S_VZ][l] = a * u->cth[l] * u->cph[l] + xi[QA_CH_Z];                                       /* (3) */
-        for (i = 0; i < 3; i++) ds[QA_S_DPSI + i][l] = u->tau[i][l] + xi[QA_CH_PSI + i];               /* (4) */
+        ds[QA_S_VX][l] = a * (u->cps[l] * u->sth[l] * u->cph[l] + u->sps[l] * u->sph[l]) + xi[QA_CH_X][l]; /* (1) */
+        ds[QA_S_VY][l] = a * (u->sps[l] * u->sth[l] * u->cph[l] - u->cps[l] * u->sph[l]) + xi[QA_CH_Y][l]; /* (2) */
+        ds[QA_S_VZ][l] = a * u->cth[l] * u->cph[l] + xi[QA_CH_Z][l];                                       /* (3) */
+        for (i = 0; i < 3; i++) ds[QA_S_DPSI + i][l] = u->tau[i][l] + xi[QA_CH_PSI + i][l];               /* (4) */
     }
     for (i = 0; i < QA_STATE_N; i++)
         for (l = 0; l < W; l++) b->s[i][l] += dt * ds[i][l];
 }
 
-static void attitude_trig(const block *b, controls *u)
+static void attitude_trig(block *b)
 {
-    vsincos(b->s[QA_S_PSI], u->sps, u->cps);
-    vsincos(b->s[QA_S_THETA], u->sth, u->cth);
-    vsincos(b->s[QA_S_PHI], u->sph, u->cph);
+    vsincos(b->s[QA_S_PSI], b->u.sps, b->u.cps);
+    vsincos(b->s[QA_S_THETA], b->u.sth, b->u.cth);
+    vsincos(b->s[QA_S_PHI], b->u.sph, b->u.cph);
 }
 
 /* 1 while some lane is still flying; lanes whose state left the bounds stop here */
 static int check_lanes(block *b, qa_real t_next)
 {
-    qa_real bad[W];
+    lane_int bad[W];
     int i, l, any = 0;
     for (l = 0; l < W; l++) bad[l] = 0;
     for (i = 0; i < QA_STATE_N; i++) /* state_ok of sim.c: false for NaN, ±inf and |v| > 1e6 */
-        for (l = 0; l < W; l++) bad[l] = (QA_FABS(b->s[i][l]) <= QA_R(1e6)) ? bad[l] : QA_R(1.0);
+        for (l = 0; l < W; l++) bad[l] |= (QA_FABS(b->s[i][l]) <= QA_R(1e6)) ? 0 : 1;
+    if (b->n_dead == 0 && !any_lane(bad)) return 1;
+    b->n_dead = 0;
     for (l = 0; l < W; l++) {
-        if (b->active[l] != 0 && bad[l] != 0) { b->active[l] = 0; b->diverged_at[l] = t_next; }
+        if (b->active[l] != 0 && bad[l]) { b->active[l] = 0; b->diverged_at[l] = t_next; }
         if (b->active[l] == 0) for (i = 0; i < QA_STATE_N; i++) b->s[i][l] = 0; /* keep dead lanes finite */
         any |= (b->active[l] != 0);
+        b->n_dead += (b->active[l] == 0);
     }
     return any;
 }
@@ -437,23 +587,23 @@ static void run_block(block *b, const qa_sim_config *c)
 {
     long n_steps = qa_multiple_of(c->duration_s, c->outer_loop.period_s), n_sub = qa_multiple_of(c->outer_loop.period_s, c->dt_s);
     long k, j;
-    controls u;
     int l;
     find_shared(b);
     for (k = 0; k <= n_steps; k++) {
         qa_real t = (qa_real)k * c->outer_loop.period_s;
-        reference_lanes(b, t);
-        attitude_trig(b, &u);
-        outer_lanes(b, &u);
-        attitude_lanes(b, &u);
-        statistics(b, &u, t >= c->transient_s - QA_R(1e-9));
+        step_trig(b, t, 1);
+        attitude_trig(b);
+        outer_lanes(b, &b->u);
+        attitude_lanes(b, &b->u);
+        statistics(b, &b->u, t >= c->transient_s - QA_R(1e-9));
         if (k == n_steps) break;
-        obs_step(&b->obs[3], u.e_att[0], u.tau[0]);
-        obs_step(&b->obs[4], u.e_att[1], u.tau[1]);
-        obs_step(&b->obs[5], u.e_att[2], u.tau[2]);
+        obs_step(&b->obs[3], b->u.e_att[0], b->u.tau[0]);
+        obs_step(&b->obs[4], b->u.e_att[1], b->u.tau[1]);
+        obs_step(&b->obs[5], b->u.e_att[2], b->u.tau[2]);
         for (j = 0; j < n_sub; j++) {
-            if (j > 0) attitude_trig(b, &u);
-            plant_euler(b, &u, t + (qa_real)j * c->dt_s, c->dt_s);
+            qa_real tj = t + (qa_real)j * c->dt_s;
+            if (j > 0) { attitude_trig(b); step_trig(b, tj, 0); }
+            plant_euler(b, &b->u, tj, c->dt_s);
         }
         for (l = 0; l < W; l++) b->steps[l] += b->active[l];
         if (!check_lanes(b, t + c->outer_loop.period_s)) break;
