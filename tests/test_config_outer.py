@@ -256,6 +256,9 @@ def test_lab_reference_flies_a_yaw():
         assert ref(t)["yaw"] == pytest.approx(1.2 + 0.1 * t) and ref(t)["yaw_rate"] == pytest.approx(0.1)
     with pytest.raises(LabConfigError, match="reference.yaw_rate_radps"):
         load_lab_config(LAB_SITL, ["reference.yaw_rate_radps=5"])
+    warned = load_lab_config(LAB_SITL, ["reference.yaw_rate_radps=1.5"]).warnings
+    assert warned == ("reference.yaw_rate_radps = 1.5: beyond outer_loop.heading.yaw_rate_max_radps = 1; the heading "
+                      "loop clips the turn and the heading falls behind",)
 
 
 def test_one_stick_map_schema_with_betaflights_ranges():

@@ -6,6 +6,7 @@
   conversion to ``qa_outer_params``, with the design's acceptance checks;
 - :mod:`~quadadrc.config.sticks` — the stick map and thrust map;
 - :mod:`~quadadrc.config.reference` — reference segments and LAB.toml's flight plan;
+- :mod:`~quadadrc.config.plant` — the paper model and the rigid body;
 - :mod:`~quadadrc.config.scenario` (paper model), :mod:`~quadadrc.config.flight` (flight
   scenario), :mod:`~quadadrc.config.lab` (LAB.toml), composed from them.
 """

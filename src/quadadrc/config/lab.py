@@ -721,6 +721,11 @@ def _angle_checks(cfg: LabConfigSpec, warnings: list) -> None:
         warnings.append(f"outer_loop.angle_max_rad = {g.angle_max_rad:g}: the controller may command a tilt at or beyond "
                         f"limits.tilt_limit_rad = {cfg.limits.tilt_limit_rad:g}, which the supervisor treats as a "
                         f"breach ({cfg.limits.breach_action}); keep angle_max_rad below it")
+    plan, heading = cfg.reference, g.heading
+    if plan is not None and abs(plan.yaw_rate_radps) > heading.yaw_rate_max_radps:
+        warnings.append(f"reference.yaw_rate_radps = {plan.yaw_rate_radps:g}: beyond outer_loop.heading."
+                        f"yaw_rate_max_radps = {heading.yaw_rate_max_radps:g}; the heading loop clips the turn and "
+                        f"the heading falls behind")
     stick = math.radians(cfg.stick_map.angle_limit_deg)
     if g.angle_max_rad > stick:
         warnings.append(f"outer_loop.angle_max_rad = {g.angle_max_rad:g}: beyond stick_map.angle_limit_deg = "
