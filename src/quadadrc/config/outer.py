@@ -239,7 +239,8 @@ def outer_params(spec: OuterLoopSpec, *, g: float, mass_kg: float | None = None,
     mass_kg, thrust_min_n, thrust_max_n : float, optional
         Used where ``spec`` leaves the field out (the plant's mass, LAB.toml's 0 and
         2 m g …). A thrust limit neither gives is left out of ``z``: the flight stepper
-        then derives it from its stick map; :class:`quadadrc.core.OuterLoop` needs both.
+        then derives it from its stick map; :class:`quadadrc.core.OuterLoop` takes 0 for
+        a missing ``thrust_min_n`` and refuses a missing ``thrust_max_n``.
 
     Raises
     ------
