@@ -1,5 +1,5 @@
 # The outer ADRC loop on your own plant: a point mass whose attitude follows the commanded
-# angles with a 40 ms lag (the inner loop), 10 % heavier than the controller believes, in wind.
+# angles with a 40 ms lag (the inner loop), 11 % heavier than the controller believes, in wind.
 import numpy as np
 from quadadrc import Controller, Pose, ReferenceSample
 from quadadrc.core import Reference
@@ -15,6 +15,7 @@ for k in range(int(30.0 / dt)):
     ref = ReferenceSample.from_core(circle(k * dt))
     out = ctrl.step(k * dt, Pose(*pos, *att), ref)
     errors.append(np.linalg.norm(pos - ref.pos))
+    # the plant: attitude lag, thrust along R_z(yaw) R_y(pitch) R_x(roll) e3, gravity, wind
     att += dt / lag_s * (np.array([out.roll_ref, out.pitch_ref, out.yaw_ref]) - att)
     (cr, cp, cy), (sr, sp, sy) = np.cos(att), np.sin(att)
     thrust_axis = np.array([cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr])

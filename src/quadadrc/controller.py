@@ -48,7 +48,7 @@ from quadadrc.config.outer import (IMPROVED_DEFAULTS, PAPER_CHOICES, HeadingSpec
                                    PositionGainsSpec, outer_checks, outer_params)
 
 __all__ = ["Controller", "Pose", "ReferenceSample", "ControlOutput", "Estimates", "ControllerError", "RateError",
-           "RateWarning", "ControllerWarning", "G_MPS2", "RATE_TOLERANCE"]
+           "RateWarning", "ControllerWarning", "G_MPS2", "RATE_TOLERANCE", "POSITION_LIMIT_M"]
 
 #: Gravity (m/s²) unless ``g_mps2`` says otherwise (the paper's, ``plant.g_mps2``).
 G_MPS2 = 9.81
@@ -57,6 +57,11 @@ G_MPS2 = 9.81
 #: moves the observer's discrete poles by about 20 % of |s| dt (≈ 0.04 at the design's
 #: 0.2), which the designs here tolerate; a skipped sample (100 %) is a fault to be told.
 RATE_TOLERANCE = 0.2
+
+#: A measured position beyond this (m) is not a quadrotor's: it is treated as missing.
+#: Fed to the observers, λ0 (up to 1e9 at 1000 rad/s) times it must stay far from the
+#: largest double for the estimates to stay finite; 1000 km keeps a margin of 10^290.
+POSITION_LIMIT_M = 1e6
 
 AXES = ("x", "y", "z")
 RATE_CHECKS = ("refuse", "warn", "off")
@@ -154,9 +159,10 @@ class Pose:
 @dataclass(frozen=True)
 class ReferenceSample:
     """The reference at one instant: position (m), velocity (m/s), acceleration (m/s²),
-    jerk (m/s³; used by the inner-lag model only), yaw (rad) and yaw rate (rad/s).
+    jerk (m/s³), yaw (rad), yaw rate (rad/s) and snap (m/s⁴). Jerk and snap are used only
+    by the inner-lag model's lead (jerk) and the latency compensation's look-ahead.
 
-    ``vel``, ``acc`` and ``jerk`` may be one number for all three axes (``jerk=0``).
+    ``vel``, ``acc``, ``jerk`` and ``snap`` may be one number for all three axes (``jerk=0``).
     Values must be finite (a non-finite reference is refused here, not flown).
     """
 
@@ -166,9 +172,10 @@ class ReferenceSample:
     jerk: tuple[float, float, float] | float = 0.0
     yaw: float = 0.0
     yaw_rate: float = 0.0
+    snap: tuple[float, float, float] | float = 0.0
 
     def __post_init__(self):
-        for name in ("pos", "vel", "acc", "jerk"):
+        for name in ("pos", "vel", "acc", "jerk", "snap"):
             object.__setattr__(self, name, _vec3(getattr(self, name), f"ReferenceSample.{name}", name != "pos"))
         for name in ("yaw", "yaw_rate"):
             object.__setattr__(self, name, _finite(getattr(self, name), f"ReferenceSample.{name}"))
@@ -181,13 +188,13 @@ class ReferenceSample:
     @classmethod
     def from_core(cls, sample: Mapping[str, Any]) -> "ReferenceSample":
         """From a :class:`quadadrc.core.Reference` sample: ``Reference(t)`` or
-        ``Reference.sample(t)`` (which has no jerk: 0)."""
+        ``Reference.sample(t)`` (which has no jerk and snap: 0)."""
         return cls(sample["pos"], sample["vel"], sample["acc"], sample.get("jerk", 0.0), sample.get("yaw", 0.0),
-                   sample.get("yaw_rate", 0.0))
+                   sample.get("yaw_rate", 0.0), sample.get("snap", 0.0))
 
     def _core(self) -> dict:
-        return {"pos": self.pos, "vel": self.vel, "acc": self.acc, "jerk": self.jerk, "yaw": self.yaw,
-                "yaw_rate": self.yaw_rate}
+        return {"pos": self.pos, "vel": self.vel, "acc": self.acc, "jerk": self.jerk, "snap": self.snap,
+                "yaw": self.yaw, "yaw_rate": self.yaw_rate}
 
 
 # --------------------------------------------------------------------------- outputs
@@ -205,7 +212,7 @@ class ControlOutput:
     roll_ref, pitch_ref : float
         Angle references (rad), eqs. (24)–(25), limited to ±angle_max_rad.
     yaw_ref : float
-        The reference's yaw (rad), for an inner loop that takes a heading.
+        The reference's yaw (rad) as given, for an inner loop that takes a heading.
     yaw_rate_cmd : float
         The heading loop's rate (rad/s), for one that takes a rate (Betaflight's yaw stick).
     thrust_saturated, angle_saturated : bool
@@ -214,8 +221,9 @@ class ControlOutput:
         (u_x, u_y, u_z): the accelerations the observers were fed (what the plant should get).
     pose_status : str
         "measured" (a new pose, the observers corrected), "repeated" (``fresh=False``),
-        "missing" (``pose=None``) or "non-finite" (a NaN/inf value: treated as missing);
-        in the last three the observers predict only and the laws use the last measured pose.
+        "missing" (``pose=None``), "non-finite" (a NaN/inf value) or "implausible" (a
+        position beyond :data:`POSITION_LIMIT_M`); in the last four the observers predict
+        only and the laws use the last measured pose.
     """
 
     t: float
@@ -422,6 +430,10 @@ class Controller:
     observer_method, estimator_form, observer_input, inner_lag_s : optional
         Override the mode's choice: "sampled"/"zoh"/"rk4"/"euler", "current"/"predictor",
         "commanded"/"attitude", the inner loop's time constant (s; 0: no model).
+    pose_latency_s, input_latency_s : float, optional
+        The loop delay to compensate by prediction (s; default 0, none): the pose's age
+        when it reaches :meth:`step`, and the time from the output to the vehicle
+        (link, flight controller); ``qa_outer_params``.
     rate_check : "refuse", "warn" or "off"
         What :meth:`step` does when successive ``t`` differ from ``period_s`` by more than
         ``rate_tolerance`` × ``period_s`` (default 20 %, :data:`RATE_TOLERANCE`):
@@ -453,6 +465,7 @@ class Controller:
                  g_mps2: float = G_MPS2, mode: Literal["improved", "paper"] = "improved",
                  observer_method: str | None = None, estimator_form: str | None = None,
                  observer_input: str | None = None, inner_lag_s: float | None = None,
+                 pose_latency_s: float | None = None, input_latency_s: float | None = None,
                  hold_bias: Literal["refuse", "warn", "off"] | None = None,
                  rate_check: Literal["refuse", "warn", "off"] = "refuse", rate_tolerance: float = RATE_TOLERANCE,
                  initial_pose: Pose | None = None, max_speed_mps: float | Sequence[float] | None = None):
@@ -464,7 +477,9 @@ class Controller:
         g = _finite(g_mps2, "g_mps2")
         if g <= 0:
             raise ControllerError(f"g_mps2 = {g:g}: must be > 0")
-        choices = _mode_choices(mode, observer_method, estimator_form, observer_input, inner_lag_s, hold_bias)
+        choices = _mode_choices(mode, hold_bias=hold_bias, observer_method=observer_method,
+                                estimator_form=estimator_form, observer_input=observer_input, inner_lag_s=inner_lag_s,
+                                pose_latency_s=pose_latency_s, input_latency_s=input_latency_s)
         if not isinstance(observer_order, int) or isinstance(observer_order, bool) or not 1 <= observer_order <= 3:
             raise ControllerError(f"observer_order = {observer_order!r}: must be 1, 2 or 3")
         fields = {
@@ -656,7 +671,8 @@ class Controller:
             calls must be ``period_s`` apart (``rate_check``).
         pose : Pose or None
             The measured pose; None when no new measurement arrived. A pose with a
-            non-finite value is treated as missing (``pose_status = "non-finite"``).
+            non-finite value, or a position beyond :data:`POSITION_LIMIT_M`, is treated as
+            missing (``pose_status`` "non-finite", "implausible").
         ref : ReferenceSample (or a :class:`quadadrc.core.Reference` sample mapping)
         fresh : bool
             False when ``pose`` is a repeat of an earlier measurement (the laws use it, the
@@ -686,6 +702,8 @@ class Controller:
             status = "missing"
         elif not pose.is_finite():
             status = "non-finite"
+        elif not all(abs(float(v)) <= POSITION_LIMIT_M for v in pose.position):
+            status = "implausible"
         else:
             status = "measured" if fresh else "repeated"
         if status in ("measured", "repeated"):
@@ -701,7 +719,7 @@ class Controller:
             pose6 = self._held  # type: ignore[assignment]
         out = self._core_step(pose6, sample, status == "measured")
         self._t_last = t
-        return ControlOutput(t, out.thrust_n, out.phi_ref, out.theta_ref, out.psi_ref, out.yaw_rate_cmd,
+        return ControlOutput(t, out.thrust_n, out.phi_ref, out.theta_ref, sample.yaw, out.yaw_rate_cmd,
                              out.sat_thrust, out.sat_angle, tuple(out.u), status)
 
     def _core_step(self, pose6: tuple[float, ...], sample: ReferenceSample, fresh: bool) -> core.OuterOutput:
@@ -709,11 +727,16 @@ class Controller:
         assert loop is not None
         c_ref = getattr(loop, "_ref", None)
         if c_ref is not None:
-            # core.OuterLoop.step copies pos, vel, acc, yaw and yaw rate but not the jerk the
-            # inner-lag model's lead uses (outer_loop.c); it keeps what is written here
+            # core.OuterLoop.step copies pos, vel, acc, yaw and yaw rate but not the jerk and
+            # snap the inner-lag lead and the latency look-ahead use (outer_loop.c); it keeps
+            # what is written here
             for i in range(3):
                 c_ref.jerk[i] = sample.jerk[i]
-        out = loop.step(pose6, sample._core(), fresh)
+                c_ref.snap[i] = sample.snap[i]
+        # yaw into (−π, π] (exact; the identity inside it): the core's qa_wrap_pi steps by
+        # 2π, O(|ψ|) iterations, and never ends beyond |ψ| ≈ 1e16 rad (2π below one ulp)
+        pose6 = (*pose6[:3], _wrap_pi(pose6[3]), *pose6[4:])
+        out = loop.step(pose6, {**sample._core(), "yaw": _wrap_pi(sample.yaw)}, fresh)
         values = (out.thrust_n, out.theta_ref, out.phi_ref, out.psi_ref, out.yaw_rate_cmd, *out.u,
                   *out.pos_hat, *out.vel_hat, *out.xi_hat)
         if not all(math.isfinite(v) for v in values):  # the core guards every law (property-tested)
@@ -742,17 +765,24 @@ class Controller:
 
 # --------------------------------------------------------------------------- helpers
 
-def _mode_choices(mode: str, observer_method, estimator_form, observer_input, inner_lag_s, hold_bias) -> dict:
-    """The discretization, estimator form, observer input, inner-lag model and hold-bias
-    policy of ``mode``, overridden by the arguments given."""
+def _mode_choices(mode: str, *, hold_bias: str | None, **given: Any) -> dict:
+    """The discretization, estimator form, observer input, inner-lag and latency models and
+    hold-bias policy of ``mode``, overridden by the arguments given (not None)."""
     if mode == "paper":
         base = {**PAPER_CHOICES, "observer_method": PAPER_METHODS[0], "hold_bias": "warn"}
     else:
-        base = {key: IMPROVED_DEFAULTS[key] for key in
-                ("observer_method", "estimator_form", "observer_input", "inner_lag_s", "hold_bias")}
-    given = {"observer_method": observer_method, "estimator_form": estimator_form, "observer_input": observer_input,
-             "inner_lag_s": None if inner_lag_s is None else _finite(inner_lag_s, "inner_lag_s"), "hold_bias": hold_bias}
-    return {**base, **{k: v for k, v in given.items() if v is not None}}
+        base = {key: IMPROVED_DEFAULTS[key] for key in (*given, "hold_bias") if key in IMPROVED_DEFAULTS}
+    for key, value in given.items():
+        if value is not None:
+            base[key] = _finite(value, key) if key.endswith("_s") else value
+    if hold_bias is not None:
+        base["hold_bias"] = hold_bias
+    return base
+
+
+def _wrap_pi(angle: float) -> float:
+    """``angle`` in (−π, π], exactly (IEEE remainder); unchanged inside."""
+    return angle if -math.pi < angle <= math.pi else math.remainder(angle, 2.0 * math.pi) or 0.0
 
 
 def _caller_level() -> int:
