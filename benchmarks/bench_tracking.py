@@ -17,7 +17,9 @@ Prints, with and without the fan, every combination of
 * inner-loop model: none, τ = 30 ms and τ = 100 ms (lead in the x–y law, observers fed the
   model's response),
 
-then the steady circle (25–30 s) and the two scenario twins
+then the loop-delay compensation on the twins with the motion capture's latency raised to
+30 and 60 ms (``pose_latency_s`` = that latency, ``input_latency_s`` = the link's mean
+15 ms, against none), and the two scenario twins
 ``paper-flight-improved.toml`` / ``paper-flight-wind-improved.toml`` (the paper's
 scenarios with the outer loop's defaults) against issue 9's targets: ≤ 1.0 cm without
 wind, ≤ 1.5 cm with the fan (the paper's loop: ≈ 3.4 cm).
@@ -78,6 +80,17 @@ def main() -> None:
             print(f"  {method:7s} ({hold_bias(base, method):+.3f}/s) {form:10s} {inp:10s} "
                   f"{'none' if lag == 0 else f'tau {1e3 * lag:.0f} ms':12s} {100 * rms(res, CIRCLE):7.2f} "
                   f"{100 * rms(res, STEADY):7.2f} {tilt:8.1f}°{'   <- the paper' if paper_loop else ''}")
+    print("\nLoop-delay compensation (the twins, motion-capture latency raised), circle / steady RMS, cm:")
+    for label, _, twin, _ in CASES:
+        base = scenario.flight_config(scenario.load_scenario(SCENARIOS / twin), wind=True)
+        for latency in (0.005, 0.030, 0.060):
+            cells = []
+            for comp in ((0.0, 0.0), (latency, 0.015)):
+                cfg = {**base, "mocap": {**base["mocap"], "latency_s": latency},
+                       "outer_loop": {**base["outer_loop"], "pose_latency_s": comp[0], "input_latency_s": comp[1]}}
+                res = flight.simulate_flight(cfg)
+                cells.append(f"{100 * rms(res, CIRCLE):6.2f} / {100 * rms(res, STEADY):5.2f}")
+            print(f"  {label:8s} mocap latency {1e3 * latency:3.0f} ms: none {cells[0]}   compensated {cells[1]}")
     print("\nScenario twins (quadadrc compare scenarios/<paper> scenarios/<twin>):")
     for label, paper, twin, target in CASES:
         got = {}

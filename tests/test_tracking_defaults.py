@@ -46,3 +46,21 @@ def test_twins_differ_only_in_the_outer_loop_defaults(paper, twin):
     assert {k: ob[k] for k in OPTIONS} == core.outer_loop_fields({k: IMPROVED_DEFAULTS[k] for k in OPTIONS})
     assert {k: oa[k] for k in OPTIONS} == core.outer_loop_fields(
         {"observer_method": "rk4", "estimator_form": "predictor", "observer_input": "commanded", "inner_lag_s": 0.0})
+
+
+def test_loop_delay_compensation_keeps_a_60_ms_pose_latency_flying():
+    """Motion capture 60 ms late: the uncompensated loop oscillates (≈ 15 cm RMS, 23° of
+    tilt); with pose_latency_s = 60 ms and input_latency_s = the link's 15 ms it tracks
+    (≈ 1.2 cm, benchmarks/bench_tracking.py)."""
+    base = scenario.flight_config(scenario.load_scenario(SCENARIOS / "paper-flight-improved.toml"))
+    late = {**base, "mocap": {**base["mocap"], "latency_s": 0.060}}
+    got = {}
+    for name, comp in (("none", (0.0, 0.0)), ("compensated", (0.060, 0.015))):
+        cfg = {**late, "outer_loop": {**late["outer_loop"], "pose_latency_s": comp[0], "input_latency_s": comp[1]}}
+        res = flight.simulate_flight(cfg)
+        t = res["t_s"]
+        w = (t >= 23.0) & (t < 30.0)
+        got[name] = float(np.sqrt(np.mean(sum((res[f"{a}_m"][w] - res[f"{a}_ref_m"][w]) ** 2 for a in "xyz"))))
+        got[name + "_tilt"] = float(np.degrees(np.max(np.hypot(res["theta_rad"], res["phi_rad"])[t > 5.0])))
+    assert got["none"] > 0.10 and got["none_tilt"] > 15.0
+    assert got["compensated"] < 0.02 and got["compensated_tilt"] < 10.0
