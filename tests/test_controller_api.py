@@ -75,7 +75,10 @@ def test_without_a_thrust_limit_it_refuses_and_names_both_ways_to_give_one():
     (dict(control_bandwidth_rad_s=None, gains={"z": (9.0, -6.0), "xy": (2.25, 3.0)}), "gains['z'] = (9, -6):",
      "must be > 0"),
     (dict(observer_bandwidth_rad_s=1000.0), "Controller.observer.x.wo = 1000:", "lower the observer bandwidth"),
-    (dict(observer_method="rk5"), "Controller.observer_method:", "'sampled'"),
+    (dict(observer_method="rk5"), "observer_method = 'rk5':", "'sampled'"),
+    (dict(thrust_min_n=20.0), "thrust_max_n = 8.829: must exceed thrust_min_n = 20.0", ""),
+    (dict(k_psi_per_s=-1.0), "k_psi_per_s = -1.0:", "greater than or equal to 0"),
+    (dict(tilt_cos_min=1.5), "tilt_cos_min = 1.5:", "less than 1"),
     (dict(rate_check="sometimes"), "rate_check = 'sometimes':", "'refuse', 'warn', 'off'"),
     (dict(rate_tolerance=1.5), "rate_tolerance = 1.5:", "(0, 1)"),
     (dict(mode="fast"), "mode = 'fast':", "'improved', 'paper'"),
@@ -182,6 +185,13 @@ def test_yaw_reaches_the_heading_loop():
     c.step(0.0, Pose(0.0, 0.0, 1.0, yaw=math.pi / 2), HOVER)
     out = c.step(DT, Pose(-0.5, 0.0, 1.0, yaw=math.pi / 2), HOVER)
     assert out.roll_ref > 0.01 and abs(out.pitch_ref) < 1e-9
+
+
+def test_a_runtime_pose_sample_converts_by_name():
+    from quadadrc.runtime.types import Pose as PoseSample
+
+    pose = Pose.from_sample(PoseSample(t_s=1.0, position_m=(1.0, 2.0, 3.0), euler_rad=(0.3, 0.2, 0.1)))
+    assert pose == Pose(1.0, 2.0, 3.0, roll=0.1, pitch=0.2, yaw=0.3)
 
 
 def test_unnamed_arrays_are_refused():

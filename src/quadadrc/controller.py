@@ -151,6 +151,13 @@ class Pose:
         except (TypeError, ValueError):
             return False
 
+    @classmethod
+    def from_sample(cls, sample: Any) -> "Pose":
+        """From a sample of the runtime's pose sources (:class:`quadadrc.runtime.types.Pose`:
+        ``position_m`` and ``euler_rad`` = (yaw, pitch, roll))."""
+        (x, y, z), (yaw, pitch, roll) = sample.position_m, sample.euler_rad
+        return cls(x, y, z, roll=roll, pitch=pitch, yaw=yaw)
+
     def _core(self) -> tuple[float, ...]:
         """The core's order (x, y, z, ψ, θ, φ) = (x, y, z, yaw, pitch, roll)."""
         return (float(self.x), float(self.y), float(self.z), float(self.yaw), float(self.pitch), float(self.roll))
@@ -342,16 +349,28 @@ def _gains(gains: Any, bandwidth: Any) -> PositionGainsSpec:
                                            k1xy=pairs["x"][1]), "gains")
 
 
+#: Specification fields under the name of the Controller argument that sets them.
+_ARGUMENTS = {("heading", "k_psi_per_s"): "k_psi_per_s", ("heading", "yaw_rate_max_radps"): "yaw_rate_max_rad_s"}
+
+
 def _spec(build, what: str):
-    """Build a specification, its validation errors as one ControllerError line each."""
+    """Build a specification, its validation errors as one ControllerError line each:
+    ``<field> = <value>: <why>``, the field by its Controller argument (``what`` = "") or
+    by its dotted path below ``what`` (a table)."""
+    from quadadrc.config.base import format_value
+
     try:
         return build()
     except ValidationError as exc:
-        raise ControllerError([f"{what}{_loc(e['loc'])}: {e['msg']}" for e in exc.errors()]) from None
-
-
-def _loc(loc: Sequence[Any]) -> str:
-    return "".join(f"[{p!r}]" if isinstance(p, int) else f".{p}" for p in loc)
+        lines = []
+        for e in exc.errors():
+            loc, value, ctx = tuple(e["loc"]), e.get("input"), e.get("ctx") or {}
+            if not loc and "field" in ctx:  # a model-level check names its field
+                loc, value = (ctx["field"],), ctx.get("value")
+            path = ".".join(str(p) for p in loc)
+            name = _ARGUMENTS.get(loc, path) if not what else f"{what}.{path}" if path else what
+            lines.append(f"{name} = {format_value(value)}: {e['msg']}" if loc else f"{name}: {e['msg']}")
+        raise ControllerError(lines) from None
 
 
 def _thrust_max(mass_kg: float, g: float, thrust_to_weight: Any, thrust_max_n: Any, given_by: str = "") -> float:
@@ -498,7 +517,7 @@ class Controller:
             raise ControllerError(f"period_s = {fields['period_s']:g}: must be > 0 (s)")
         spec = _spec(lambda: OuterLoopSpec.model_validate(
             {**fields, "observer": {a: s.model_dump() for a, s in fields["observer"].items()},
-             "gains": fields["gains"].model_dump()}), "Controller")
+             "gains": fields["gains"].model_dump()}), "")
         self._setup(spec, g, rate_check, rate_tolerance, initial_pose, max_speed_mps)
 
     # ----------------------------------------------------------------- alternative constructors
@@ -577,7 +596,7 @@ class Controller:
                                                  f"thrust_max_n out")
         if spec.thrust_min_n is None:
             update["thrust_min_n"] = 0.0
-        full = _spec(lambda: OuterLoopSpec.model_validate({**spec.model_dump(), **update}), "Controller")
+        full = _spec(lambda: OuterLoopSpec.model_validate({**spec.model_dump(), **update}), "")
         self = cls.__new__(cls)
         self._setup(full, g, rate_check, rate_tolerance, initial_pose, max_speed_mps)
         return self
