@@ -209,9 +209,9 @@ def test_a_short_tune_improves_a_deliberately_poor_start_on_held_out_seeds(tmp_p
     assert (out / "figures" / "tuning_history.png").exists()
     # resuming: asking for 12 trials adds two, the ten stay
     args[args.index("--trials") + 1] = "12"
-    assert main([*args, "--workers", "2"]) == 0  # two processes share the SQLite study
+    assert main([*args, "--workers", "2"]) == 0  # two processes evaluate a batch of two trials
     resumed = json.loads((out / "tune.json").read_text())
-    assert resumed["trials"] in (12, 13)  # each worker may finish the trial it started
+    assert resumed["trials"] == 12 and resumed["batch"] == 2
     assert resumed["best_value"] <= rep["best_value"]  # the ensemble objective can only improve
 
 

@@ -162,13 +162,15 @@ def compute(items: Sequence[str], sig: Mapping[str, np.ndarray], scn: Any) -> di
         elif name.startswith("position_rms_m@"):
             value = _rms_between(sig, *_window(name))
         elif name.startswith(("max_", "final_")) and name.split("_", 1)[1] in series:
+            # a receding-horizon index is undefined before one window has passed; a run that
+            # diverged (finite_until_s) has no final or largest value
             s = np.asarray(series[name.split("_", 1)[1]], dtype=float)
-            if name.startswith("max_"):
-                s = s[steady]
-                value = float(np.max(s)) if s.size and np.isfinite(s).all() else float("nan")
+            s = s[steady] if name.startswith("max_") else s
+            finite = s[np.isfinite(s)]
+            if "finite_until_s" in scalars or not finite.size:
+                value = float("nan")
             else:
-                finite = s[np.isfinite(s)]
-                value = float(finite[-1]) if finite.size and np.isfinite(s[-1]) else float("nan")
+                value = float(finite.max()) if name.startswith("max_") else float(finite[-1])
         elif name in scalars and isinstance(scalars[name], (int, float)):
             value = float(scalars[name])
         out[name] = value

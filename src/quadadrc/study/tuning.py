@@ -85,6 +85,22 @@ def default_params(flight: bool) -> list[tuple[str, float, float]]:
              (f"{gains}.k0xy", 0.5, 100.0), (f"{gains}.k1xy", 0.5, 30.0)])
 
 
+def use_objective(base: StudySpec, objective: str) -> None:
+    """Check the objective: a core summary index, or a log index (then ``base.indices`` is
+    set to it: each run's log is reduced to it and dropped). ScenarioError otherwise."""
+    from quadadrc.study.indices import check_indices, log_indices
+    from quadadrc.study.runner import summary_columns
+
+    flight = base.flight()
+    if objective in summary_columns(flight):
+        return
+    if not log_indices([objective], flight):
+        raise ScenarioError([f"--objective {objective}: not an index; allowed: {', '.join(summary_columns(flight))}, "
+                             "or a log index of `quadadrc sweep --index` (circle_rms_m, tilt_max_deg, ...)"], "tune")
+    check_indices([objective], base.base())
+    base.indices = [objective]
+
+
 def parse_param(item: str) -> tuple[str, float, float]:
     key, raw = _key(item, "--param")
     parts = raw.split(":")
@@ -292,8 +308,10 @@ def _drive(setup: TuneSetup, out: Path, sampler: str, seed: int, trials: int, ba
     """Ask-and-tell until the study holds ``trials`` complete trials: ``batch`` trials are
     asked (each by a sampler seeded from the history's length), evaluated together by
     ``ex``, and told in trial order. Trials left RUNNING by a killed driver are evaluated
-    again with their own values first. The sequence of trials depends on the study seed
-    and ``batch`` only: not on the executor, the workers or an interruption."""
+    again with their own values first. The sequence of trials depends on the study seed,
+    ``batch`` and ``trials`` only: not on the executor, the workers or an interruption
+    (raising ``trials`` later continues from the history there is: the same trials as one
+    longer study when the earlier count was a multiple of ``batch``)."""
     from optuna.distributions import FloatDistribution
     from optuna.trial import Trial, TrialState
 
@@ -307,10 +325,14 @@ def _drive(setup: TuneSetup, out: Path, sampler: str, seed: int, trials: int, ba
         left = trials - len(done)
         if left <= 0 and not stale:
             return
+        # batches are aligned on trial numbers (k·batch … (k+1)·batch − 1): a killed batch is
+        # completed, not merged with the next one, so each trial sees the history it would have
         asked = [Trial(study, t._trial_id) for t in stale[:batch]]
-        while len(asked) < min(batch, max(left, len(stale))):
-            study = _study(setup, out, sampler, _sampler_seed(seed, len(study.get_trials(deepcopy=False))))
+        n = len([t for t in study.get_trials(deepcopy=False) if t.state != TrialState.WAITING])
+        while len(asked) < batch and not (asked and n % batch == 0) and len(done) + len(asked) < trials:
+            study = _study(setup, out, sampler, _sampler_seed(seed, n))
             asked.append(study.ask(dists))
+            n += 1
         results = ex.map(trial_result, [(setup, {k: t.params[k] for k, _, _ in setup.params}) for t in asked])
         for t, r in zip(asked, results):
             study.tell(t, _record(t, r))
@@ -430,16 +452,7 @@ def run_tune_command(args: argparse.Namespace) -> int:
             raise ScenarioError(["--batch must be >= 1"], "tune")
         base = build_spec(args)
         params = [parse_param(p) for p in args.param] or default_params(base.flight())
-        from quadadrc.study.indices import check_indices, log_indices
-        from quadadrc.study.runner import summary_columns
-
-        if args.objective not in summary_columns(base.flight()):
-            if not log_indices([args.objective], base.flight()):
-                raise ScenarioError([f"--objective {args.objective}: not an index; allowed: "
-                                     f"{', '.join(summary_columns(base.flight()))}, or a log index of "
-                                     "`quadadrc sweep --index` (circle_rms_m, tilt_max_deg, ...)"], "tune")
-            check_indices([args.objective], base.base())
-            base.indices = [args.objective]  # computed from each run's log, then dropped
+        use_objective(base, args.objective)
         setup = TuneSetup(base, params, args.objective, args.robust, args.margin, args.pole_reach)
         start_scn = setup.spec(setup.start()).scenario_for({})
         constraints(start_scn, setup.margin, setup.reach)
