@@ -1,0 +1,234 @@
+"""Design with margin (quadadrc.margin): the linearized loop is the core's outer loop, the
+delay margin of a known case matches its analytic value, and the margin tells the in-silico
+flights that track from those that oscillate."""
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+
+from quadadrc import core, margin
+from quadadrc.config.flight import flight_config
+from quadadrc.config.inner import InnerLoopModelSpec
+from quadadrc.config.scenario import load_scenario
+from quadadrc.flight import default_flight_config, simulate_flight
+from quadadrc.identify import identify_flight_sim
+
+G = 9.81
+#: The attitude loop of scenarios/paper-flight.toml as identified from its flight
+#: (tests/test_identify.py measures it: τ ≈ 171 ms, T ≈ 31.5 ms, latency 5 ms).
+PAPER_MODEL = {"tau_s": 0.171, "delay_s": 0.0315}
+PAPER_LATENCY_S = 0.005
+
+
+# --------------------------------------------------------------------------- the linearization
+
+def _outer(**kw) -> dict:
+    p = default_flight_config()["outer_loop"]
+    p["z"]["thrust_min_n"], p["z"]["thrust_max_n"] = 0.0, 20.0
+    p.update(kw)
+    return p
+
+
+@pytest.mark.parametrize("form", ["predictor", "current"])
+@pytest.mark.parametrize("obs_input", ["commanded", "attitude"])
+@pytest.mark.parametrize("lag", [0.0, 0.1])
+@pytest.mark.parametrize("pose_latency", [0.0, 0.015])
+@pytest.mark.parametrize("method", ["rk4", "sampled"])
+def test_linear_controller_is_the_cores_outer_loop(form, obs_input, lag, pose_latency, method):
+    """Given an outer loop (every estimator form, observer input, inner-lag model and
+    compensated delay), when the core's OuterLoop and controller_lti are fed the same small
+    position and attitude sequences at hover, then u = g tan θ* agrees to rounding."""
+    p = _outer(estimator_form=form, observer_input=obs_input, inner_lag_s=lag, pose_latency_s=pose_latency,
+               input_latency_s=0.0, observer_method=method)
+    loop = core.OuterLoop(p, pos=(0.0, 0.0, 1.0))
+    ac, bc, cc, dc = margin.controller_lti(margin.axis_design(p, 0))
+    rng = np.random.default_rng(7)
+    y, a = 1e-3 * rng.standard_normal(200), 1e-3 * rng.standard_normal(200)
+    ref = {"pos": (0, 0, 1), "vel": (0, 0, 0), "acc": (0, 0, 0), "yaw": 0.0, "yaw_rate": 0.0}
+    xc = np.zeros(ac.shape[0])
+    worst, scale = 0.0, 0.0
+    for k in range(200):
+        out = loop.step((y[k], 0.0, 1.0, 0.0, math.atan(a[k] / G), 0.0), ref)
+        meas = np.array([y[k], a[k]])
+        u_lin = float((cc @ xc + dc @ meas)[0])
+        xc = ac @ xc + bc @ meas
+        worst = max(worst, abs(G * math.tan(out.theta_ref) - u_lin))
+        scale = max(scale, abs(u_lin))
+    assert worst <= 1e-9 * max(scale, 1.0)
+
+
+# --------------------------------------------------------------------------- a known case
+
+def _pd(k0: float, k1: float, ts: float):
+    """u = −k0 y − k1 (y − y[k−1]) / Ts as (Ac, Bc, Cc, Dc) from [y; a]: state y[k−1]."""
+    return (np.array([[0.0]]), np.array([[1.0, 0.0]]), np.array([[k1 / ts]]),
+            np.array([[-k0 - k1 / ts, 0.0]]))
+
+
+@pytest.mark.parametrize("k0,k1,delay", [(25.0, 10.0, 0.0), (25.0, 10.0, 0.05), (100.0, 14.0, 0.01)])
+def test_pd_on_a_double_integrator_has_the_analytic_delay_margin(k0, k1, delay):
+    """Given a PD on ẍ = u (no inner lag) at Ts = 2 ms with a delay D, the delay margin
+    is the continuous one, PM/ωc − D with ωc² = (k1² + √(k1⁴ + 4k0²))/2 and
+    PM = atan(k1 ωc / k0), less what the sampling costs (ZOH Ts/2, backward difference
+    ≈ Ts/2): within 1.5 Ts. The phase margin of the loop broken at the plant input agrees."""
+    ts = 0.002
+    wc = math.sqrt((k1 ** 2 + math.sqrt(k1 ** 4 + 4 * k0 ** 2)) / 2)
+    pm = math.atan(k1 * wc / k0)
+    expected = pm / wc - delay - ts
+    rep = margin.delay_margin_lti(_pd(k0, k1, ts), ts, margin.InnerModel(0.0, delay))
+    assert rep.stable
+    assert rep.margin_s == pytest.approx(expected, abs=1.5 * ts)
+    assert rep.critical_hz == pytest.approx(wc / (2 * math.pi), rel=0.02)
+
+
+def test_margin_is_the_phase_margin_over_crossover_for_the_paper_loop():
+    """The eigenvalue margin and PM/ωc of the loop broken at the plant input agree (one
+    crossover), for the paper's flight loop."""
+    p = flight_config(load_scenario("scenarios/paper-flight.toml"), wind=False)["outer_loop"]
+    rep = margin.delay_margin(p, model=PAPER_MODEL, latency_s=PAPER_LATENCY_S)
+    lm = margin.loop_margins(p, model=PAPER_MODEL, latency_s=PAPER_LATENCY_S)
+    assert len(lm.crossovers_radps) == 1
+    assert lm.delay_margin_s == pytest.approx(rep.margin_s, abs=0.002)
+    assert rep.critical_hz == pytest.approx(lm.crossovers_radps[0] / (2 * math.pi), rel=0.05)
+
+
+def test_extra_latency_uses_up_the_margin_one_for_one():
+    """Adding pose latency reduces the margin by the same amount."""
+    p = _outer()
+    a = margin.delay_margin(p, model=PAPER_MODEL, latency_s=0.005)
+    b = margin.delay_margin(p, model=PAPER_MODEL, latency_s=0.015)
+    assert a.margin_s - b.margin_s == pytest.approx(0.010, abs=2e-4)
+
+
+# --------------------------------------------------------------------------- the flights
+
+def _variant(base: dict, wc: float, wo: float | None, mocap_latency_s: float | None = None,
+             outer: dict | None = None) -> dict:
+    cfg = copy.deepcopy(base)
+    ol = cfg["outer_loop"]
+    ol["xy"]["k1"], ol["xy"]["k0"] = [2 * wc] * 2, [wc * wc] * 2
+    if wo is not None:
+        lam = [float(v) for v in core.gpio_gains_bandwidth(1, wo)]
+        ol["obs"][0] = {"r": 1, "lambda": lam}
+        ol["obs"][1] = {"r": 1, "lambda": lam}
+    if mocap_latency_s is not None:
+        cfg["mocap"]["latency_s"] = mocap_latency_s
+    ol.update(outer or {})
+    cfg["duration_s"] = 20.0                         # rise and hover (§8 timeline)
+    return cfg
+
+
+def _hover_behaviour(cfg: dict) -> tuple[float, int]:
+    """(std of θ* in hover, angle-saturated ticks) of the flight."""
+    res = simulate_flight(cfg)
+    t = res["t_s"]
+    hover = (t > 12.0) & (t < 20.0)
+    return float(np.std(res["theta_ref_rad"][hover])), int(res.summary["angle_saturated_steps"])
+
+
+@pytest.fixture(scope="module")
+def paper_flight() -> dict:
+    return flight_config(load_scenario("scenarios/paper-flight.toml"), wind=False)
+
+
+def test_the_model_is_identified_from_the_paper_flight(paper_flight):
+    """The numbers the margin tests use are those of the paper's flight (within 5 %)."""
+    cfg = copy.deepcopy(paper_flight)
+    ident = identify_flight_sim(simulate_flight(cfg))
+    assert ident.tau_s == pytest.approx(PAPER_MODEL["tau_s"], rel=0.05)
+    assert ident.delay_s == pytest.approx(PAPER_MODEL["delay_s"], abs=0.003)
+    assert ident.latency_s == pytest.approx(PAPER_LATENCY_S, abs=5e-4)
+
+
+#: (ωc, observer bandwidth ωo or None for the paper's ζ = 4, ωn = 35, mocap latency or None
+#: for the scenario's 5 ms, outer-loop fields changed)
+LAG = {"inner_lag_s": 0.171}
+TRACKING = [(1.5, None, None, None), (1.5, None, None, LAG), (1.5, None, None, {"pose_latency_s": 0.005})]
+OSCILLATING = [(2.5, None, None, None), (2.5, 20.0, None, None), (2.5, 30.0, None, None), (2.5, 40.0, None, None),
+               (1.5, 20.0, None, None), (1.5, None, 0.06, None),
+               (1.5, None, None, {"pose_latency_s": 0.005, "input_latency_s": 0.0315})]
+
+
+@pytest.mark.parametrize("case", TRACKING + OSCILLATING, ids=str)
+def test_margin_tells_tracking_flights_from_oscillating_ones(paper_flight, case):
+    """Given scenarios/paper-flight.toml with the paper's gains or faster ones (ωc = 2.5,
+    bandwidth observers 20–40 rad/s), 60 ms of pose latency, or the core's compensations
+    (inner_lag_s, pose_latency_s, input_latency_s), when flown in silico, then the flights
+    whose θ* oscillates in hover are exactly those the margin calls unstable, and the
+    tracking ones keep at least the default required margin."""
+    wc, wo, lat, outer = case
+    cfg = _variant(paper_flight, wc, wo, lat, outer)
+    spread, saturated = _hover_behaviour(cfg)
+    latency = PAPER_LATENCY_S if lat is None else lat
+    rep = margin.delay_margin(cfg["outer_loop"], model=PAPER_MODEL, latency_s=latency)
+    problems, _ = margin.margin_checks(cfg["outer_loop"], PAPER_MODEL, latency)
+    if case in TRACKING:
+        assert spread < 0.02 and saturated == 0
+        assert rep.stable and rep.margin_s >= margin.DEFAULT_REQUIRED_MARGIN_S
+        assert problems == []
+    else:
+        assert spread > 0.03                        # θ* swings by ±2–20° (tracking: < 0.7°)
+        assert not rep.stable and rep.margin_s < 0
+        assert problems and "unstable" in problems[0]
+
+
+# --------------------------------------------------------------------------- checks and gains
+
+def test_margin_checks_give_problems_and_warnings_with_the_numbers():
+    p = _outer()
+    problems, warnings = margin.margin_checks(p, PAPER_MODEL, PAPER_LATENCY_S, required_margin_s=0.025)
+    assert problems == [] and len(warnings) == 1              # 31 ms: above 25, below 2 × 25
+    assert "31." in warnings[0] and "ms" in warnings[0] and "x-y" in warnings[0]
+    problems, warnings = margin.margin_checks(p, PAPER_MODEL, PAPER_LATENCY_S, required_margin_s=0.040)
+    assert len(problems) == 1 and "below the required 40 ms" in problems[0]
+    assert margin.margin_checks(p, PAPER_MODEL, PAPER_LATENCY_S, required_margin_s=0.01) == ([], [])
+    fast = _outer(xy={**p["xy"], "k0": [6.25, 6.25], "k1": [5.0, 5.0]})
+    problems, _ = margin.margin_checks(fast, PAPER_MODEL, PAPER_LATENCY_S)
+    assert "unstable" in problems[0] and "eigenvalue" in problems[0] and "Hz" in problems[0]
+    # the same through the configuration table
+    spec = InnerLoopModelSpec(tau_s=0.171, delay_s=0.0315, latency_s=0.005, required_margin_s=0.025)
+    assert spec.checks(p)[0] == [] and len(spec.checks(p)[1]) == 1
+
+
+def test_different_axes_are_reported_separately():
+    p = _outer()
+    p["xy"] = {**p["xy"], "k0": [2.25, 6.25], "k1": [3.0, 5.0]}
+    problems, warnings = margin.margin_checks(p, PAPER_MODEL, PAPER_LATENCY_S)
+    assert len(problems) == 1 and "the y loop is unstable" in problems[0]
+    assert len(warnings) == 1 and "the x loop" in warnings[0]
+
+
+def test_latency_compensation_is_part_of_the_design():
+    """The core's Smith predictor (pose_latency_s, input_latency_s) is in the linear loop:
+    compensating a 20 ms pose latency raises the margin (16 → 140 ms)."""
+    plain = margin.delay_margin(_outer(), model=PAPER_MODEL, latency_s=0.02)
+    comp = margin.delay_margin(_outer(pose_latency_s=0.02), model=PAPER_MODEL, latency_s=0.02)
+    assert margin.axis_design(_outer(pose_latency_s=0.02)).delay_samples == 4
+    assert plain.stable and comp.margin_s > plain.margin_s + 0.1
+
+
+@pytest.mark.parametrize("ratio", [4.0, None])
+def test_propose_gains_is_the_fastest_design_meeting_the_margin(paper_flight, ratio):
+    p = paper_flight["outer_loop"]
+    req = 0.025
+    prop = margin.propose_gains(p, PAPER_MODEL, PAPER_LATENCY_S, req, observer_ratio=ratio)
+    assert prop.report.stable and prop.report.margin_s >= req
+    assert prop.k1xy == pytest.approx(2 * prop.wc_radps) and prop.k0xy == pytest.approx(prop.wc_radps ** 2)
+    faster = margin._with_gains(margin._params_dict(p), prop.wc_radps * 1.05,
+                                None if ratio is None else {"r": 1, "wo": ratio * prop.wc_radps * 1.05})
+    assert margin.delay_margin(faster, model=PAPER_MODEL, latency_s=PAPER_LATENCY_S).margin_s < req
+    assert "[outer_loop.gains]" in prop.toml()
+    # and it flies: the proposal tracks in silico
+    cfg = copy.deepcopy(paper_flight)
+    cfg["outer_loop"] = prop.params
+    cfg["duration_s"] = 20.0
+    spread, saturated = _hover_behaviour(cfg)
+    assert spread < 0.02 and saturated == 0
+
+
+def test_propose_gains_refuses_when_nothing_meets_the_margin():
+    with pytest.raises(ValueError, match="no design"):
+        margin.propose_gains(_outer(), {"tau_s": 0.3, "delay_s": 0.25}, 0.05, 0.2, wc_range_radps=(0.5, 5.0))
