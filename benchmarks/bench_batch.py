@@ -5,9 +5,10 @@ forward Euler, dt = Ts = 1 ms. Prints nanoseconds per vehicle-step, all measured
 one process, for
 
 * ``qa_sim_run_batch``: the scalar stepper, one vehicle after the other,
-* ``qa_sim_run_batch_simd``: the data-parallel stepper (core/src/sim_batch.c) as the core
-  builds it (SSE2, the x86-64 baseline), and ``qa_host_sim_batch``: the same code built for
-  AVX2 and chosen at run time when the CPU has it (src/quadadrc/_batch_host.c), which
+* ``qa_sim_run_batch_simd``: the data-parallel stepper (core/src/sim_batch.c, 16 vehicles
+  per block) as the core builds it (SSE2, the x86-64 baseline), the same code built for
+  AVX2 and for AVX-512 (``qa_host_sim_batch_level``, src/quadadrc/_batch_host.c), and
+  ``qa_host_sim_batch``: the widest of those the CPU runs, chosen at run time, which
   ``simulate_batch(..., log=False)`` calls,
 * the same equations as a NumPy step loop vectorised over the vehicles (bench_core.py),
 * the data-parallel batch on two cores: two threads on disjoint halves of the vehicles
@@ -78,6 +79,9 @@ def _process_part(args: tuple) -> float:
     return time.perf_counter() - t0
 
 
+LEVELS = {0: "baseline (SSE2)", 1: "AVX2", 2: "AVX-512"}
+
+
 def flight_figures(n: int, seconds: float, repeat: int) -> tuple[float, float, float, int]:
     from quadadrc.flight import new_flight_config
     from quadadrc.scenario import flight_config, load_scenario
@@ -112,8 +116,15 @@ def main() -> None:
     s_scalar = ffi.new("qa_sim_summary[]", n)
     s_simd = ffi.new("qa_sim_summary[]", n)
 
+    top = lib.qa_host_simd_level()
     t_scalar = best_of(lambda: lib.qa_sim_run_batch(arr, n, ffi.NULL, 0, s_scalar), rep)
-    t_base = best_of(lambda: lib.qa_sim_run_batch_simd(arr, n, s_simd), rep)
+    t_level = {lv: best_of(lambda lv=lv: lib.qa_host_sim_batch_level(arr, n, s_simd, lv), rep)
+               for lv in range(top + 1)}
+    same = True
+    for lv in range(top + 1):
+        s_lv = ffi.new("qa_sim_summary[]", n)
+        lib.qa_host_sim_batch_level(arr, n, s_lv, lv)
+        same = same and bytes(ffi.buffer(s_lv)) == bytes(ffi.buffer(s_simd))
     t_simd = best_of(lambda: lib.qa_host_sim_batch(arr, n, s_simd), rep)
     t_simd2 = best_of(lambda: run_threads(lib.qa_host_sim_batch, arr, s_simd, n, 2), rep)
     t_scalar2 = best_of(lambda: run_threads(lambda a, c, s: lib.qa_sim_run_batch(a, c, ffi.NULL, 0, s),
@@ -126,31 +137,37 @@ def main() -> None:
     t_np = best_of(lambda: numpy_loop(cfg, n, np_steps), max(1, rep - 1))
     worst = max(abs(getattr(s_simd[i], f) - getattr(s_scalar[i], f)) / abs(getattr(s_scalar[i], f))
                 for i in range(n) for f in FIELDS if getattr(s_scalar[i], f))
+    counts = all(getattr(s_simd[i], f) == getattr(s_scalar[i], f) for i in range(n)
+                 for f in ("steps", "diverged", "thrust_saturated_steps", "angle_saturated_steps",
+                           "torque_saturated_steps"))
     t_fl1, t_fl2, inner, outer = flight_figures(args.flight_batch, min(args.seconds, 4.0), rep)
 
     per = steps * n
-    width = "AVX2" if lib.qa_host_simd_avx2() else "baseline"
-    ns = {
-        "scalar batch (qa_sim_run_batch), 1 core": t_scalar / per,
-        "scalar batch, 2 threads": t_scalar2 / per,
-        "SIMD batch, baseline build (SSE2), 1 core": t_base / per,
-        f"SIMD batch (qa_host_sim_batch, {width}), 1 core": t_simd / per,
-        "SIMD batch, 2 threads": t_simd2 / per,
-        "SIMD batch, 2 processes": t_proc2 / per,
+    host = f"SIMD batch, widest ({LEVELS[top]}), 1 core"
+    ns = {"scalar batch (qa_sim_run_batch), 1 core": t_scalar / per,
+          "scalar batch, 2 threads": t_scalar2 / per}
+    ns.update({f"SIMD batch, {LEVELS[lv]} build, 1 core": t / per for lv, t in t_level.items()})
+    ns.update({
+        host: t_simd / per,
+        "SIMD batch, widest, 2 threads": t_simd2 / per,
+        "SIMD batch, widest, 2 processes": t_proc2 / per,
         f"numpy loop vectorised over {n}": t_np / (np_steps * n),
-    }
+    })
     print(f"paper scenario, ADRC + attitude ADRC, Euler, dt = 1 ms, {n} vehicles x {steps} steps,"
-          f" best of {rep}; {os.cpu_count()} CPUs")
+          f" best of {rep}; {os.cpu_count()} CPUs; QA_SIM_BLOCK = {lib.QA_SIM_BLOCK}")
     for name, sec in ns.items():
         print(f"  {name:<46s} {sec * 1e9:9.1f} ns / vehicle-step")
-    s1, s2 = ns[f"SIMD batch (qa_host_sim_batch, {width}), 1 core"], ns["SIMD batch, 2 threads"]
+    s1, s2 = ns[host], ns["SIMD batch, widest, 2 threads"]
+    t_numpy = ns[f"numpy loop vectorised over {n}"]
     print(f"ratio scalar batch / SIMD batch:      {ns['scalar batch (qa_sim_run_batch), 1 core'] / s1:6.1f}x")
-    print(f"ratio numpy / SIMD batch (1 core):    {ns[f'numpy loop vectorised over {n}'] / s1:6.1f}x")
-    print(f"ratio numpy / scalar batch (1 core):  "
-          f"{ns[f'numpy loop vectorised over {n}'] / ns['scalar batch (qa_sim_run_batch), 1 core']:6.1f}x")
+    for lv in range(top + 1):
+        print(f"ratio numpy / SIMD {LEVELS[lv]:<16s}    {t_numpy / ns[f'SIMD batch, {LEVELS[lv]} build, 1 core']:6.1f}x"
+              " (1 core)")
+    print(f"ratio numpy / scalar batch (1 core):  {t_numpy / ns['scalar batch (qa_sim_run_batch), 1 core']:6.1f}x")
     print(f"2-core scaling of the SIMD batch:     threads {s1 / s2:4.2f}x, processes "
-          f"{s1 / ns['SIMD batch, 2 processes']:4.2f}x (ideal 2)")
-    print(f"SIMD vs scalar summaries: largest relative difference {worst:.1e}")
+          f"{s1 / ns['SIMD batch, widest, 2 processes']:4.2f}x (ideal 2)")
+    print(f"SIMD vs scalar summaries: largest relative difference {worst:.1e}; step and saturation counts "
+          f"{'equal' if counts else 'DIFFER'}; every vector build {'bit-identical' if same else 'DIFFERS'}")
     print(f"rigid-body flight chain (qa_flight_run, {args.flight_batch} vehicles, {inner} inner steps at 4 kHz,"
           f" {outer} outer ticks each):")
     for label, t in (("1 core", t_fl1), ("2 threads", t_fl2)):
@@ -158,7 +175,7 @@ def main() -> None:
               f" {t / (args.flight_batch * outer) * 1e6:7.2f} us / vehicle outer tick,"
               f" {t / (args.flight_batch * inner / 4) * 1e9:8.1f} ns / vehicle-ms")
     print(f"target <= 50 ns / vehicle-step on one core: {'met' if s1 <= 50e-9 else 'MISSED'};"
-          f" >= 10x numpy: {'met' if ns[f'numpy loop vectorised over {n}'] / s1 >= 10 else 'MISSED'}")
+          f" >= 10x numpy: {'met' if t_numpy / s1 >= 10 else 'MISSED'} ({LEVELS[top]})")
 
 
 if __name__ == "__main__":

@@ -1,11 +1,13 @@
 /* sim_batch: the polynomial sin, cos and atan of the data-parallel batch against libm, and
- * the batch's summaries against qa_sim_run's for a mixed batch (a full block, a partial
- * block, a vehicle of another law that goes through the scalar path, a diverging vehicle). */
+ * the batch's summaries against qa_sim_run's for a mixed batch (a partial block, a vehicle
+ * of another law that goes through the scalar path, a full block whose lanes have their own
+ * references (Lissajous, circle with a yaw sine, a take-off segment then a Lissajous), a
+ * partial block, a diverging vehicle). */
 #include <string.h>
 #include "quadadrc/sim.h"
 #include "qa_test.h"
 
-#define NV 12
+#define NV (QA_SIM_BLOCK + 8) /* 0–4, [5] scalar, 6 … QA_SIM_BLOCK + 5 a full block, the rest */
 
 static void base_config(qa_sim_config *c)
 {
@@ -86,9 +88,18 @@ static void test_batch_equals_scalar(void)
     }
     c[5].attitude = QA_ATT_CT;                            /* scalar path */
     c[7].reference.seg[0].amp[0] = 2.0;                   /* reference not shared */
+    c[8].reference.seg[0].kind = QA_REF_CIRCLE;           /* circle and yaw sine, per lane */
+    c[8].reference.seg[0].radius = 1.0; c[8].reference.seg[0].omega = 0.8; c[8].reference.seg[0].phase0 = 0.3;
+    c[8].reference.seg[0].p0[2] = 1.0; c[8].reference.seg[0].yaw_amp = 0.2; c[8].reference.seg[0].yaw_freq = 0.5;
+    c[11].reference.count = 2;                            /* take-off (§8 polynomial), then Lissajous */
+    c[11].reference.seg[1] = c[11].reference.seg[0];
+    c[11].reference.seg[1].t_begin = 1.5;
+    memset(&c[11].reference.seg[0], 0, sizeof c[11].reference.seg[0]);
+    c[11].reference.seg[0].kind = QA_REF_POLY; c[11].reference.seg[0].duration = 1.5;
+    c[11].reference.seg[0].p0[0] = 0.2; c[11].reference.seg[0].p1[2] = 1.0;
     c[9].outer_loop.xy.angle_max_rad = 0.05;                         /* angle saturation */
     c[10].obs_att[0].lambda[0] = 1e9; c[10].obs_att[0].lambda[1] = 3e6; c[10].obs_att[0].lambda[2] = 3000;
-    CHECK(qa_sim_simd_eligible(&c[0]) && !qa_sim_simd_eligible(&c[5]));
+    CHECK(qa_sim_simd_eligible(&c[0]) && !qa_sim_simd_eligible(&c[5]) && qa_sim_simd_eligible(&c[11]));
     CHECK(qa_sim_run_batch_simd(c, NV, simd) == qa_sim_run(&c[10], 0, 0, &ref));
     for (i = 0; i < NV; i++) {
         CHECK(qa_sim_run(&c[i], 0, 0, &ref) == ref.status);

@@ -37,10 +37,13 @@ def _preprocessed_cdef() -> str:
     return out + "\n" + "\n".join(consts) + "\n"
 
 
-#: host-only functions of src/quadadrc/_batch_host.c (the batch at the CPU's vector width)
+#: host-only functions of src/quadadrc/_batch_host.c (the batch at the CPU's vector width;
+#: levels 0 baseline, 1 AVX2, 2 AVX-512)
 HOST_CDEF = """
+int qa_host_simd_level(void);
 int qa_host_simd_avx2(void);
 int qa_host_sim_batch(const qa_sim_config *c, int n, qa_sim_summary *summaries);
+int qa_host_sim_batch_level(const qa_sim_config *c, int n, qa_sim_summary *summaries, int level);
 """
 
 ffibuilder = FFI()
@@ -49,7 +52,7 @@ ffibuilder.set_source(
     "quadadrc._core",
     '#include "quadadrc/quadadrc.h"\n',
     sources=[str(p.relative_to(ROOT)) for p in sorted((CORE / "src").glob("*.c"))]
-    + ["src/quadadrc/_batch_host.c"],
+    + ["src/quadadrc/_batch_host.c", "src/quadadrc/_batch_avx512.c"],
     include_dirs=[str(CORE / "include")],
     # -O3 vectorises the lane loops of sim_batch.c with the baseline SIMD of the target
     # (SSE2 on x86-64: no -march, so the wheel runs on any x86-64); -fno-trapping-math lets

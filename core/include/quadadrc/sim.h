@@ -103,12 +103,13 @@ int qa_sim_run_batch(const qa_sim_config *c, int n, qa_real *out, int capacity,
 
 /* The data-parallel batch (sim_batch.c, host builds only; the embedded build has the scalar
  * path above): the summaries qa_sim_run_batch gives without a log, for vehicles run
- * QA_SIM_BLOCK at a time in structure-of-arrays form. Vehicles that qa_sim_simd_eligible
- * rejects (not ADRC + attitude ADRC, not Euler, observers of order r != 1, outer-loop options
- * other than the paper's, or an invalid
- * configuration) run through qa_sim_run; each summary equals qa_sim_run's to round-off (the
- * polynomial sin, cos and atan below differ from libm by a few units in the last place). */
-#define QA_SIM_BLOCK 8
+ * QA_SIM_BLOCK at a time in structure-of-arrays form (16 lanes: two AVX-512 or four AVX2
+ * vectors per operation). Vehicles that qa_sim_simd_eligible rejects (not ADRC + attitude
+ * ADRC, not Euler, observers of order r != 1, outer-loop options other than the paper's, or
+ * an invalid configuration) run through qa_sim_run; each summary equals qa_sim_run's to
+ * round-off (the polynomial sin, cos and atan below differ from libm by about one unit in
+ * the last place). */
+#define QA_SIM_BLOCK 16
 int qa_sim_simd_eligible(const qa_sim_config *c);
 int qa_sim_run_batch_simd(const qa_sim_config *c, int n, qa_sim_summary *summaries);
 /* The block's kernels, exposed for their tests: sin and cos, and atan, of QA_SIM_BLOCK values. */
