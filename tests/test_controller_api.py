@@ -489,3 +489,11 @@ def test_on_the_examples_plant_the_papers_choices_track_ten_times_worse():
     assert source.count("ctrl = Controller(") == 1
     paper = _example_rms(source.replace("ctrl = Controller(", "ctrl = Controller.paper("))
     assert paper > 0.05
+
+
+def test_the_modules_docstring_example_runs():
+    import doctest
+
+    from quadadrc import controller
+
+    assert doctest.testmod(controller).failed == 0

@@ -14,8 +14,8 @@ observers on x, y, z, the z law (12), the x–y law (23) with the angle referenc
 
 The defaults are the project's best (:data:`quadadrc.config.outer.IMPROVED_DEFAULTS`:
 ``sampled`` observers, the current-estimator form, commanded observer input, no inner-lag
-model); :meth:`Controller.paper` gives the paper's choices (``rk4`` or ``euler``
-observers, the predictor form). The arguments become an
+model, no latency compensation); :meth:`Controller.paper` gives the paper's choices
+(``rk4`` or ``euler`` observers, the predictor form). The arguments become an
 :class:`~quadadrc.config.outer.OuterLoopSpec`, converted to the core by the one
 conversion :func:`~quadadrc.config.outer.outer_params` and checked by
 :func:`~quadadrc.config.outer.outer_checks`, as scenarios and LAB.toml are.
@@ -526,7 +526,8 @@ class Controller:
     def paper(cls, *, method: Literal["rk4", "euler"] = "rk4", **kwargs) -> "Controller":
         """The paper's choices: ``method`` observers ("rk4", §8's flight, by default;
         "euler", §7's simulation), the predictor form (the laws use x̂[k|k−1]), commanded
-        observer input, no inner-lag model. Other arguments as :class:`Controller`.
+        observer input, no inner-lag model, no latency compensation
+        (:data:`~quadadrc.config.outer.PAPER_CHOICES`). Other arguments as :class:`Controller`.
 
         With ``rk4`` the held measurement biases the disturbance estimates in proportion
         to the speed (≈ 0.14 m/s² per m/s at 5 ms with the paper's gains; README,
