@@ -50,9 +50,10 @@ def _label(key: str) -> str:
 
 
 def heatmap(df, x: str, y: str, value: str = "position_error_rms_m", agg: str = "mean", title: str | None = None,
-            log: bool = False):
+            log: bool | None = None):
     """``agg`` of ``value`` over the runs of each (``x``, ``y``) cell; unstable or refused
-    runs (NaN indices) leave a cell blank when all its runs are so (hatched)."""
+    runs (NaN indices) leave a cell blank when all its runs are so (hatched). ``log``: a
+    logarithmic colour scale (None: when the cells span more than a factor of 10)."""
     from matplotlib.colors import LogNorm
 
     table = _pivot(df[df["stable"]], x, y, value, agg, full=df)
@@ -60,6 +61,8 @@ def heatmap(df, x: str, y: str, value: str = "position_error_rms_m", agg: str = 
     ax = fig.add_subplot()
     data = table.to_numpy(dtype=float)
     finite = data[np.isfinite(data)]
+    if log is None:
+        log = bool(finite.size) and finite.min() > 0 and finite.max() > 10 * finite.min()
     norm = LogNorm(finite.min(), finite.max()) if log and finite.size and finite.min() > 0 else None
     mesh = ax.imshow(data, origin="lower", aspect="auto", cmap="viridis", norm=norm)
     ax.set_facecolor("0.85")
