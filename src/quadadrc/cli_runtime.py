@@ -1,4 +1,5 @@
-"""Subcommands of the real-time side: ``fly``, ``replay``, ``plot``, ``export``, ``betaflight-config``.
+"""Subcommands of the real-time side: ``fly``, ``replay``, ``plot``, ``export``, ``betaflight-config``,
+``identify``.
 
 Registered in :data:`quadadrc.cli.SUBCOMMANDS`; each handler imports its runtime module
 only when run, so ``quadadrc --help`` stays fast.
@@ -327,4 +328,44 @@ def run_betaflight_config_cmd(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-RUNTIME_SUBCOMMANDS = [add_fly, add_replay, add_plot, add_export, add_betaflight_config]
+_IDENTIFY_EPILOG = """\
+examples:
+  quadadrc identify logs/lab-paper-<stamp>.qalog      # fit the attitude loop of a flight
+  quadadrc identify scenarios/paper-flight.toml       # fly the scenario in silico and fit it
+  quadadrc identify scenarios/paper-flight.toml --betaflight-like   # its flight controller alone
+  quadadrc identify --plan --hover 0 0 1              # an excitation flight (stepped sines)
+
+Prints an [inner_loop_model] table (tau_s, delay_s, latency_s) to paste into LAB.toml,
+each axis's fit (VAF, residual) as comments, and, when the source carries its outer-loop
+gains, their delay margin against the fitted model (quadadrc.margin) with gains that
+meet --required-margin-ms when they fall short. Exit codes: 0 fitted, 2 unusable source.
+"""
+
+
+def add_identify(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``quadadrc identify``."""
+    p = subparsers.add_parser(
+        "identify", help="fit the attitude loop (angle setpoint -> angle) as first order plus delay",
+        description="Fit theta/theta* = exp(-sT)/(tau s + 1) per axis from a flight log or an in-silico "
+                    "flight, measure the pose latency, and check the outer loop's delay margin.",
+        epilog=_IDENTIFY_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("source", metavar="LOG_OR_SCENARIO", nargs="?", help="a `quadadrc fly` log or a flight scenario")
+    p.add_argument("--plan", action="store_true", help="print an excitation flight's reference segments instead")
+    p.add_argument("--hover", type=float, nargs=3, default=(0.0, 0.0, 1.0), metavar=("X", "Y", "Z"),
+                   help="hover point of --plan (m)")
+    p.add_argument("--betaflight-like", action="store_true",
+                   help="(scenario) measure the Betaflight-like loop alone with 3 degree doublets")
+    p.add_argument("--required-margin-ms", type=float, default=25.0, help="delay margin to meet (default 25)")
+    p.add_argument("--json", action="store_true", help="the fits as JSON")
+    p.set_defaults(func=run_identify_cmd)
+
+
+def run_identify_cmd(args: argparse.Namespace) -> int:
+    """Handler of ``quadadrc identify``."""
+    from quadadrc.identify import run_identify
+
+    return run_identify(args.source, plan=args.plan, betaflight_like=args.betaflight_like, as_json=args.json,
+                        required_margin_s=args.required_margin_ms / 1000.0, hover_m=args.hover)
+
+
+RUNTIME_SUBCOMMANDS = [add_fly, add_replay, add_plot, add_export, add_betaflight_config, add_identify]

@@ -28,7 +28,10 @@ Sources: a flight log of ``quadadrc fly`` (:func:`identify_flight_log`), an in-s
 flight (:func:`identify_flight_sim`), the core's Betaflight-like loop driven directly
 (:func:`betaflight_like_response`, the known answer), or any arrays
 (:func:`identify_signals`). :func:`excitation_reference` is a short flight that excites
-the loop (stepped sines around hover).
+the loop (stepped sines around hover; ``quadadrc identify --plan`` prints it). The
+excitation goes through the position reference, so the flight is flown by the outer loop
+as any other; the fit sees θ* as sent and θ as measured, so it is of the inner loop alone
+whatever the outer loop does.
 
 Examples
 --------
@@ -50,7 +53,7 @@ import numpy as np
 __all__ = [
     "AxisFit", "InnerLoopIdentification", "first_order_delay_response", "fit_first_order_delay",
     "identify_signals", "identify_flight_log", "identify_flight_sim", "log_latency", "pure_delay",
-    "betaflight_like_response", "excitation_reference", "EXCITATION_DEFAULTS",
+    "betaflight_like_response", "excitation_reference", "excitation_toml", "EXCITATION_DEFAULTS", "run_identify",
 ]
 
 #: Largest delay searched (s): Betaflight + a Bluetooth link + a slow pose source is
@@ -596,9 +599,9 @@ def betaflight_like_response(reference: Callable[[float], tuple[float, float]], 
 
 #: The excitation flight's defaults (:func:`excitation_reference`).
 EXCITATION_DEFAULTS: dict[str, Any] = {
-    "angle_amp_rad": math.radians(4.0),
+    "angle_amp_rad": math.radians(2.0),
     "max_amp_m": 0.15,
-    "freqs_radps": (3.0, 6.0, 10.0, 16.0),
+    "freqs_radps": (2.0, 3.5, 8.0, 14.0),
     "seconds_per_freq": 3.0,
 }
 
@@ -616,10 +619,14 @@ def excitation_reference(hover_m: Sequence[float] = (0.0, 0.0, 1.0), *, start_m:
     frequency ω a small circle about the hover point, x = A sin ωτ, y = A cos ωτ − A
     (both axes at once, 90° apart, so pitch and roll are excited equally; it starts at the
     hover point), whole periods lasting about ``seconds_per_freq``; A = min(g θa / ω²,
-    ``max_amp_m``) so that the commanded tilt (feedforward a* = A ω²) is about
-    ``angle_amp_rad`` (4°) wherever the position allows; hold, then land. The defaults
-    (3–16 rad/s, i.e. 0.5–2.5 Hz, ≈ 4° of tilt, ≤ 15 cm) cover the band the margin depends
-    on and stay in a 0.3 m box; total ≈ 27 s with take-off and landing.
+    ``max_amp_m``) so that the feedforward tilt (a* = A ω²) is about ``angle_amp_rad``
+    wherever the position allows; hold, then land. The closed loop amplifies its own
+    resonance (near the crossover, 4–6 rad/s for the paper's gains, up to ≈ 4×), which the
+    default frequencies straddle. The defaults (2–14 rad/s, i.e. 0.3–2.2 Hz, 2° of
+    feedforward tilt) cover the band the margin depends on; flown in silico with the
+    paper's gains the commanded tilt stays below 9° and the drone within 0.2 m of the hover
+    point; ≈ 25 s with take-off and landing. Fly it with a tilt limit and a geofence; on a
+    loop with less margin than the paper's, lower ``angle_amp_rad``.
 
     Parameters
     ----------
@@ -663,3 +670,155 @@ def excitation_reference(hover_m: Sequence[float] = (0.0, 0.0, 1.0), *, start_m:
     if land:
         segs.append({"kind": "poly", "t_begin": t + settle_s, "p0": h, "p1": s0, "duration": takeoff_s, **yaw})
     return segs
+
+
+def excitation_toml(segments: Sequence[Mapping[str, Any]]) -> str:
+    """The segments of :func:`excitation_reference` as a scenario's
+    ``[[reference.segments]]`` tables (the field names of :mod:`quadadrc.config.reference`)."""
+    names = {"t_begin": "t_begin_s", "yaw0": "yaw0_rad", "amp": "amp_m", "freq": "freq_radps",
+             "phase": "phase_rad", "offset": "offset_m", "duration": "duration_s"}
+
+    def num(v: Any) -> str:
+        return "[" + ", ".join(f"{float(x):.6g}" for x in v) + "]" if isinstance(v, (list, tuple)) else f"{float(v):.6g}"
+
+    out = []
+    for seg in segments:
+        kind = seg["kind"]
+        lines = ["[[reference.segments]]", f'kind = "{kind}"']
+        for key, val in seg.items():
+            if key == "kind":
+                continue
+            if key == "p0":
+                name = {"hold": "point_m", "poly": "start_m"}.get(kind, "centre_m")
+            elif key == "p1":
+                name = "end_m"
+            else:
+                name = names.get(key, key)
+            lines.append(f"{name} = {num(val)}")
+        out.append("\n".join(lines))
+    return "\n".join(out) + "\n"
+
+
+# --------------------------------------------------------------------------- the command
+
+def _margin_lines(params: Any, ident: InnerLoopIdentification, latency_s: float, required_s: float) -> list[str]:
+    """Comment lines: the margin of ``params`` against the identified model, and a proposal
+    when it falls short."""
+    from quadadrc import margin
+
+    model = ident.model()
+    lines = []
+    try:
+        problems, warnings = margin.margin_checks(params, model, latency_s, required_s)
+        rep = margin.delay_margin(params, model=model, latency_s=latency_s)
+    except Exception as exc:  # a logged table the core refuses: say so, the fit stands
+        return [f"# margin: the outer loop could not be analysed: {exc}"]
+    lines.append(f"# margin of the flown outer loop: {rep.describe()}")
+    lines += [f"# PROBLEM: {p}" for p in problems] + [f"# warning: {w}" for w in warnings]
+    if problems:
+        try:
+            prop = margin.propose_gains(params, model, latency_s, required_s, observer_ratio=None)
+            lines += ["# gains meeting the margin with this observer (quadadrc.margin.propose_gains):"]
+            lines += ["# " + ln for ln in prop.toml().splitlines()]
+        except ValueError as exc:
+            lines.append(f"# {exc}")
+    return lines
+
+
+def run_identify(source: str | None, *, plan: bool = False, betaflight_like: bool = False, as_json: bool = False,
+                 required_margin_s: float = 0.025, hover_m: Sequence[float] = (0.0, 0.0, 1.0),
+                 out: Any = None) -> int:
+    """``quadadrc identify``: print the ``[inner_loop_model]`` snippet (exit 0), 2 when the
+    source cannot be used. See :func:`quadadrc.cli_runtime.add_identify`."""
+    import json
+    import sys
+    from pathlib import Path
+
+    out = out or sys.stdout
+    err = sys.stderr
+    if plan:
+        segs = excitation_reference(hover_m)
+        out.write("# quadadrc identify --plan: stepped sines around hover (quadadrc.identify.excitation_reference)\n"
+                  "# fly it, then run `quadadrc identify` on the log; as a scenario's reference:\n")
+        out.write(excitation_toml(segs))
+        return 0
+    if source is None:
+        err.write("quadadrc identify: give a flight log or a flight scenario (or --plan)\n")
+        return 2
+    path = Path(source)
+    params = None
+    latency = None
+    try:
+        if path.suffix == ".toml":
+            from quadadrc.config.flight import flight_config
+            from quadadrc.config.scenario import is_flight, load_scenario
+
+            scn = load_scenario(path)
+            if not is_flight(scn):
+                err.write(f"quadadrc identify: {path} is not a flight scenario (plant.model = \"rigid\")\n")
+                return 2
+            cfg = flight_config(scn, wind=False)
+            params = cfg["outer_loop"]
+            if betaflight_like:
+                amp = math.radians(3.0)
+
+                def doublets(t: float) -> tuple[float, float]:
+                    p = amp if 0.5 <= t < 1.5 else -amp if 1.5 <= t < 2.5 else 0.0
+                    r = amp if 3.0 <= t < 4.0 else -amp if 4.0 <= t < 5.0 else 0.0
+                    return r, p
+
+                d = betaflight_like_response(doublets, 6.0, flight_config=cfg)
+                ident = identify_signals(d["t_ref_s"], d["pitch_ref_rad"], d["roll_ref_rad"], d["t_s"], d["pitch_rad"],
+                                         d["roll_rad"], source=f"{path}: the Betaflight-like loop alone, 3° doublets",
+                                         notes=["no link, no motion capture: the flight controller's own loop"])
+                params = None
+            else:
+                from quadadrc.flight import simulate_flight
+
+                ident = identify_flight_sim(simulate_flight(cfg))
+                ident = InnerLoopIdentification(ident.pitch, ident.roll, ident.latency_s, None,
+                                                f"{path} flown in silico (still air)", ident.notes)
+            latency = ident.latency_s
+        else:
+            from quadadrc.runtime.flightlog import FlightLogError, read_flight_log
+
+            try:
+                log = read_flight_log(path)
+            except (FlightLogError, OSError) as exc:
+                err.write(f"quadadrc identify: {exc}\n")
+                return 2
+            ident = identify_flight_log(log)
+            ident = InnerLoopIdentification(ident.pitch, ident.roll, ident.latency_s, ident.latency_p95_s, str(path),
+                                            ident.notes)
+            params = log.header.get("config", {}).get("outer_params") if isinstance(log.header, dict) else None
+            latency = ident.latency_s
+    except ValueError as exc:
+        err.write(f"quadadrc identify: {exc}\n")
+        return 2
+    except Exception as exc:  # a scenario the loader refuses (its own one-line problems)
+        if hasattr(exc, "problems"):
+            err.write(f"{exc}\n")
+            return 2
+        raise
+    if as_json:
+        d = ident.to_dict()
+        if params is not None:
+            from quadadrc import margin
+
+            try:
+                rep = margin.delay_margin(params, model=ident.model(), latency_s=latency or 0.0)
+                d["margin"] = {"stable": rep.stable, "margin_s": rep.margin_s, "critical_hz": rep.critical_hz,
+                               "spectral_radius": rep.spectral_radius, "describe": rep.describe()}
+            except Exception as exc:
+                d["margin"] = {"error": str(exc)}
+        out.write(json.dumps(d, indent=2, default=lambda v: None if isinstance(v, float) and not math.isfinite(v)
+                             else str(v)) + "\n")
+        return 0
+    out.write(ident.toml())
+    for a in (ident.pitch, ident.roll):
+        if a.vaf_pct < 90:
+            out.write(f"# warning: the {a.axis} fit explains only {a.vaf_pct:.0f} % of the angle's variance: "
+                      f"excite the loop more (quadadrc identify --plan) or check the columns\n")
+    if params is not None:
+        out.write("\n".join(_margin_lines(params, ident, latency or 0.0, required_margin_s)) + "\n")
+    return 0
