@@ -235,3 +235,16 @@ def test_tune_minimises_a_log_index_of_a_flight(tmp_path):
     assert rep["objective"] == "circle_rms_m" and rep["trials"] == 2
     assert np.isfinite(rep["start"]["mean"]) and rep["start"]["mean"] > 0
     assert "circle_rms_m" in rep["held_out_frame"]
+
+
+def test_one_categorical_axis_draws_the_index_against_it(tmp_path):
+    out = tmp_path / "one"
+    assert main(["sweep", PAPER, "--out", str(out), "--quiet", "--workers", "1", "--n", "2",
+                 "--grid", "run.integrator=euler,rk4", "--random", "plant.mass_kg=uniform(0.9, 1.1)",
+                 "--index", "max_rms_position_error_m", "--set", "run.duration_s=2", "--set", "run.transient_s=1",
+                 "--set", "outer_loop.nominal_mass_kg=1"]) == 0
+    df = pd.read_parquet(out / "runs.parquet")
+    assert list(df["run.integrator"]) == ["euler", "euler", "rk4", "rk4"] and df["stable"].all()
+    assert df.groupby("run.integrator")["max_rms_position_error_m"].mean().nunique() == 2
+    assert (out / "figures" / "by_axis_max_rms_position_error_m.png").stat().st_size > 1000
+    assert (out / "figures" / "pareto.png").exists()

@@ -4,6 +4,7 @@
   run (:mod:`quadadrc.study.runner`: chunked, resumable, local processes or Dask);
 * :func:`tune` — Optuna gain optimisation over a disturbance ensemble, with design
   constraints (:mod:`quadadrc.study.tuning`);
+* :mod:`quadadrc.study.indices` — columns computed from each run's log (``--index``);
 * :mod:`quadadrc.study.figures` — heatmaps, stability maps, Pareto fronts, tuning history.
 
 Dask (``--scheduler``) and Optuna (``tune``) come with ``pip install 'quadadrc[study]'``.

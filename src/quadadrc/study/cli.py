@@ -37,8 +37,9 @@ outputs (in DIR, default out/sweep-<scenario name>/):
                              status (ok / invalid / refused) and error, stable, diverged,
                              saturated, every index of the core's summary, the --index
                              columns
-  figures/                   with two grid axes: heatmap and stability map of the first
-                             two; always: the Pareto front (position RMS vs thrust RMS)
+  figures/                   with two grid axes: heatmap (of the first --index) and
+                             stability map of the first two; with one: the index against
+                             it (mean, 5-95 %); always: the Pareto front (index vs thrust RMS)
 
 Resume: rerun the same command; the parts present are kept, the rest computed. A
 different study in DIR is refused (exit 2).

@@ -7,6 +7,10 @@ Layout of a study directory::
     parts/part-000042.parquet   chunk 42's rows (written atomically, complete or absent)
     runs.parquet            every part, in run order (written when the last part is in)
 
+Columns: run, point, rep, seed, the varied keys (float64; string or bool for a
+categorical axis or choice), status, error, the flags, the core summary, then the log
+indices of ``spec.indices`` (:mod:`quadadrc.study.indices`).
+
 A restarted study with the same spec skips the parts present; a different spec in the
 same directory is refused. Rows depend on (spec, run index) only, so any chunking,
 worker count or scheduler gives the same dataset.
