@@ -403,15 +403,16 @@ def log_latency(records: np.ndarray) -> tuple[np.ndarray, bool]:
     return lat[use], False
 
 
-def identify_flight_log(log: Any, *, flying_only: bool = True, **fit: Any) -> InnerLoopIdentification:
+def identify_flight_log(log: Any, *, airborne_only: bool = True, **fit: Any) -> InnerLoopIdentification:
     """Identify the attitude loop from a ``quadadrc fly`` flight log.
 
     Parameters
     ----------
     log : path or :class:`quadadrc.runtime.flightlog.FlightLog`
-    flying_only : bool
-        Use only the rows where the outer loop's setpoint was sent (``use_controller``)
-        and the drone was airborne (state FLYING): on the ground the angle does not follow.
+    airborne_only : bool
+        Fit only the angles measured while airborne (states FLYING, HOLD, DESCEND): on the
+        ground the angle does not follow its setpoint. The input is every setpoint sent
+        (the outer loop's or the supervisor's: what the flight controller received).
     fit
         For :func:`fit_first_order_delay`.
 
@@ -422,7 +423,7 @@ def identify_flight_log(log: Any, *, flying_only: bool = True, **fit: Any) -> In
     accepted samples, at their capture time when the pose source's clock is the loop's
     (:func:`log_latency`), else at their receipt; ``delay_s`` then also holds the
     capture → receipt transport, which ``latency_s`` leaves out (their sum, what the
-    margin uses, is the same). ``latency_s`` is the median pose latency.
+    margin uses, is the same). ``latency_s`` is the median pose latency of the samples used.
     """
     from quadadrc.runtime.flightlog import FlightLog, read_flight_log
     from quadadrc.runtime.safety import STATE_CODES
@@ -438,22 +439,21 @@ def identify_flight_log(log: Any, *, flying_only: bool = True, **fit: Any) -> In
     if missing:
         raise ValueError(f"the flight log has no {', '.join(missing)} column: not a quadadrc fly log")
     t = _col(rec, "t_s")
-    rows = np.isfinite(t)
-    if flying_only:
-        uc, st = _col(rec, "use_controller"), _col(rec, "state_code")
-        if uc is not None:
-            rows &= uc == 1
-        if st is not None:
-            rows &= st == STATE_CODES[FlightState.FLYING]
-    if rows.sum() < 20:
-        raise ValueError(f"the flight log has {int(rows.sum())} rows flown by the outer loop; at least 20 are needed")
     comp = _col(rec, "compute_s")
     t_u = t + (np.where(np.isfinite(comp), comp, 0.0) if comp is not None else 0.0)
-    fresh = rows.copy()
+    sent = np.isfinite(t_u) & np.isfinite(_col(rec, "setpoint_pitch_rad")) & np.isfinite(_col(rec, "setpoint_roll_rad"))
+    rows = np.isfinite(t)
+    st = _col(rec, "state_code")
+    if airborne_only and st is not None:
+        codes = [STATE_CODES[s] for s in (FlightState.FLYING, FlightState.HOLD, FlightState.DESCEND)]
+        rows &= np.isin(st, codes)
     for name in ("pose_fresh", "pose_accepted"):
         c = _col(rec, name)
         if c is not None:
-            fresh &= c == 1
+            rows &= c == 1
+    if rows.sum() < 20 or sent.sum() < 2:
+        raise ValueError(f"the flight log has {int(rows.sum())} fresh poses measured in the air "
+                         f"(and {int(sent.sum())} setpoints sent); at least 20 are needed")
     lat_all, from_capture = log_latency(rec[rows])
     recv = _col(rec, "pose_t_s")
     src = _col(rec, "pose_source_t_s")
@@ -469,9 +469,8 @@ def identify_flight_log(log: Any, *, flying_only: bool = True, **fit: Any) -> In
                      "their sum is the loop's delay")
     lat = float(np.median(lat_all)) if lat_all.size else None
     p95 = float(np.percentile(lat_all, 95)) if lat_all.size else None
-    sel_u = rows
-    return identify_signals(t_u[sel_u], _col(rec, "setpoint_pitch_rad")[sel_u], _col(rec, "setpoint_roll_rad")[sel_u],
-                            t_y[fresh], _col(rec, "pose_theta_rad")[fresh], _col(rec, "pose_phi_rad")[fresh],
+    return identify_signals(t_u[sent], _col(rec, "setpoint_pitch_rad")[sent], _col(rec, "setpoint_roll_rad")[sent],
+                            t_y[rows], _col(rec, "pose_theta_rad")[rows], _col(rec, "pose_phi_rad")[rows],
                             latency_s=lat, latency_p95_s=p95, source=source or "flight log", notes=notes, **fit)
 
 
