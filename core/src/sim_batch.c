@@ -48,6 +48,25 @@ static void vsincos(const qa_real *restrict x, qa_real *restrict sn, qa_real *re
 {
     lane_int big[W];
     int l;
+    for (l = 0; l < W; l++) big[l] = (QA_FABS(x[l]) <= QA_R(0.78539816339744830962)) ? 0 : 1;
+    if (!any_lane(big)) { /* every |x| <= π/4 (attitude angles): n = 0, r = x, the same values */
+        for (l = 0; l < W; l++) {
+            qa_real r = x[l], z = r * r, ps, pc;
+            ps = QA_R(1.58969099521155010221e-10) * z - QA_R(2.50507602534068634195e-08);
+            ps = ps * z + QA_R(2.75573137070700676789e-06);
+            ps = ps * z - QA_R(1.98412698298579493134e-04);
+            ps = ps * z + QA_R(8.33333333332248946124e-03);
+            ps = ps * z - QA_R(1.66666666666666324348e-01);
+            sn[l] = r + r * z * ps;
+            pc = QA_R(-1.13596475577881948265e-11) * z + QA_R(2.08757232129817482790e-09);
+            pc = pc * z - QA_R(2.75573143513906633035e-07);
+            pc = pc * z + QA_R(2.48015872894767294178e-05);
+            pc = pc * z - QA_R(1.38888888888741095749e-03);
+            pc = pc * z + QA_R(4.16666666666666019037e-02);
+            cs[l] = (QA_R(1.0) - QA_R(0.5) * z) + z * z * pc;
+        }
+        return;
+    }
     for (l = 0; l < W; l++) {
         qa_real xl = (QA_FABS(x[l]) <= TRIG_LIMIT) ? x[l] : QA_R(0.0);
         qa_real n = (xl * TWO_OVER_PI + ROUND_MAGIC) - ROUND_MAGIC;
@@ -87,7 +106,26 @@ static void vsincos(const qa_real *restrict x, qa_real *restrict sn, qa_real *re
 static void vatan(const qa_real *restrict x, qa_real *restrict y)
 {
     const qa_real morebits = QA_R(6.123233995736765886130e-17); /* π/2 − PIO2 in double */
+    lane_int far[W];
     int l;
+    for (l = 0; l < W; l++) far[l] = (QA_FABS(x[l]) <= QA_R(0.66)) ? 0 : 1;
+    if (!any_lane(far)) { /* every |x| <= 0.66: no reduction (t = |x|), the same values */
+        for (l = 0; l < W; l++) {
+            qa_real t = QA_FABS(x[l]), z = t * t, p, q, r;
+            p = QA_R(-8.750608600031904122785e-1) * z - QA_R(1.615753718733365076637e1);
+            p = p * z - QA_R(7.500855792314704667340e1);
+            p = p * z - QA_R(1.228866684490136173410e2);
+            p = p * z - QA_R(6.485021904942025371773e1);
+            q = z + QA_R(2.485846490142306297962e1);
+            q = q * z + QA_R(1.650270098316988542046e2);
+            q = q * z + QA_R(4.328810604912902668951e2);
+            q = q * z + QA_R(4.853903996359136964868e2);
+            q = q * z + QA_R(1.945506571482613964425e2);
+            r = t + t * (z * p / q);
+            y[l] = (x[l] < QA_R(0.0)) ? -r : r;
+        }
+        return;
+    }
     for (l = 0; l < W; l++) {
         qa_real ax = QA_FABS(x[l]);
         qa_real hi = (ax > QA_R(2.41421356237309504880)) ? QA_R(1.0) : QA_R(0.0);
@@ -153,6 +191,7 @@ typedef struct {
     obs_lanes obs[6];                             /* x, y, z, then ψ, θ, φ errors */
     /* plant */
     qa_real mass[W], g[W], gyro_num[3][W], gyro_den[3][W];
+    int gyro_on[3];                               /* gyro_num != 0 in some lane */
     qa_real dconst[QA_CH_N][W], dslope[QA_CH_N][W], ddrag[QA_CH_N][W];
     qa_real damp[QA_CH_N][QA_DIST_SINES][W];
     qa_real s[QA_STATE_N][W];
@@ -268,6 +307,7 @@ static void find_shared(block *b)
             }
         }
     for (l = 0; l < 6; l++) find_euler(&b->obs[l]);
+    for (k = 0; k < 3; k++) b->gyro_on[k] = any_nonzero(b->gyro_num[k]);
     b->n_dead = 0;
 }
 
@@ -525,7 +565,8 @@ static void statistics(block *b, const controls *u, int in_window)
 /* ξ of eqs. (1)–(4) and §7 at time t (its sines from step_trig), then one Euler step */
 static void plant_euler(block *b, const controls *u, qa_real t, qa_real dt)
 {
-    qa_real xi[QA_CH_N][W], ds[QA_STATE_N][W];
+    static const int gyro_r1[3] = {QA_S_DTHETA, QA_S_DPHI, QA_S_DTHETA}, gyro_r2[3] = {QA_S_DPHI, QA_S_DPSI, QA_S_DPSI};
+    qa_real xi[QA_CH_N][W];
     int ch, k, l, i;
     for (ch = 0; ch < QA_CH_N; ch++) {
         for (l = 0; l < W; l++)
@@ -540,21 +581,21 @@ static void plant_euler(block *b, const controls *u, qa_real t, qa_real dt)
             }
         }
     }
+    for (i = 0; i < 3; i++) /* §1 gyroscopic part of ξη; ±0 (skipped) when I_a = I_b in every lane */
+        if (b->gyro_on[i])
+            for (l = 0; l < W; l++)
+                xi[QA_CH_PSI + i][l] += b->s[gyro_r1[i]][l] * b->s[gyro_r2[i]][l] * b->gyro_num[i][l] / b->gyro_den[i][l];
     for (l = 0; l < W; l++) {
         qa_real a = u->thrust[l] / b->mass[l];
-        qa_real dpsi = b->s[QA_S_DPSI][l], dth = b->s[QA_S_DTHETA][l], dphi = b->s[QA_S_DPHI][l];
+        qa_real acc[QA_CH_N];
         xi[QA_CH_Z][l] -= b->g[l];
-        xi[QA_CH_PSI][l] += dth * dphi * b->gyro_num[0][l] / b->gyro_den[0][l];
-        xi[QA_CH_THETA][l] += dphi * dpsi * b->gyro_num[1][l] / b->gyro_den[1][l];
-        xi[QA_CH_PHI][l] += dth * dpsi * b->gyro_num[2][l] / b->gyro_den[2][l];
-        for (i = 0; i < 6; i++) ds[i][l] = b->s[6 + i][l];
-        ds[QA_S_VX][l] = a * (u->cps[l] * u->sth[l] * u->cph[l] + u->sps[l] * u->sph[l]) + xi[QA_CH_X][l]; /* (1) */
-        ds[QA_S_VY][l] = a * (u->sps[l] * u->sth[l] * u->cph[l] - u->cps[l] * u->sph[l]) + xi[QA_CH_Y][l]; /* (2) */
-        ds[QA_S_VZ][l] = a * u->cth[l] * u->cph[l] + xi[QA_CH_Z][l];                                       /* (3) */
-        for (i = 0; i < 3; i++) ds[QA_S_DPSI + i][l] = u->tau[i][l] + xi[QA_CH_PSI + i][l];               /* (4) */
+        acc[QA_CH_X] = a * (u->cps[l] * u->sth[l] * u->cph[l] + u->sps[l] * u->sph[l]) + xi[QA_CH_X][l]; /* (1) */
+        acc[QA_CH_Y] = a * (u->sps[l] * u->sth[l] * u->cph[l] - u->cps[l] * u->sph[l]) + xi[QA_CH_Y][l]; /* (2) */
+        acc[QA_CH_Z] = a * u->cth[l] * u->cph[l] + xi[QA_CH_Z][l];                                       /* (3) */
+        for (i = 0; i < 3; i++) acc[QA_CH_PSI + i] = u->tau[i][l] + xi[QA_CH_PSI + i][l];               /* (4) */
+        for (i = 0; i < 6; i++) b->s[i][l] += dt * b->s[6 + i][l];
+        for (i = 0; i < 6; i++) b->s[6 + i][l] += dt * acc[i];
     }
-    for (i = 0; i < QA_STATE_N; i++)
-        for (l = 0; l < W; l++) b->s[i][l] += dt * ds[i][l];
 }
 
 static void attitude_trig(block *b)
