@@ -50,7 +50,8 @@ LANDED_Z = 0.15       # a disarm with the true body higher than this is a disarm
 class Flight:
     """One virtual-time flight; ``hooks`` run at every scheduler sleep (fault injection)."""
 
-    def __init__(self, tmp_path, *, limits=None, pose_wrapper=None, reference=CIRCLE, seed=0):
+    def __init__(self, tmp_path, *, limits=None, pose_wrapper=None, reference=CIRCLE, seed=0, outer=None,
+                 supervisor_cls=SafetySupervisor):
         self.clk = VClock()
         a, b = os.openpty()
         self.fc = FakeFlightController(FdTransport(b), clock=self.clk)
@@ -64,8 +65,9 @@ class Flight:
         self.log_path = tmp_path / "flight.qalog"
         log = FlightLogWriter(self.log_path, RUNTIME_FIELDS, clock=self.clk,
                               config={"outer_params": default_outer_params()})
-        self.loop = FlyLoop(self.source, self.sink, default_outer_params(), Reference(reference),
-                            SafetySupervisor(limits or SafetyLimits(), self.clk), log=log, scheduler=sched,
+        outer_params = {**default_outer_params(), **(outer or {})}
+        self.loop = FlyLoop(self.source, self.sink, outer_params, Reference(reference),
+                            supervisor_cls(limits or SafetyLimits(), self.clk), log=log, scheduler=sched,
                             clock=self.clk)
         self.rng = random.Random(seed)
         self.hooks = []
@@ -493,9 +495,10 @@ def test_an_exception_inside_a_component_mid_flight_never_disarms_in_the_air(tmp
         assert S.DESCEND in f.states() and f.states()[-1] is S.DISARMED
         assert f.max_distance_from(Reference(CIRCLE)(t0)["pos"], t0) < 0.3
     elif component == "pose source 0.3 s":
-        # a real pose loss: hold, pose back on the predicted track, circle resumed
+        # a real pose loss: hold (braked to a stop), pose back on the predicted track, circle
+        # resumed (the circle went on 0.4 s without the drone: 0.10 m behind 1.5 s later)
         assert f.states() == [S.ARMING, S.FLYING, S.HOLD, S.FLYING, S.DESCEND, S.DISARMED]
-        assert f.deviation_from_circle(t0 + 1.5, 7.0) < 0.1
+        assert f.deviation_from_circle(t0 + 1.5, 7.0) < 0.12
     else:
         # inputs that failed briefly: the circle goes on as if nothing happened
         assert f.states() == [S.ARMING, S.FLYING, S.DESCEND, S.DISARMED]

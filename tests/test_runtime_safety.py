@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from quadadrc.runtime.safety import (IDLE_SETPOINT, STATE_CODES, FcStatus, OperatorCommand, PoseStatus,
                                      SafetyLimits, SafetySupervisor, state_from_code)
-from quadadrc.runtime.types import FlightState, Pose
+from quadadrc.runtime.types import AttitudeSetpoint, FlightState, Pose
 
 S = FlightState
 DT = 0.005
@@ -212,11 +212,13 @@ def test_bad_samples_are_rejected_and_logged(event):
 # ----------------------------------------------------------------- timing and outputs
 
 def test_hold_is_level_at_hover_then_descends_after_hold_duration():
+    """At rest when the pose is lost: HOLD stays level (within the motion-capture noise
+    the velocity was estimated from) at hover thrust, then descends."""
     r = bring_to(S.FLYING, hold_duration_s=1.0)
     d = r.run(0.12, pose=None)
     assert d.state is S.HOLD and d.arm and not d.use_controller
-    assert (d.override.roll_rad, d.override.pitch_rad, d.override.yaw_rate_rad_s) == (0, 0, 0)
-    assert d.override.thrust_n == pytest.approx(HOVER)
+    assert abs(d.override.roll_rad) < 1e-3 and abs(d.override.pitch_rad) < 1e-3 and d.override.yaw_rate_rad_s == 0
+    assert d.override.thrust_n == pytest.approx(HOVER, rel=1e-5)
     r.run(0.85, pose=None)
     assert r.state is S.HOLD
     r.run(0.2, pose=None)
@@ -505,7 +507,9 @@ def test_random_sequences_keep_the_invariants(steps, breach_action, resume):
     sup = SafetySupervisor(lim, clock=lambda: t[0])
     pos = [0.0, 0.0, 0.5]
     prev_state, prev_arm, last_thr = sup.state, False, None
-    for action, fc_kind, link, cmd, dt in steps:
+    sent, t_sent = None, None
+    rate, tilt_max = lim.setpoint_rate_rad_s, lim.hold_tilt_max_rad
+    for k, (action, fc_kind, link, cmd, dt) in enumerate(steps):
         t[0] += dt
         if action == "good":
             pose = Pose(t[0], tuple(pos), (0.0, 0.0, 0.0))
@@ -526,8 +530,22 @@ def test_random_sequences_keep_the_invariants(steps, breach_action, resume):
               "high_throttle": FcStatus(False, t[0], 1600.0), "garbage": "??"}[fc_kind]
         if isinstance(fc, FcStatus):
             last_thr = fc.throttle_us
-        d = sup.update(t[0], pose, fc, link, cmd)
+        t_before = sup._now
+        d = sup.update(t[0], pose, fc, link, cmd, last_setpoint=sent)
         assert isinstance(d.state, FlightState)
+        if d.use_controller:      # the controller's setpoint, swinging up to ±0.5 rad
+            sent = AttitudeSetpoint(0.5 * math.sin(0.7 * k), 0.5 * math.cos(1.3 * k), 0.0, lim.hover_thrust_n)
+        elif d.state in (S.HOLD, S.DESCEND) and sent is not None:
+            # the supervisor's own setpoint never jumps: rate · Δt (Δt at most 50 ms) from the last sent
+            step = rate * min(max(sup._now - t_before, 0.0), 0.05) + 1e-12
+            assert abs(d.override.roll_rad - sent.roll_rad) <= step
+            assert abs(d.override.pitch_rad - sent.pitch_rad) <= step
+            tilt = math.acos(math.cos(d.override.roll_rad) * math.cos(d.override.pitch_rad))
+            sent_tilt = math.acos(math.cos(sent.roll_rad) * math.cos(sent.pitch_rad))
+            assert tilt <= max(tilt_max, sent_tilt) + 1e-9       # above the limit only ramping down
+            sent = d.override
+        else:
+            sent = d.override
         if prev_state in (S.KILLED, S.DISARMED):
             assert d.state is prev_state                                  # terminal
         if d.arm and not prev_arm:
@@ -548,8 +566,10 @@ def test_random_sequences_keep_the_invariants(steps, breach_action, resume):
 
 
 def test_hold_brakes_the_known_velocity_then_levels_when_the_pose_is_lost():
-    """Moving at +0.6 m/s in x when the pose is lost: HOLD tilts back (pitch < 0, the
-    acceleration −1.5 m/s²: atan(1.5 / g) = 0.152 rad) for v / a = 0.4 s, then level."""
+    """Moving at +0.6 m/s in x when the pose is lost: HOLD tilts back (pitch < 0) up to
+    atan(brake_accel / g) = 0.152 rad, ramping at setpoint_rate_rad_s from level (the
+    last setpoint); the predicted velocity (own commands through the inner-loop lag)
+    comes to rest on the hold point, and the attitude levels again."""
     r = bring_to(S.FLYING, hold_duration_s=5.0)
     for _ in range(40):
         r.pos[0] += 0.6 * DT
@@ -557,14 +577,118 @@ def test_hold_brakes_the_known_velocity_then_levels_when_the_pose_is_lost():
     r.run(0.1, pose=None)
     d = r.run(0.01, pose=None)
     assert r.state is S.HOLD
-    assert d.override.pitch_rad == pytest.approx(-math.atan(1.5 / 9.81), abs=0.01) and abs(d.override.roll_rad) < 0.01
-    assert d.override.thrust_n == pytest.approx(HOVER / math.cos(d.override.pitch_rad), rel=1e-3)
     t_hold = r.sup.events[-1].t_s
-    r.run(0.35, pose=None)
-    assert r.decisions[-1].override.pitch_rad < -0.1
-    r.run(0.1, pose=None)
+    assert -0.011 <= d.override.pitch_rad < -0.004 and abs(d.override.roll_rad) < 1e-3    # ramping: 1 rad/s
+    r.run(0.2, pose=None)
     d = r.decisions[-1]
-    assert d.override.pitch_rad == 0.0 and d.override.roll_rad == 0.0 and r.t - t_hold > 0.4
+    assert d.override.pitch_rad == pytest.approx(-math.atan(1.5 / 9.81), abs=0.005)       # braking at 1.5 m/s²
+    assert d.override.thrust_n == pytest.approx(HOVER / math.cos(d.override.pitch_rad), rel=1e-3)
+    hold_x = r.sup._hold["p0"][0]
+    assert hold_x == pytest.approx(r.sup._hold["stop"][0]) and hold_x > r.pos[0] + 0.06 + 0.6 ** 2 / 3.0 - 0.01
+    r.run(2.5, pose=None)
+    d = r.decisions[-1]
+    assert abs(d.override.pitch_rad) < 0.01 and abs(d.override.roll_rad) < 1e-3 and r.t - t_hold > 2.0
+    assert r.sup._est_p[0] == pytest.approx(hold_x, abs=0.06) and abs(r.sup._est_v[0]) < 0.02
+    pitches = [x.override.pitch_rad for x in r.decisions[-round(2.6 / DT):]]
+    assert max(abs(b - a) for a, b in zip(pitches, pitches[1:])) <= 1.0 * DT + 1e-12
+
+
+def test_the_hold_ramps_from_the_controllers_last_setpoint():
+    """FLYING at 0.3 rad of roll (the controller's setpoint) when the pose is lost: the
+    hold's setpoint starts there and moves at most setpoint_rate_rad_s · Δt a tick."""
+    r = bring_to(S.FLYING, hold_duration_s=5.0, setpoint_rate_rad_s=2.0)
+    sent = AttitudeSetpoint(0.3, -0.2, 0.0, HOVER)
+    for _ in range(round(0.1 / DT) + 1):
+        r.t += DT
+        d = r.sup.update(r.t, None, FcStatus(True, r.t, 1000.0), True, None, last_setpoint=sent)
+        if d.override is not None:
+            break
+    assert d.state is S.HOLD
+    assert d.override.roll_rad == pytest.approx(0.3 - 2.0 * DT) and d.override.pitch_rad == pytest.approx(-0.2 + 2.0 * DT)
+    prev = d.override
+    for _ in range(round(3.0 / DT)):
+        r.t += DT
+        d = r.sup.update(r.t, None, FcStatus(True, r.t, 1000.0), True, None, last_setpoint=prev)
+        assert abs(d.override.roll_rad - prev.roll_rad) <= 2.0 * DT + 1e-12
+        assert abs(d.override.pitch_rad - prev.pitch_rad) <= 2.0 * DT + 1e-12
+        prev = d.override
+    assert abs(prev.roll_rad) < 0.01 and abs(prev.pitch_rad) < 0.01
+
+
+class _Est:
+    """What the fly loop passes as ``estimate`` (the fields of core.OuterOutput used)."""
+
+    def __init__(self, pos, vel, xi=(0.0, 0.0, 0.0), u=(0.0, 0.0, 0.0), phi=0.0, theta=0.0):
+        self.pos_hat, self.vel_hat, self.xi_hat, self.u = pos, vel, xi, u
+        self.phi_ref, self.theta_ref = phi, theta
+
+
+def test_hold_starts_from_the_observers_estimate():
+    """With outer-loop estimates (0.1 s of them with samples), the hold point is where
+    the observers' velocity stops at brake_accel_mps2, not the finite differences."""
+    r = bring_to(S.FLYING, hold_duration_s=5.0)
+    for _ in range(30):                     # the samples say: at rest; the observers: 0.5 m/s in y
+        r.t += DT
+        r.sup.update(r.t, r.pose(), FcStatus(True, r.t, 1000.0), True, None,
+                     estimate=_Est((0.0, 0.0, 1.0), (0.0, 0.5, 0.0)))
+    for _ in range(round(0.1 / DT) + 2):
+        r.t += DT
+        r.sup.update(r.t, None, FcStatus(True, r.t, 1000.0), True, None,
+                     estimate=_Est((0.0, 0.0, 1.0), (0.0, 0.5, 0.0)))
+    assert r.state is S.HOLD
+    # 0.1 s at 0.5 m/s, then 0.5² / (2 · 1.5)
+    assert r.sup._hold["p0"][1] == pytest.approx(0.05 + 0.25 / 3.0, abs=0.01)
+
+
+@pytest.mark.parametrize("v_y, y_edge", [(0.5, 0.3), (-0.5, -0.3)])
+def test_a_hold_point_outside_the_fence_is_moved_inside(v_y, y_edge):
+    """Heading for the fence (y = ±0.5 m) when the controller fails 0.3 m from it: the hold
+    point (0.08 m further on) is moved to the fence less hold_fence_margin_m (0.2 m),
+    and the PD pulls towards it."""
+    r = bring_to(S.FLYING, hold_duration_s=5.0, geofence_min_m=(-2.0, -0.5, -0.2),
+                 geofence_max_m=(2.0, 0.5, 2.5), hold_fence_margin_m=0.2)
+    r.pos[1] = y_edge - v_y * 60 * DT
+    r.run(0.1)
+    for _ in range(60):
+        r.pos[1] += v_y * DT
+        r.step()
+    r.sup.controller_fault(r.t, "test")
+    assert r.state is S.HOLD
+    assert r.sup._hold["p0"][1] == pytest.approx(math.copysign(0.3, v_y))
+    assert abs(r.sup._hold["stop"][1]) > 0.3
+
+
+def test_fence_braking_may_tilt_up_to_hold_tilt_max():
+    """1.5 m/s towards a fence 0.5 m away: braking at 1.5 m/s² would stop 0.75 m on, so the
+    bound rises to v² / 2d; at 4 m/s it is capped at hold_tilt_max_rad (20°)."""
+    lim = SafetyLimits(geofence_min_m=(-2.0, -2.0, -0.2), geofence_max_m=(2.0, 0.6, 2.5), hold_fence_margin_m=0.2)
+    sup = SafetySupervisor(lim, clock=lambda: 0.0)
+    assert sup._fence_brake((0.0, 0.0), (0.0, 2.0)) == pytest.approx(4.0 / (2 * 0.5))
+    assert sup._fence_brake((0.0, 0.0), (0.0, -2.0)) == pytest.approx(4.0 / (2 * 1.9))
+    sup._hold, sup._est_p, sup._est_v, sup._last_pose_t = {"p0": (0.0, 0.4)}, (0.0, 0.0), (0.0, 1.5), 0.0
+    ax, ay = sup._hold_accel(0.0)
+    assert math.hypot(ax, ay) == pytest.approx(2.25 / (2 * 0.5))   # v² / 2d
+    sup._est_v = (0.0, 4.0)
+    ax, ay = sup._hold_accel(0.0)
+    assert math.hypot(ax, ay) == pytest.approx(9.81 * math.tan(math.radians(20.0)))
+
+
+def test_blind_beyond_the_prediction_horizon_only_the_velocity_is_damped():
+    """Past pose_timeout_s + prediction_horizon_s the predicted position is not pulled to
+    the hold point any more: only the predicted velocity is braked (then level)."""
+    r = bring_to(S.FLYING, hold_duration_s=5.0, prediction_horizon_s=0.5)
+    r.run(0.12, pose=None)
+    assert r.state is S.HOLD
+    r.sup._est_p = (r.sup._hold["p0"][0] - 0.5, r.sup._hold["p0"][1])    # as if the prediction were off
+    r.sup._est_v = (0.0, 0.0)
+    r.sup._est_a = (0.0, 0.0)
+    assert r.sup._hold_accel(r.t)[0] > 1.0        # within the horizon: pulled to the hold point
+    r.run(0.6, pose=None)
+    r.sup._est_p = (r.sup._hold["p0"][0] - 0.5, r.sup._hold["p0"][1])
+    r.sup._est_v = (0.0, 0.0)
+    assert r.sup._hold_accel(r.t) == (0.0, 0.0)   # beyond: the position term is gone
+    r.sup._est_v = (0.2, 0.0)
+    assert r.sup._hold_accel(r.t)[0] == pytest.approx(-4.0 * 0.2)
 
 
 def test_hold_with_pose_pulls_back_to_where_it_began():

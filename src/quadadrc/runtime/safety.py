@@ -32,10 +32,36 @@ Defaults worth knowing: a geofence or tilt breach goes to DESCEND (``breach_acti
 Pose back during HOLD resumes FLYING (``resume_on_pose_back = True``) after
 ``pose_back_samples`` consecutive good samples.
 
-Horizontal, in HOLD and DESCEND (the supervisor's own law, no outer loop): with pose,
-a PD back to the point where the failsafe began; without pose, the velocity known at the
-loss braked open loop at ``brake_accel_mps2``, then level. Tilt = atan(a / g) through the
-core's angle references (24)–(25), so at most ≈ 9° with the default 1.5 m/s².
+Horizontal, in HOLD and DESCEND (the supervisor's own law, not the outer loop's): a PD
+(``descent_kp``, ``descent_kd``) of the best position and velocity estimate to a hold
+point, the commanded acceleration bounded by ``brake_accel_mps2`` (tilt atan(a / g) through
+the core's angle references (24)–(25): ≤ 8.7° with the default 1.5 m/s²), by more only to
+stop inside the geofence, never beyond ``hold_tilt_max_rad``.
+
+* The estimate: with pose, the accepted sample's position and the outer loop's velocity
+  estimate v̂ (``update(…, estimate=)``: the observers, once they have had 0.1 s of
+  samples; finite differences of the samples otherwise). Without pose, the last estimate
+  predicted on with the acceleration known to have been commanded, through the inner
+  loop's lag ``attitude_lag_s``: in FLYING the outer loop's own input u, in HOLD /
+  DESCEND (13) of the attitude the supervisor sent. Not the outer loop's own prediction:
+  after FLYING its inputs are no longer the ones applied, and with the held-measurement
+  discretizations (Euler, RK4, ZOH) a dropout is not innovation-free (measured: v̂
+  0.36 → 0.08 m/s in the 100 ms before HOLD while the drone kept 0.37 m/s).
+* The hold point: where the estimate stops when braked at ``brake_accel_mps2``
+  (p + v |v| / 2a), moved inside the geofence shrunk by ``hold_fence_margin_m``; a hold
+  or a descent only ever pulls towards it, so it never heads out of the fence.
+* Blind, the prediction drifts with what the model does not know (an attitude trim
+  error δ drifts ½ g δ t², a velocity error e by e t), so it is trusted for
+  ``prediction_horizon_s`` beyond ``pose_timeout_s``: enough to brake the circle's
+  0.38 m/s (0.25 s) and settle on the hold point. Past it the position term is dropped:
+  the predicted velocity is still damped (the brake left), which levels the attitude
+  as it decays; what is left drifts at the prediction's velocity error (measured in the
+  virtual flights: a few cm/s, landing 0.03–0.07 m from the hold point).
+* The attitude never snaps: every setpoint the supervisor sends in HOLD / DESCEND (and
+  its failsafe sink) moves at most ``setpoint_rate_rad_s`` · Δt per axis from the one
+  sent the iteration before (``update(…, last_setpoint=)``, the controller's in FLYING),
+  so FLYING → HOLD / DESCEND, HOLD → DESCEND and a land command ramp from the last
+  command. Thrust is ``thrust / (cos θ cos φ)`` of the attitude actually sent.
 
 Descent: zero yaw rate. With pose (fresh samples), thrust is closed on
 z around a ramp ``z_ref = z0 − v t`` (m (k_p e + k_d ė) + hover thrust); without
@@ -55,7 +81,7 @@ import traceback
 from dataclasses import dataclass
 from typing import Any, Callable, Literal, Sequence
 
-from quadadrc.core import angle_references
+from quadadrc.core import angle_references, xy_accel_from_angles
 from quadadrc.runtime.types import AttitudeSetpoint, FlightState, Pose, SafetyDecision
 
 __all__ = [
@@ -122,9 +148,31 @@ class SafetyLimits:
         Gains of s² + kd s + kp of the supervisor's own position hold: z during the
         descent, x and y in HOLD and DESCEND (back to where the failsafe began).
     brake_accel_mps2 : float
-        Largest horizontal acceleration HOLD and DESCEND command (tilt atan(a / g)).
-        Without pose, the velocity known at the loss is braked open loop at this
-        acceleration, then the attitude is level.
+        Largest horizontal acceleration HOLD and DESCEND command (tilt atan(a / g), the
+        limit of the commanded tilt), and the deceleration the hold point is placed for.
+    setpoint_rate_rad_s : float
+        Largest rate of change of the roll and pitch setpoints the supervisor sends (each
+        axis; default 1.0 rad/s ≈ 57°/s). Betaflight's angle mode turns an angle error
+        into a rate setpoint with a P of angle_p_gain / 10 = 5 1/s (4.6 default 50), a
+        first-order loop of 0.2 s (the issue's SITL measured a 0.15 s pitch lag): it
+        follows a ramp of 1 rad/s 0.2 rad behind with a rate demand of 1 rad/s, far below
+        the rate loop's limits, where a snap of 0.4 rad asks for 2 rad/s at once on top
+        of the motion it is already making; the largest change the outer loop can ask of
+        the supervisor (its angle limit, 0.35–0.5 rad, to level) still takes ≤ 0.5 s.
+    prediction_horizon_s : float
+        Without pose, how long beyond ``pose_timeout_s`` the predicted position is held
+        (default 1.0 s); then only the predicted velocity is damped (levelling).
+    hold_fence_margin_m : float
+        The hold point is kept this far inside the geofence (x, y); a box narrower
+        than twice the margin holds at its centre line.
+    hold_tilt_max_rad : float
+        Hard limit of the tilt HOLD and DESCEND command (default 20°; never above
+        ``tilt_limit_rad``): reached only when braking at ``brake_accel_mps2`` would
+        not stop the drone inside the geofence (less half the margin).
+    attitude_lag_s : float
+        Time constant of the inner loop's attitude response (first order) the blind
+        prediction applies to the supervisor's own setpoints (default 0.2 s: Betaflight's
+        angle P of 5 1/s); 0: the setpoint's acceleration at once.
     max_jump_m, max_jump_rad : float
         Measurement allowance of the jump test: a sample Δt after the last accepted one
         (Δt ≤ ``pose_timeout_s``) may differ by at most ``max_jump_m + max_speed_mps·Δt``
@@ -186,6 +234,11 @@ class SafetyLimits:
     descent_kp: float = 4.0
     descent_kd: float = 4.0
     brake_accel_mps2: float = 1.5
+    setpoint_rate_rad_s: float = 1.0
+    prediction_horizon_s: float = 1.0
+    hold_fence_margin_m: float = 0.3
+    hold_tilt_max_rad: float = math.radians(20.0)
+    attitude_lag_s: float = 0.2
     max_jump_m: float = 0.1
     max_jump_rad: float = 0.35
     jump_reanchor_samples: int = 10
@@ -219,11 +272,12 @@ class SafetyLimits:
                      "max_jump_rad", "pose_rate_hz", "max_speed_mps", "brake_accel_mps2", "max_rate_rad_s",
                      "reacquire_accel_mps2", "reacquire_max_m", "pose_max_lag_s", "hover_thrust_n", "link_timeout_s",
                      "arm_timeout_s", "tilt_limit_rad", "max_descent_s", "descent_kp", "descent_kd",
-                     "fc_status_timeout_s"):
+                     "fc_status_timeout_s", "setpoint_rate_rad_s", "hold_tilt_max_rad"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 problems.append(f"{name} = {v!r}: must be a finite number > 0")
-        for name in ("hold_duration_s", "landed_height_m", "spool_down_s"):
+        for name in ("hold_duration_s", "landed_height_m", "spool_down_s", "prediction_horizon_s",
+                     "hold_fence_margin_m", "attitude_lag_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 problems.append(f"{name} = {v!r}: must be a finite number >= 0")
@@ -386,13 +440,27 @@ class SafetySupervisor:
         self._fc_t = -math.inf
         self._pending_kill: str | None = None
         self._descent: dict | None = None
-        self._hold: dict | None = None              # where HOLD / DESCEND began (_start_hold)
+        self._hold: dict | None = None              # the hold point of HOLD / DESCEND (_start_hold)
+        # horizontal estimate (x, y) advanced every update (_advance_estimate)
+        self._est_p: tuple | None = None           # position
+        self._est_v: tuple = (0.0, 0.0)            # velocity
+        self._est_a: tuple = (0.0, 0.0)            # acceleration (the inner loop's lagged response)
+        self._est_psi = 0.0                        # heading (last accepted sample)
+        self._est_t: float | None = None           # time of the estimate
+        self._est_obj: Any = None                  # the last outer-loop output taken
+        self._est_run = 0                          # consecutive outer-loop outputs computed with a sample
+        self._prev_accepted = False                # the previous update accepted a sample
+        # attitude rate limit: the setpoint sent the iteration before, and when
+        self._sent_att: tuple = (0.0, 0.0)
+        self._sent_t = -math.inf
+        self._own_att: tuple | None = None         # roll, pitch of the last override computed
         self._last_decision: SafetyDecision | None = None
 
     # ----------------------------------------------------------------- public API
 
     def update(self, now_s: float, pose: Pose | None = None, fc_status: Any = None, link_ok: bool = True,
-               operator_cmd: Any = None) -> SafetyDecision:
+               operator_cmd: Any = None, *, estimate: Any = None,
+               last_setpoint: AttitudeSetpoint | None = None) -> SafetyDecision:
         """Advance the state machine by one loop iteration.
 
         Parameters
@@ -410,13 +478,21 @@ class SafetySupervisor:
             Whether the FC transport is healthy this iteration.
         operator_cmd : OperatorCommand, str or None
             "arm", "land" or "kill".
+        estimate : OuterOutput, optional
+            The outer loop's output of the previous iteration (``pos_hat``, ``vel_hat``,
+            ``xi_hat``, ``u``, ``phi_ref``, ``theta_ref``): the observers' estimates HOLD
+            and DESCEND start from. The same object passed again counts as no news.
+        last_setpoint : AttitudeSetpoint, optional
+            The setpoint sent the iteration before (the controller's in FLYING): where
+            the supervisor's own setpoint ramps from. Default: the supervisor's own last
+            override, or the estimate's angle references in FLYING, or level.
 
         Returns
         -------
         SafetyDecision
         """
         try:
-            decision = self._update(now_s, pose, fc_status, link_ok, operator_cmd)
+            decision = self._update(now_s, pose, fc_status, link_ok, operator_cmd, estimate, last_setpoint)
             self._failing_since = None
             return decision
         except Exception as exc:  # noqa: BLE001 - the supervisor must never raise in the loop
@@ -536,6 +612,8 @@ class SafetySupervisor:
         self.state = to
         self._state_t = t
         self._transition_reason = reason
+        if to is FlightState.FLYING:
+            self._est_run = 0           # the fly loop starts a fresh outer loop on entering FLYING
         if to in (FlightState.HOLD, FlightState.DESCEND) and frm not in (FlightState.HOLD, FlightState.DESCEND):
             self._start_hold(t)
         if to is FlightState.DESCEND:
@@ -570,10 +648,26 @@ class SafetySupervisor:
         except Exception:  # noqa: BLE001
             pass
         if self.state in _AIRBORNE:
-            # open loop, from nothing but a limit: a slow sink at 90 % of hover thrust
-            return SafetyDecision(self.state, True, False, AttitudeSetpoint(0.0, 0.0, 0.0, 0.9 * lim.hover_thrust_n),
-                                  msg)
-        return SafetyDecision(self.state, False, False, IDLE_SETPOINT, msg)
+            # open loop, from nothing but a limit: a slow sink at 90 % of hover thrust,
+            # levelling at the setpoint rate from the last setpoint sent
+            roll = pitch = 0.0
+            try:
+                roll, pitch = self._rate_limited(t, 0.0, 0.0)
+                c = math.cos(roll) * math.cos(pitch)
+                thrust = min(0.9 * lim.hover_thrust_n / c, 2.0 * lim.hover_thrust_n)
+                if not (math.isfinite(roll) and math.isfinite(pitch) and math.isfinite(thrust)):
+                    raise ValueError("non-finite")
+            except Exception:  # noqa: BLE001 - the last resort must not fail
+                roll = pitch = 0.0
+                thrust = 0.9 * lim.hover_thrust_n
+            dec = SafetyDecision(self.state, True, False, AttitudeSetpoint(roll, pitch, 0.0, thrust), msg)
+        else:
+            dec = SafetyDecision(self.state, False, False, IDLE_SETPOINT, msg)
+        self._last_decision = dec
+        self._own_att = (dec.override.roll_rad, dec.override.pitch_rad)
+        # _update may never get as far as taking the setpoint sent: ramp on from this one
+        self._sent_att, self._sent_t = self._own_att, t
+        return dec
 
     def _clean_time(self, now_s: Any) -> float:
         try:
@@ -607,8 +701,10 @@ class SafetySupervisor:
             return FcStatus.from_msp(s, t)
         return None
 
-    def _update(self, now_s, pose, fc_status, link_ok, operator_cmd) -> SafetyDecision:
+    def _update(self, now_s, pose, fc_status, link_ok, operator_cmd, estimate=None,
+                last_setpoint=None) -> SafetyDecision:
         t = self._clean_time(now_s)
+        self._take_sent(last_setpoint, estimate)
         self._now = t
         if self._state_t is None:
             self._state_t = t
@@ -627,6 +723,7 @@ class SafetySupervisor:
         elif fc_status is not None:
             self._note(t, "input", f"unusable fc_status {type(fc_status).__name__}; ignored")
         fresh = self._take_pose(t, pose)
+        self._advance_estimate(t, fresh, self._take_estimate(t, estimate))
         cmd = self._command(operator_cmd)
         if operator_cmd is not None and cmd is None:
             self._note(t, "command", f"unknown operator command {operator_cmd!r}; ignored")
@@ -994,44 +1091,184 @@ class SafetySupervisor:
             return self._safe_thrust(hover)
         return 0.0
 
+    # --- horizontal estimate
+
+    def _take_sent(self, last_setpoint: Any, estimate: Any) -> None:
+        """Where this iteration's supervisor setpoint ramps from: the setpoint sent the
+        iteration before (``last_setpoint``), else the supervisor's own override then,
+        else in FLYING the controller's angle references (the estimate), else level."""
+        att = None
+        if last_setpoint is not None:
+            try:
+                att = (float(last_setpoint.roll_rad), float(last_setpoint.pitch_rad))
+            except (AttributeError, TypeError, ValueError):
+                att = None
+        dec = self._last_decision
+        if att is None and dec is not None and not dec.use_controller:
+            att = self._own_att
+        if att is None and estimate is not None and estimate is not self._est_obj:
+            try:
+                att = (float(estimate.phi_ref), float(estimate.theta_ref))
+            except (AttributeError, TypeError, ValueError):
+                att = None
+        if att is None or not all(math.isfinite(x) for x in att):
+            att = (0.0, 0.0)
+        self._sent_att = att
+        self._sent_t = self._now
+
+    def _rate_limited(self, t: float, roll: float, pitch: float) -> tuple[float, float]:
+        """(roll, pitch) moved at most ``setpoint_rate_rad_s`` · Δt from the last one sent
+        (Δt since the iteration it was sent in, at most 50 ms: a stalled loop does not
+        earn a jump)."""
+        dt = t - self._sent_t
+        dt = 0.05 if not math.isfinite(dt) else min(max(dt, 0.0), 0.05)
+        step = self.limits.setpoint_rate_rad_s * dt
+        r0, p0 = self._sent_att
+        return (r0 + min(max(roll - r0, -step), step), p0 + min(max(pitch - p0, -step), step))
+
+    def _take_estimate(self, t: float, estimate: Any) -> dict | None:
+        """The outer loop's output of the previous iteration, when it is a new one with
+        finite values (else None)."""
+        if estimate is None or estimate is self._est_obj:
+            return None
+        self._est_obj = estimate
+        try:
+            est = {"pos": tuple(float(v) for v in estimate.pos_hat[:2]),
+                   "vel": tuple(float(v) for v in estimate.vel_hat[:2]),
+                   "xi": tuple(float(v) for v in estimate.xi_hat[:2]),
+                   "u": tuple(float(v) for v in estimate.u[:2])}
+        except Exception as exc:  # noqa: BLE001 - an input, never a crash
+            self._note(t, "input", f"unusable outer-loop estimate ({type(exc).__name__}: {exc}); ignored")
+            return None
+        if not all(len(v) == 2 and all(math.isfinite(x) for x in v) for v in est.values()):
+            self._note(t, "input", "non-finite outer-loop estimate; ignored")
+            return None
+        return est
+
+    def _applied_accel(self, est: dict | None, dt: float) -> tuple[float, float]:
+        """Mean horizontal acceleration over the ``dt`` since the previous update.
+
+        Commanded: in FLYING the outer loop's input u (the acceleration its angle
+        references ask for), in HOLD / DESCEND (13) of the attitude sent (level thrust:
+        u_z = g). The drone's acceleration follows the command through the inner loop's
+        lag ``attitude_lag_s`` (first order, exact over the step), run all through the
+        flight. The observers' ξ̂ is not used: with the paper's ζ = 4 one observer pole
+        sits at 4.5 rad/s and ξ̂ lags the circle's accelerations (measured: starting
+        the prediction from u + ξ̂ left 0.09 m/s of velocity error 0.15 s after a loss,
+        and a landing 0.27 m beyond the fence; the lag model alone, 0.26 m inside it);
+        in a lab without wind ξ̂ is that lag, drag (∝ speed) and noise.
+        """
+        if self.state not in _AIRBORNE:
+            self._est_a = (0.0, 0.0)
+            return self._est_a
+        if self.state is FlightState.FLYING and est is not None:
+            cmd = est["u"]
+        else:
+            roll, pitch = self._sent_att
+            cmd = xy_accel_from_angles(pitch, roll, self._est_psi, G_MPS2)
+            if not all(math.isfinite(c) for c in cmd):
+                cmd = (0.0, 0.0)
+        tau = self.limits.attitude_lag_s
+        if tau <= 0 or dt <= 0:
+            self._est_a = tuple(cmd)
+            return self._est_a
+        # a' = (c - a) / tau: a(dt) = c + (a0 - c) e, mean over dt c + (a0 - c) (1 - e) tau / dt
+        e = math.exp(-dt / tau)
+        m = (1.0 - e) * tau / dt
+        a0 = self._est_a
+        self._est_a = (cmd[0] + (a0[0] - cmd[0]) * e, cmd[1] + (a0[1] - cmd[1]) * e)
+        return cmd[0] + (a0[0] - cmd[0]) * m, cmd[1] + (a0[1] - cmd[1]) * m
+
+    def _advance_estimate(self, t: float, fresh: Pose | None, est: dict | None) -> None:
+        """The horizontal position and velocity HOLD and DESCEND work with: the last one
+        predicted with the acceleration applied since, then corrected by an accepted
+        sample (its position; the observers' velocity once they have had 0.1 s of
+        samples, else finite differences of the samples, else the prediction's)."""
+        trusted = est is not None and self._prev_accepted   # the outer loop stepped with a sample
+        self._est_run = self._est_run + 1 if trusted else 0
+        observed = trusted and self._est_run >= 20
+        if self._est_p is not None and self._est_t is not None:
+            dt = min(max(t - self._est_t, 0.0), 1.0)
+            a = self._applied_accel(est, dt)
+            p = self._est_p
+            v = est["vel"] if observed else self._est_v     # observers: the velocity at the previous update
+            self._est_p = (p[0] + v[0] * dt + 0.5 * a[0] * dt * dt, p[1] + v[1] * dt + 0.5 * a[1] * dt * dt)
+            self._est_v = (v[0] + a[0] * dt, v[1] + a[1] * dt)
+        if fresh is not None:
+            self._est_p = (fresh.position_m[0], fresh.position_m[1])
+            self._est_psi = fresh.euler_rad[0]
+            if not observed and (self._good_run >= 6 or self._est_t is None):
+                self._est_v = self._velocity()[:2]
+        self._est_t = t if self._est_p is not None else None
+        self._prev_accepted = fresh is not None
+
     # --- horizontal hold
 
     def _start_hold(self, t: float) -> None:
-        """Remember where HOLD / DESCEND began (predicted to now) and the velocity then."""
-        last = self._last_pose
-        if last is None:
+        """The hold point: where the estimate stops braked at ``brake_accel_mps2``, moved
+        inside the geofence (less ``hold_fence_margin_m``)."""
+        if self._est_p is None:
             self._hold = None
             return
-        v = self._velocity()
-        age = max(0.0, t - self._last_pose_t)
-        p0 = tuple(last.position_m[i] + v[i] * age for i in range(2))
-        self._hold = {"t0": t, "p0": p0, "v0": v[:2], "psi": last.euler_rad[0]}
+        lim = self.limits
+        (px, py), (vx, vy) = self._est_p, self._est_v
+        speed = math.hypot(vx, vy)
+        k = speed / (2.0 * lim.brake_accel_mps2)
+        stop = (px + vx * k, py + vy * k)
+        self._hold = {"t0": t, "p0": tuple(self._inside_fence(stop[i], i) for i in range(2)), "stop": stop}
+
+    def _inside_fence(self, v: float, i: int) -> float:
+        lim = self.limits
+        lo, hi = lim.geofence_min_m[i] + lim.hold_fence_margin_m, lim.geofence_max_m[i] - lim.hold_fence_margin_m
+        if lo > hi:
+            return 0.5 * (lim.geofence_min_m[i] + lim.geofence_max_m[i])
+        return min(max(v, lo), hi)
+
+    def _hold_accel(self, t: float) -> tuple[float, float]:
+        """Horizontal acceleration of HOLD and DESCEND: PD of the estimate to the hold point
+        (velocity damping only once blind beyond the prediction horizon), bounded by
+        ``brake_accel_mps2``."""
+        h, lim = self._hold, self.limits
+        if h is None or self._est_p is None:
+            return 0.0, 0.0
+        p, v = self._est_p, self._est_v
+        kp = lim.descent_kp
+        if t - self._last_pose_t > lim.pose_timeout_s + lim.prediction_horizon_s:
+            kp = 0.0      # the predicted position drifts: keep only the brake on the predicted velocity
+        a = [kp * (h["p0"][i] - p[i]) - lim.descent_kd * v[i] for i in range(2)]
+        norm = math.hypot(a[0], a[1])
+        if not math.isfinite(norm):
+            return 0.0, 0.0
+        bound = min(max(lim.brake_accel_mps2, self._fence_brake(p, v)),
+                    G_MPS2 * math.tan(min(lim.hold_tilt_max_rad, lim.tilt_limit_rad)))
+        if norm > bound:
+            a = [ak * bound / norm for ak in a]
+        return a[0], a[1]
+
+    def _fence_brake(self, p: tuple, v: tuple) -> float:
+        """Deceleration that stops the estimate before the geofence less half the margin
+        (x, y), for the axes heading out; 0 when none is."""
+        lim = self.limits
+        need = [0.0, 0.0]
+        for i in range(2):
+            half = 0.5 * lim.hold_fence_margin_m
+            if v[i] > 0:
+                d = lim.geofence_max_m[i] - half - p[i]
+            elif v[i] < 0:
+                d = p[i] - lim.geofence_min_m[i] - half
+            else:
+                continue
+            need[i] = v[i] * v[i] / (2.0 * max(d, 0.05))
+        return math.hypot(need[0], need[1])
 
     def _hold_attitude(self, t: float) -> tuple[float, float]:
-        """(roll, pitch) of HOLD and DESCEND: PD to the hold point with pose, open-loop
-        brake without."""
-        h, lim = self._hold, self.limits
-        if h is None:
-            return 0.0, 0.0
-        a_max = lim.brake_accel_mps2
-        if self._last_pose_t >= h["t0"] and t - self._last_pose_t <= lim.pose_timeout_s:
-            p, v = self._last_pose.position_m, self._velocity()
-            a = [lim.descent_kp * (h["p0"][i] - p[i]) - lim.descent_kd * v[i] for i in range(2)]
-            psi = self._last_pose.euler_rad[0]
-        else:
-            v0 = h["v0"]
-            speed = math.hypot(v0[0], v0[1])
-            if not speed > 0 or t - h["t0"] >= speed / a_max:
-                return 0.0, 0.0
-            a = [-a_max * v0[i] / speed for i in range(2)]
-            psi = h["psi"]
-        norm = math.hypot(a[0], a[1])
-        if norm > a_max:
-            a = [ak * a_max / norm for ak in a]
-        theta, phi = angle_references(a[0], a[1], G_MPS2, psi)
+        """(roll, pitch) of HOLD and DESCEND (see the module docs), rate-limited from the
+        setpoint sent before."""
+        ax, ay = self._hold_accel(t)
+        theta, phi = angle_references(ax, ay, G_MPS2, self._est_psi)
         if not (math.isfinite(theta) and math.isfinite(phi)):
-            return 0.0, 0.0
-        return phi, theta
+            theta = phi = 0.0
+        return self._rate_limited(t, phi, theta)
 
     def _hold_setpoint(self, t: float, thrust_n: float) -> AttitudeSetpoint:
         roll, pitch = self._hold_attitude(t)
@@ -1054,6 +1291,7 @@ class SafetySupervisor:
         else:
             dec = SafetyDecision(st, False, False, IDLE_SETPOINT, reason)
         self._last_decision = dec
+        self._own_att = None if dec.override is None else (dec.override.roll_rad, dec.override.pitch_rad)
         return dec
 
 
