@@ -208,7 +208,7 @@ def test_reference_samples_from_the_core_reference():
     full = ReferenceSample.from_core(ref(0.7))
     assert full.pos == tuple(ref(0.7)["pos"]) and full.jerk == tuple(ref(0.7)["jerk"]) and full.yaw_rate == 0.2
     fast = ReferenceSample.from_core(ref.sample(0.7))
-    assert fast.acc == full.acc and fast.jerk == (0.0, 0.0, 0.0)
+    assert fast.acc == full.acc and fast.jerk == full.jerk and fast.snap == full.snap   # sample() carries them too
     assert ReferenceSample((1, 2, 3), 0, 0).vel == (0.0, 0.0, 0.0)
 
 

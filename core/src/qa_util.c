@@ -29,8 +29,11 @@ qa_real qa_spow(qa_real a, qa_real p)
 qa_real qa_wrap_pi(qa_real a)
 {
     if (!qa_isfinite(a)) return QA_R(0.0);
-    while (a > QA_PI) a -= QA_R(2.0) * QA_PI;
-    while (a <= -QA_PI) a += QA_R(2.0) * QA_PI;
+    if (a > QA_PI || a <= -QA_PI) { /* one remainder: O(1) for any |a| (a loop is O(|a|)) */
+        a = QA_FMOD(a, QA_R(2.0) * QA_PI);          /* (−2π, 2π), the sign of a */
+        if (a > QA_PI) a -= QA_R(2.0) * QA_PI;
+        else if (a <= -QA_PI) a += QA_R(2.0) * QA_PI;
+    }
     return a;
 }
 

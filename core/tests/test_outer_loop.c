@@ -537,6 +537,17 @@ static void test_loop_delay(void)
         CHECK(qa_outer_set_latency(&c, (qa_real)NAN, 0) == QA_ERR_NONFINITE && c.delay == DP + DI);
         CHECK(qa_outer_set_latency(&c, 0, 0) == QA_OK && c.delay == 0);
     }
+    {   /* qa_wrap_pi in O(1) for any angle (a loop of 2π steps never ended beyond 1e16) */
+        qa_real big[4] = { (qa_real)1e7, (qa_real)1e20, (qa_real)-3e30, (qa_real)(7.0 * QA_PI) };
+        int n;
+        for (n = 0; n < 4; n++) {
+            qa_real w = qa_wrap_pi(big[n]);
+            CHECK(w > -QA_PI && w <= QA_PI);
+        }
+        CHECK_NEAR(qa_wrap_pi((qa_real)(3.0 * QA_PI + 0.25)), -QA_PI + 0.25, 1e-12);
+        CHECK_NEAR(qa_wrap_pi((qa_real)(-2.0 * QA_PI - 0.5)), -0.5, 1e-12);
+        CHECK(qa_wrap_pi(-QA_PI) == QA_PI && qa_wrap_pi(QA_R(0.3)) == QA_R(0.3));
+    }
     {   /* bounds: a delay beyond the history is refused */
         qa_outer_params p = params(QA_DISC_SAMPLED, 1);
         p.pose_latency_s = (qa_real)((QA_OUTER_MAX_DELAY + 1) * TS);

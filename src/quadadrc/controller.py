@@ -195,7 +195,7 @@ class ReferenceSample:
     @classmethod
     def from_core(cls, sample: Mapping[str, Any]) -> "ReferenceSample":
         """From a :class:`quadadrc.core.Reference` sample: ``Reference(t)`` or
-        ``Reference.sample(t)`` (which has no jerk and snap: 0)."""
+        ``Reference.sample(t)``."""
         return cls(sample["pos"], sample["vel"], sample["acc"], sample.get("jerk", 0.0), sample.get("yaw", 0.0),
                    sample.get("yaw_rate", 0.0), sample.get("snap", 0.0))
 
@@ -745,18 +745,7 @@ class Controller:
     def _core_step(self, pose6: tuple[float, ...], sample: ReferenceSample, fresh: bool) -> core.OuterOutput:
         loop = self._loop
         assert loop is not None
-        c_ref = getattr(loop, "_ref", None)
-        if c_ref is not None:
-            # core.OuterLoop.step copies pos, vel, acc, yaw and yaw rate but not the jerk and
-            # snap the inner-lag lead and the latency look-ahead use (outer_loop.c); it keeps
-            # what is written here
-            for i in range(3):
-                c_ref.jerk[i] = sample.jerk[i]
-                c_ref.snap[i] = sample.snap[i]
-        # yaw into (−π, π] (exact; the identity inside it): the core's qa_wrap_pi steps by
-        # 2π, O(|ψ|) iterations, and never ends beyond |ψ| ≈ 1e16 rad (2π below one ulp)
-        pose6 = (*pose6[:3], _wrap_pi(pose6[3]), *pose6[4:])
-        out = loop.step(pose6, {**sample._core(), "yaw": _wrap_pi(sample.yaw)}, fresh)
+        out = loop.step(pose6, sample._core(), fresh)
         values = (out.thrust_n, out.theta_ref, out.phi_ref, out.psi_ref, out.yaw_rate_cmd, *out.u,
                   *out.pos_hat, *out.vel_hat, *out.xi_hat)
         if not all(math.isfinite(v) for v in values):  # the core guards every law (property-tested)
@@ -798,11 +787,6 @@ def _mode_choices(mode: str, *, hold_bias: str | None, **given: Any) -> dict:
     if hold_bias is not None:
         base["hold_bias"] = hold_bias
     return base
-
-
-def _wrap_pi(angle: float) -> float:
-    """``angle`` in (−π, π], exactly (IEEE remainder); unchanged inside."""
-    return angle if -math.pi < angle <= math.pi else math.remainder(angle, 2.0 * math.pi) or 0.0
 
 
 def _caller_level() -> int:

@@ -444,16 +444,19 @@ class OuterLoop:
         pose : sequence of 6 float
             Measured (x, y, z, ψ, θ, φ).
         ref : mapping
-            A reference sample (pos, vel, acc 3-vectors; yaw, yaw_rate), e.g. ``Reference(t)``.
+            A reference sample (pos, vel, acc 3-vectors; jerk, snap 3-vectors, used by the
+            inner-lag lead and the input-latency look-ahead, 0 when absent; yaw, yaw_rate),
+            e.g. ``Reference(t)``.
         fresh : bool
             False when no new measurement arrived (the observers predict only).
         """
         for i in range(6):
             self._pose[i] = float(pose[i])
         r = self._ref
-        for key in ("pos", "vel", "acc"):
+        for key in ("pos", "vel", "acc", "jerk", "snap"):
             arr = getattr(r, key)
-            for i, v in enumerate(ref[key]):
+            values = ref.get(key, (0.0, 0.0, 0.0)) if key in ("jerk", "snap") else ref[key]
+            for i, v in enumerate(values):
                 arr[i] = float(v)
         r.yaw = float(ref.get("yaw", 0.0))
         r.yaw_rate = float(ref.get("yaw_rate", 0.0))
@@ -634,12 +637,12 @@ class Reference:
 
     def sample(self, t: float) -> dict:
         """Sample at t as tuples, without the NumPy conversion (for the real-time loop):
-        pos, vel, acc (3-tuples), yaw, yaw_rate, what :meth:`OuterLoop.step` and the
-        flight log read. Evaluated into one preallocated C sample."""
+        pos, vel, acc, jerk, snap (3-tuples), yaw, yaw_rate, what :meth:`OuterLoop.step`
+        and the flight log read. Evaluated into one preallocated C sample."""
         o = self._sample
         lib.qa_reference_eval(self._r, t, o)
-        return {"pos": tuple(o.pos), "vel": tuple(o.vel), "acc": tuple(o.acc), "yaw": o.yaw,
-                "yaw_rate": o.yaw_rate}
+        return {"pos": tuple(o.pos), "vel": tuple(o.vel), "acc": tuple(o.acc), "jerk": tuple(o.jerk),
+                "snap": tuple(o.snap), "yaw": o.yaw, "yaw_rate": o.yaw_rate}
 
 
 def reference_fields(segments: Sequence[Mapping[str, Any]]) -> dict:

@@ -24,6 +24,7 @@ typedef float qa_real;
 #define QA_ATAN2 atan2f
 #define QA_ASIN asinf
 #define QA_FABS fabsf
+#define QA_FMOD fmodf
 #define QA_POW powf
 #define QA_EXP expf
 #define QA_CBRT cbrtf
@@ -39,6 +40,7 @@ typedef double qa_real;
 #define QA_ATAN2 atan2
 #define QA_ASIN asin
 #define QA_FABS fabs
+#define QA_FMOD fmod
 #define QA_POW pow
 #define QA_EXP exp
 #define QA_CBRT cbrt
