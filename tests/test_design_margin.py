@@ -232,3 +232,15 @@ def test_propose_gains_is_the_fastest_design_meeting_the_margin(paper_flight, ra
 def test_propose_gains_refuses_when_nothing_meets_the_margin():
     with pytest.raises(ValueError, match="no design"):
         margin.propose_gains(_outer(), {"tau_s": 0.3, "delay_s": 0.25}, 0.05, 0.2, wc_range_radps=(0.5, 5.0))
+
+
+def test_negative_margin_is_the_delay_to_remove():
+    """An unstable loop's margin −m: with m + 1 ms less delay it is stable, with m − 1 ms
+    less it is not."""
+    p = _outer(xy={**_outer()["xy"], "k0": [6.25, 6.25], "k1": [5.0, 5.0]})
+    rep = margin.delay_margin(p, model=PAPER_MODEL, latency_s=PAPER_LATENCY_S)
+    assert not rep.stable and -0.03 < rep.margin_s < 0
+    m = -rep.margin_s
+    for less, stable in ((m + 0.001, True), (m - 0.001, False)):
+        model = {"tau_s": PAPER_MODEL["tau_s"], "delay_s": PAPER_MODEL["delay_s"] - less}
+        assert margin.delay_margin(p, model=model, latency_s=PAPER_LATENCY_S).stable is stable

@@ -48,9 +48,12 @@ have to lose to become stable (or −inf when no reduction helps).
 
 Examples
 --------
->>> rep = delay_margin(params, tau_s=0.17, delay_s=0.031, latency_s=0.005)   # doctest: +SKIP
->>> rep.margin_s, rep.critical_hz                                             # doctest: +SKIP
-(0.0523, 0.58)
+>>> p = flight_config(load_scenario("scenarios/paper-flight.toml"))["outer_loop"]   # doctest: +SKIP
+>>> rep = delay_margin(p, tau_s=0.171, delay_s=0.0315, latency_s=0.005)            # doctest: +SKIP
+>>> round(rep.margin_s, 4), round(rep.critical_hz, 2)                              # doctest: +SKIP
+(0.0312, 0.77)
+>>> margin_checks(p, {"tau_s": 0.171, "delay_s": 0.0315}, 0.005, 0.025)            # doctest: +SKIP
+([], ["outer_loop: the x-y loop's delay margin 31.2 ms is below 50 ms ..."])
 """
 from __future__ import annotations
 
@@ -386,6 +389,15 @@ class MarginReport:
                 f"delay = {self.delay_s * 1e3:.1f} ms, pose latency = {self.latency_s * 1e3:.1f} ms]")
 
 
+def _crossing(rep: MarginReport) -> str:
+    """Where a stable loop would lose stability, and the inputs, for a message."""
+    z = rep.critical
+    where = (f"with that much more delay it oscillates at {rep.critical_hz:.2f} Hz, eigenvalue "
+             f"{z.real:.4f}{z.imag:+.4f}j" if z is not None else "no crossing found")
+    return (f"{where}; Ts = {rep.period_s * 1e3:g} ms, inner tau = {rep.tau_s * 1e3:.1f} ms, delay = "
+            f"{rep.delay_s * 1e3:.1f} ms, pose latency = {rep.latency_s * 1e3:.1f} ms")
+
+
 def _hz(z: complex, ts: float) -> float:
     return abs(cmath.phase(z)) / (2 * math.pi * ts)
 
@@ -445,7 +457,7 @@ def delay_margin_lti(controller: tuple, period_s: float, model: Any, latency_s: 
     def bisect(lo: float, hi: float, lo_stable: bool) -> tuple[float, complex]:
         """lo has stability lo_stable, hi the other; returns (boundary, eigenvalue at it)."""
         e_hi = rho(hi)[1]
-        while hi - lo > resolution_s:
+        while abs(hi - lo) > resolution_s:
             mid = 0.5 * (lo + hi)
             r, e = rho(mid)
             if (r < 1.0) == lo_stable:
@@ -594,10 +606,11 @@ def margin_checks(params: Any, model: Any, latency_s: float, required_margin_s: 
                             f"{rep.describe()}; slower gains meet the margin (quadadrc.margin.propose_gains)")
         elif rep.margin_s < required_margin_s:
             problems.append(f"{where}: the {name} loop's delay margin {rep.margin_ms:.1f} ms is below the "
-                            f"required {required_margin_s * 1e3:g} ms ({gains}): {rep.describe()}")
+                            f"required {required_margin_s * 1e3:g} ms ({gains}; {_crossing(rep)}); slower gains "
+                            f"meet it (quadadrc.margin.propose_gains)")
         elif rep.margin_s < warn:
             warnings.append(f"{where}: the {name} loop's delay margin {rep.margin_ms:.1f} ms is below "
-                            f"{warn * 1e3:g} ms ({gains}): {rep.describe()}")
+                            f"{warn * 1e3:g} ms ({gains}; {_crossing(rep)})")
     return problems, warnings
 
 
