@@ -244,3 +244,12 @@ def test_negative_margin_is_the_delay_to_remove():
     for less, stable in ((m + 0.001, True), (m - 0.001, False)):
         model = {"tau_s": PAPER_MODEL["tau_s"], "delay_s": PAPER_MODEL["delay_s"] - less}
         assert margin.delay_margin(p, model=model, latency_s=PAPER_LATENCY_S).stable is stable
+
+
+def test_measured_latencies_are_analysed_as_the_fly_loop_would_set_them():
+    """``"measured"`` pose latency is the expected pose latency, measured input latency 0."""
+    as_numbers = margin.delay_margin(_outer(pose_latency_s=0.005), model=PAPER_MODEL, latency_s=0.005)
+    p = {**_outer(), "pose_latency_s": "measured", "input_latency_s": "measured"}
+    assert margin.delay_margin(p, model=PAPER_MODEL, latency_s=0.005).margin_s == pytest.approx(as_numbers.margin_s)
+    problems, warnings = margin.margin_checks(p, PAPER_MODEL, 0.005, required_margin_s=0.03)
+    assert problems == [] and "measured" in warnings[0]

@@ -68,7 +68,7 @@ from quadadrc import core
 
 __all__ = ["InnerModel", "AxisDesign", "MarginReport", "LoopMargins", "axis_design", "closed_loop",
            "spectral_radius", "delay_margin", "delay_margin_lti", "controller_lti", "loop_margins", "margin_checks", "propose_gains",
-           "ProposedGains", "WARN_FACTOR", "DEFAULT_REQUIRED_MARGIN_S", "expm"]
+           "ProposedGains", "WARN_FACTOR", "DEFAULT_REQUIRED_MARGIN_S", "expm", "resolve_measured", "MEASURED"]
 
 #: A margin below ``WARN_FACTOR`` × the required one is a warning (:func:`margin_checks`).
 WARN_FACTOR = 2.0
@@ -166,6 +166,27 @@ def axis_design(params: Any, axis: int = 0) -> AxisDesign:
                       estimator_form=int(p.get("estimator_form", 0)), observer_input=int(p.get("observer_input", 0)),
                       inner_lag_s=float(p.get("inner_lag_s", 0.0)),
                       delay_samples=_compensated_samples(p))
+
+
+#: ``outer_loop.pose_latency_s`` / ``input_latency_s`` given as this word are measured by
+#: the fly loop on the ground (quadadrc.runtime.latency).
+MEASURED = "measured"
+
+
+def resolve_measured(params: Any, latency_s: float) -> tuple[dict, list[str]]:
+    """``qa_outer_params`` fields with ``"measured"`` latencies replaced by what the fly
+    loop would measure: the pose latency by ``latency_s`` (its median pose age), the input
+    latency by 0 (the link's one-way time, measured at setup, is not known at load; a few
+    ms). Returns the fields and a note per replacement."""
+    p = dict(_params_dict(params))
+    notes = []
+    if p.get("pose_latency_s") == MEASURED:
+        p["pose_latency_s"] = float(latency_s)
+        notes.append(f"pose_latency_s = \"measured\" analysed as the expected pose latency, {latency_s * 1e3:.1f} ms")
+    if p.get("input_latency_s") == MEASURED:
+        p["input_latency_s"] = 0.0
+        notes.append("input_latency_s = \"measured\" analysed as 0 ms (the link's one-way time is measured at setup)")
+    return p, notes
 
 
 def _compensated_samples(p: Mapping[str, Any]) -> int:
@@ -431,7 +452,7 @@ def delay_margin(params: Any, tau_s: float | None = None, delay_s: float | None 
     -------
     MarginReport
     """
-    design = params if isinstance(params, AxisDesign) else axis_design(params, axis)
+    design = params if isinstance(params, AxisDesign) else axis_design(resolve_measured(params, latency_s)[0], axis)
     return delay_margin_lti(_controller(design), design.period_s, model if model is not None else (tau_s, delay_s),
                             latency_s, max_extra_s=max_extra_s, resolution_s=resolution_s,
                             search_unstable=search_unstable)
@@ -521,7 +542,7 @@ def loop_margins(params: Any, tau_s: float | None = None, delay_s: float | None 
     (see the module docstring): the controller K (measurements → u, its observer fed its
     own u) and the plant P (u → measurements, with the delay), on a log grid of
     frequencies up to Nyquist."""
-    design = params if isinstance(params, AxisDesign) else axis_design(params, axis)
+    design = params if isinstance(params, AxisDesign) else axis_design(resolve_measured(params, latency_s)[0], axis)
     m = InnerModel.of(model if model is not None else (tau_s, delay_s))
     ap, bp, cp = _plant(m, design.period_s, m.delay_s + latency_s)
     ac, bc, cc, dc = _controller(design)
@@ -591,7 +612,7 @@ def margin_checks(params: Any, model: Any, latency_s: float, required_margin_s: 
     warn = WARN_FACTOR * required_margin_s if warn_margin_s is None else warn_margin_s
     problems: list[str] = []
     warnings: list[str] = []
-    p = _params_dict(params)
+    p, notes = resolve_measured(params, latency_s)
     dx, dy = axis_design(p, 0), axis_design(p, 1)
     axes = [("x-y", dx)] if dx == dy else [("x", dx), ("y", dy)]
     for name, design in axes:
@@ -611,6 +632,8 @@ def margin_checks(params: Any, model: Any, latency_s: float, required_margin_s: 
         elif rep.margin_s < warn:
             warnings.append(f"{where}: the {name} loop's delay margin {rep.margin_ms:.1f} ms is below "
                             f"{warn * 1e3:g} ms ({gains}; {_crossing(rep)})")
+    if notes and (problems or warnings):
+        (problems or warnings)[-1] += "; " + "; ".join(notes)
     return problems, warnings
 
 
@@ -697,7 +720,7 @@ def propose_gains(params: Any, model: Any, latency_s: float, required_margin_s: 
     ValueError
         Not even the slowest design of the range meets the margin.
     """
-    p = _params_dict(params)
+    p, _ = resolve_measured(params, latency_s)
 
     def design_at(wc: float) -> tuple[dict, dict | None, MarginReport | None]:
         obs = {"tuning": "bandwidth", "r": r, "wo": observer_ratio * wc} if observer_ratio is not None else None
