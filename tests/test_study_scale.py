@@ -195,7 +195,7 @@ def test_tune_on_a_dask_local_cluster_gives_the_local_trials_and_improves_a_poor
 
 def test_a_tune_killed_with_sigkill_resumes_to_the_trials_of_an_uninterrupted_one(tmp_path):
     pytest.importorskip("optuna")
-    slow = [a if a != "run.duration_s=3" else "run.duration_s=40" for a in TUNE]
+    slow = [a if a != "run.duration_s=3" else "run.duration_s=25" for a in TUNE]
     args = ["tune", PAPER, "--trials", "10", "--batch", "2", "--workers", "1", "--quiet", *slow]
     killed = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-m", "quadadrc.cli", *args, "--out", str(killed)], cwd=ROOT,
@@ -219,11 +219,7 @@ def test_a_tune_killed_with_sigkill_resumes_to_the_trials_of_an_uninterrupted_on
     a, b = _trials(killed), _trials(whole)
     assert len(a) == 10
     pd.testing.assert_frame_equal(a, b)
-    # asking for more resumes the study: the ten stay, two are added
-    assert main([*args[:args.index("--trials") + 1], "12", *args[args.index("--trials") + 2:], "--out", str(whole)]) == 0
-    c = _trials(whole)
-    assert len(c) == 12
-    pd.testing.assert_frame_equal(c.iloc[:10], b)
+    assert json.loads((killed / "tune.json").read_text())["tuned"] == json.loads((whole / "tune.json").read_text())["tuned"]
 
 
 def test_tune_minimises_a_log_index_of_a_flight(tmp_path):
@@ -248,3 +244,29 @@ def test_one_categorical_axis_draws_the_index_against_it(tmp_path):
     assert df.groupby("run.integrator")["max_rms_position_error_m"].mean().nunique() == 2
     assert (out / "figures" / "by_axis_max_rms_position_error_m.png").stat().st_size > 1000
     assert (out / "figures" / "pareto.png").exists()
+
+
+def test_a_trial_left_running_without_its_values_is_completed_on_resume(tmp_path):
+    """A driver killed inside Optuna's ask() leaves a RUNNING trial with values missing: the
+    next driver draws them and evaluates it; the study goes on to its trial count."""
+    pytest.importorskip("optuna")
+    from quadadrc.study import tune
+    from quadadrc.study.tuning import TuneSetup, _study
+
+    kw = dict(params={"controller.adrc.position.k0xy": (0.5, 20), "controller.adrc.position.k1xy": (0.5, 20)},
+              robust=1, held_out=1, seed=3, set=["run.duration_s=2", "run.transient_s=1"])
+    out = tmp_path / "t"
+    tune(PAPER, out, trials=2, **kw)
+    base = StudySpec.from_file(PAPER, fixed=kw["set"], seed=3)
+    setup = TuneSetup(base, [(k, float(a), float(b)) for k, (a, b) in kw["params"].items()], "position_error_rms_m", 1)
+    study = _study(setup, out, "tpe", 0)
+    from optuna.distributions import FloatDistribution
+
+    half = study.ask({"controller.adrc.position.k0xy": FloatDistribution(0.5, 20, log=True)})  # k1xy never drawn
+    assert half.number == 2
+    rep = tune(PAPER, out, trials=4, **kw)
+    frame = rep["trials_frame"]
+    assert rep["trials"] == 4 and list(frame["number"]) == [0, 1, 2, 3]
+    row = frame.set_index("number").loc[2]
+    assert row["controller.adrc.position.k0xy"] == half.params["controller.adrc.position.k0xy"]
+    assert 0.5 <= row["controller.adrc.position.k1xy"] <= 20

@@ -212,8 +212,12 @@ def trial_result(setup: TuneSetup, gains: dict) -> dict:
 
 
 def _record(trial, result: dict) -> float:
-    for name, v in result["constraints"].items():
-        trial.set_constraint(name, v)
+    import warnings
+
+    with warnings.catch_warnings():  # a trial re-evaluated after a kill has them already (same values)
+        warnings.filterwarnings("ignore", message="The constraint value is ignored")
+        for name, v in result["constraints"].items():
+            trial.set_constraint(name, v)
     trial.set_user_attr("constraints", result["constraints"])
     trial.set_user_attr("feasible", result["feasible"])
     if result["error"]:
@@ -228,6 +232,9 @@ def _sampler_seed(seed: int, number: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(number)]).generate_state(1)[0])
 
 
+_STORAGES: dict = {}
+
+
 def _study(setup: TuneSetup, out: Path, sampler: str, seed: int):
     import optuna
 
@@ -237,7 +244,10 @@ def _study(setup: TuneSetup, out: Path, sampler: str, seed: int):
     else:
         smp = optuna.samplers.TPESampler(seed=seed, n_startup_trials=8,
                                          multivariate=True)
-    storage = f"sqlite:///{(out / 'tune.sqlite3').resolve()}"
+    url = f"sqlite:///{(out / 'tune.sqlite3').resolve()}"
+    storage = _STORAGES.get(url)
+    if storage is None:  # one engine per file and process: a study object per proposal stays cheap
+        storage = _STORAGES[url] = optuna.storages.RDBStorage(url)
     name = f"quadadrc-tune-{setup.digest()[:16]}"
     return optuna.create_study(study_name=name, storage=storage, sampler=smp, direction="minimize",
                                load_if_exists=True)
@@ -327,7 +337,13 @@ def _drive(setup: TuneSetup, out: Path, sampler: str, seed: int, trials: int, ba
             return
         # batches are aligned on trial numbers (k·batch … (k+1)·batch − 1): a killed batch is
         # completed, not merged with the next one, so each trial sees the history it would have
-        asked = [Trial(study, t._trial_id) for t in stale[:batch]]
+        asked = []
+        for t in stale[:batch]:  # a driver killed inside ask() may have left values unset: drawn now
+            study = _study(setup, out, sampler, _sampler_seed(seed, t.number))
+            tr = Trial(study, t._trial_id)
+            for k, lo, hi in setup.params:
+                tr.suggest_float(k, lo, hi, log=True)  # the stored value when there is one
+            asked.append(tr)
         n = len([t for t in study.get_trials(deepcopy=False) if t.state != TrialState.WAITING])
         while len(asked) < batch and not (asked and n % batch == 0) and len(done) + len(asked) < trials:
             study = _study(setup, out, sampler, _sampler_seed(seed, n))
