@@ -32,6 +32,14 @@ typedef int64_t lane_int;
 #define REDUCE(x, n) (((x) - (n) * PIO2_A) - (n) * PIO2_B)
 #endif
 
+/* qa_clamp for lo <= hi (every use below: the configuration checks ensure it), NaN kept,
+ * written as two selects the compiler turns into vector max and min */
+static qa_real clamp(qa_real v, qa_real lo, qa_real hi)
+{
+    qa_real t = (v > hi) ? hi : v;
+    return (t < lo) ? lo : t;
+}
+
 /* 1 when some lane's flag is set */
 static int any_lane(const lane_int *f)
 {
@@ -163,6 +171,7 @@ void qa_sim_vatan(const qa_real x[QA_SIM_BLOCK], qa_real y[QA_SIM_BLOCK])
 typedef struct {
     qa_real ad[9][W], bd[3][W], ld[3][W], x[3][W];
     int euler; /* every lane has Euler's pattern ad = [[·, ·, 0], [·, 1, ·], [·, 0, 1]], bd = (0, ·, 0) */
+    qa_real limit; /* OBS_LIMIT, as data: with constant bounds GCC merges clamp's selects into blends */
 } obs_lanes;
 
 #define SHARED_TRIG (((4 + QA_CH_N * QA_DIST_SINES) + W - 1) / W * W) /* reference + sines, whole blocks */
@@ -204,6 +213,7 @@ typedef struct {
      * compiler vectorises a loop whose lanes are all of one type */
     qa_real active[W], steps[W], n_stat[W], sat_f[W], sat_a[W], sat_t[W];
     int n_dead;                                   /* lanes no longer active */
+    qa_real big;                                  /* BIG, as data (obs_lanes.limit) */
 } block;
 
 /* 1 when some lane of v is not 0 */
@@ -229,6 +239,7 @@ static void copy_obs(obs_lanes *o, int l, const qa_gpio *g)
 static void find_euler(obs_lanes *o)
 {
     int l;
+    o->limit = OBS_LIMIT;
     o->euler = 1;
     for (l = 0; l < W; l++)
         if (o->ad[2][l] != 0 || o->ad[4][l] != 1 || o->ad[7][l] != 0 || o->ad[8][l] != 1 || o->bd[0][l] != 0 ||
@@ -309,6 +320,7 @@ static void find_shared(block *b)
     for (l = 0; l < 6; l++) find_euler(&b->obs[l]);
     for (k = 0; k < 3; k++) b->gyro_on[k] = any_nonzero(b->gyro_num[k]);
     b->n_dead = 0;
+    b->big = BIG;
 }
 
 /* the reference segment in force at t, and τ = t − its start (as qa_reference_eval) */
@@ -438,9 +450,9 @@ static void obs_step(obs_lanes *restrict o, const qa_real *restrict y, const qa_
             qa_real s0 = (o->ld[0][l] * y[l] + o->ad[0][l] * x0) + o->ad[1][l] * x1;
             qa_real s1 = (((o->bd[1][l] * u[l] + o->ld[1][l] * y[l]) + o->ad[3][l] * x0) + x1) + o->ad[5][l] * x2;
             qa_real s2 = (o->ld[2][l] * y[l] + o->ad[6][l] * x0) + x2;
-            o->x[0][l] = qa_clamp(s0, -OBS_LIMIT, OBS_LIMIT);
-            o->x[1][l] = qa_clamp(s1, -OBS_LIMIT, OBS_LIMIT);
-            o->x[2][l] = qa_clamp(s2, -OBS_LIMIT, OBS_LIMIT);
+            o->x[0][l] = clamp(s0, -o->limit, o->limit);
+            o->x[1][l] = clamp(s1, -o->limit, o->limit);
+            o->x[2][l] = clamp(s2, -o->limit, o->limit);
         }
         return;
     }
@@ -451,7 +463,7 @@ static void obs_step(obs_lanes *restrict o, const qa_real *restrict y, const qa_
             s += o->ad[i * 3 + 1][l] * o->x[1][l];
             s += o->ad[i * 3 + 2][l] * o->x[2][l];
             /* gpio.c also zeroes a NaN here; an active lane has none (its state is bounded) */
-            xn[i][l] = qa_clamp(s, -OBS_LIMIT, OBS_LIMIT);
+            xn[i][l] = clamp(s, -o->limit, o->limit);
         }
     for (i = 0; i < 3; i++)
         for (l = 0; l < W; l++) o->x[i][l] = xn[i][l];
@@ -466,11 +478,11 @@ static void outer_lanes(block *b, controls *u)
         qa_real vr = b->rv[2][l], uz, c, tilt, f, thrust, a;
         uz = b->ra[2][l] - b->k1z[l] * (b->obs[2].x[1][l] - vr) - b->k0z[l] * (b->s[QA_S_Z][l] - b->rp[2][l])
              - b->obs[2].x[2][l];
-        uz = qa_clamp(uz, -BIG, BIG);
+        uz = clamp(uz, -b->big, b->big);
         tilt = u->cth[l] * u->cph[l];
         c = (tilt < b->tilt[l]) ? b->tilt[l] : tilt;
         f = b->zm[l] * uz / c;                                   /* eq. (12) */
-        thrust = qa_clamp(f, b->fmin[l], b->fmax[l]);
+        thrust = clamp(f, b->fmin[l], b->fmax[l]);
         u->thrust[l] = thrust;
         u->sat_f[l] = (thrust != f) ? QA_R(1.0) : QA_R(0.0);
         u->u[2][l] = tilt * thrust / b->zm[l];
@@ -478,8 +490,8 @@ static void outer_lanes(block *b, controls *u)
                 - b->k0[0][l] * (b->s[QA_S_X][l] - b->rp[0][l]) - b->obs[0].x[2][l]; /* eq. (23) */
         uy[l] = b->ra[1][l] - b->k1[1][l] * (b->obs[1].x[1][l] - b->rv[1][l])
                 - b->k0[1][l] * (b->s[QA_S_Y][l] - b->rp[1][l]) - b->obs[1].x[2][l];
-        ux[l] = qa_clamp(ux[l], -BIG, BIG);
-        uy[l] = qa_clamp(uy[l], -BIG, BIG);
+        ux[l] = clamp(ux[l], -b->big, b->big);
+        uy[l] = clamp(uy[l], -b->big, b->big);
         uzg[l] = (u->u[2][l] < b->uzmin[l]) ? b->uzmin[l] : u->u[2][l];
         a = (ux[l] * u->cps[l] + uy[l] * u->sps[l]) / uzg[l];
         a_th[l] = a;
@@ -488,8 +500,8 @@ static void outer_lanes(block *b, controls *u)
     vatan(a_th, th);                                             /* eq. (24) */
     vatan(a_ph, ph);                                             /* eq. (25) */
     for (l = 0; l < W; l++) {
-        qa_real ths = qa_clamp(th[l], -b->amax[l], b->amax[l]);
-        qa_real phs = qa_clamp(ph[l], -b->amax[l], b->amax[l]);
+        qa_real ths = clamp(th[l], -b->amax[l], b->amax[l]);
+        qa_real phs = clamp(ph[l], -b->amax[l], b->amax[l]);
         u->sat_a[l] = (ths != th[l]) ? QA_R(1.0) : QA_R(0.0);
         u->sat_a[l] = (phs != ph[l]) ? QA_R(1.0) : u->sat_a[l];
         u->theta_ref[l] = ths;
@@ -532,7 +544,7 @@ static void attitude_lanes(block *b, controls *u)
         for (l = 0; l < W; l++) {
             qa_real tau = -b->ak1[i][l] * b->obs[3 + i].x[1][l] - b->ak0[i][l] * u->e_att[i][l]
                           - b->obs[3 + i].x[2][l];
-            u->tau[i][l] = qa_clamp(tau, -b->tmax[i][l], b->tmax[i][l]);
+            u->tau[i][l] = clamp(tau, -b->tmax[i][l], b->tmax[i][l]);
             u->sat_t[l] = (QA_FABS(u->tau[i][l]) >= b->tmax[i][l]) ? QA_R(1.0) : u->sat_t[l];
         }
 }
