@@ -21,13 +21,10 @@ derived from is re-measured against SITL. Facts: ``docs/betaflight-sitl.md`` §9
 """
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import socket
 import struct
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -36,16 +33,15 @@ import pytest
 
 from quadadrc.sitl import (
     FDM_TIMESTAMP_STEP_S,
-    SitlError,
     SitlProcess,
     SitlUnavailable,
     install_betaflight_sitl,
     netns_unavailable_reason,
     pack_fdm_state,
-    realtime_priority_prefix,
     unpack_motor_packet,
 )
 from quadadrc.msp import commands as msp_commands
+from quadadrc.sitl.flight import SitlFlight, sitl_cli_lines
 from quadadrc.sitl.launcher import _msp_v1_encode, _MspV1Reader
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,14 +50,6 @@ LAB = ROOT / "examples" / "lab-sitl.toml"
 MSP_STATUS = 101
 MSP_SET_RAW_RC = 200
 
-# Lines on top of `quadadrc betaflight-config` (which has aux modes, serial rate, linear
-# ACTUAL rates 67/67/0, angle_limit 60). Betaflight's default PIDs (roll 45/80/40,
-# pitch 47/84/46, yaw 45/80/0, angle_p_gain 50) fly the bridge's plant as they are.
-SITL_EXTRA_CLI = [
-    "set pwr_on_arm_grace = 0",  # no 5 s BOOTGRACE after every start
-]
-
-FLY_TIMEOUT_S = 60.0   # the whole timeline is 24 s of flight + arming and landing
 HOVER_ERROR_MAX_M = 0.10
 
 
@@ -101,167 +89,14 @@ def lab():
     return load_lab_config(LAB)
 
 
-def sitl_cli_lines(cfg) -> list[str]:
-    """``quadadrc betaflight-config`` for the LAB.toml, without comments and ``save``
-    (``configure`` saves), plus the SITL extras."""
-    from quadadrc.runtime.betaflight_cli import betaflight_cli_lines
-
-    lines = [ln for ln in betaflight_cli_lines(cfg) if ln and not ln.startswith("#") and ln != "save"]
-    return lines + SITL_EXTRA_CLI
+def Flight(binary: Path, cfg, workdir: Path, **kw) -> SitlFlight:  # noqa: N802 - the tests' old name
+    """The shared runner (:class:`quadadrc.sitl.flight.SitlFlight`) on examples/lab-sitl.toml
+    (``cfg`` unused: the runner loads the LAB.toml with its overrides itself)."""
+    return SitlFlight(binary, LAB, workdir, **kw)
 
 
-def _rt_prefix(priority: int) -> list[str]:
-    prefix = realtime_priority_prefix()
-    return [prefix[0], "-f", str(priority)] if prefix else []
-
-
-def _msp_status(sitl: SitlProcess, timeout_s: float = 3.0) -> tuple[bool, int]:
-    """(armed, arming-disable flags) from one MSP_STATUS on a fresh connection."""
-    sock = sitl.open_msp(timeout_s=timeout_s)
-    try:
-        sock.settimeout(0.2)
-        reader = _MspV1Reader()
-        deadline = time.monotonic() + timeout_s
-        next_send = 0.0
-        while time.monotonic() < deadline:
-            if time.monotonic() >= next_send:
-                sock.sendall(_msp_v1_encode(MSP_STATUS))
-                next_send = time.monotonic() + 0.5
-            try:
-                data = sock.recv(4096)
-            except socket.timeout:
-                continue
-            if not data:
-                break
-            for cmd, payload, _err in reader.feed(data):
-                if cmd == MSP_STATUS and len(payload) >= 21:
-                    modes = struct.unpack_from("<I", payload, 6)[0]
-                    extra = payload[15]
-                    flags = struct.unpack_from("<I", payload, 17 + extra)[0]
-                    return bool(modes & 1), flags
-        raise AssertionError(f"no MSP_STATUS reply within {timeout_s} s after the flight")
-    finally:
-        sock.close()
-
-
-def _read_truth(path: Path) -> tuple[np.ndarray, float | None]:
-    cut = None
-    rows = []
-    for line in path.read_text().splitlines():
-        if line.startswith("# pose stream cut at t = "):
-            cut = float(line.split("=")[1].split("(")[0])
-        elif line and not line.startswith("#") and not line.startswith("t,"):
-            rows.append([float(v) for v in line.split(",")])
-    arr = np.array(rows) if rows else np.zeros((0, 15))
-    return arr, cut
-
-
-class Flight:
-    """One SITL session: configure, bridge, ``quadadrc fly``; results for the asserts."""
-
-    def __init__(self, binary: Path, cfg, workdir: Path, *, cut_after_airborne_s: float | None = None,
-                 extra_cli: tuple = (), flies: bool = True):
-        self.binary, self.cfg, self.dir = binary, cfg, workdir
-        self.cut_after_airborne_s = cut_after_airborne_s
-        self.extra_cli, self.flies = list(extra_cli), flies
-        self.log_path = workdir / "flight.qalog"
-        self.truth_path = workdir / "truth.csv"
-        self.timings: dict[str, float] = {}
-
-    def run(self) -> "Flight":
-        from quadadrc.runtime.flightlog import read_flight_log
-
-        t0 = time.monotonic()
-        with SitlProcess(self.binary, self.dir / "sitl", keep_workdir=True) as sitl:
-            self.sitl = sitl
-            try:
-                sitl.configure(sitl_cli_lines(self.cfg) + self.extra_cli)
-            except SitlError as exc:
-                pytest.fail(f"SITL rejected the configuration: {exc}")
-            self.timings["configured"] = time.monotonic() - t0
-            bridge_cmd = [*_rt_prefix(5), sys.executable, "-m", "quadadrc.sitl.bridge",
-                          "--truth", str(self.truth_path), "--pose-port", str(self.cfg.pose.port),
-                          "--duration", str(FLY_TIMEOUT_S + 30)]
-            if self.cut_after_airborne_s is not None:
-                bridge_cmd += ["--cut-after-airborne", str(self.cut_after_airborne_s)]
-            fly_cmd = [*_rt_prefix(5), sys.executable, "-m", "quadadrc.cli", "fly", str(LAB),
-                       "--log", str(self.log_path)]
-            with open(self.dir / "bridge.err", "wb") as berr, open(self.dir / "fly.out", "wb") as fout:
-                bridge = sitl.popen(bridge_cmd, stdout=subprocess.DEVNULL, stderr=berr, cwd=self.dir)
-                fly = None
-                try:
-                    self._wait(lambda: self.truth_path.exists() and self.truth_path.stat().st_size > 200,
-                               10.0, "the bridge to start streaming (truth log rows)", bridge)
-                    fly = sitl.popen(fly_cmd, stdout=fout, stderr=subprocess.STDOUT, cwd=self.dir)
-                    try:
-                        self.fly_rc = fly.wait(timeout=FLY_TIMEOUT_S)
-                    except subprocess.TimeoutExpired:
-                        fly.terminate()
-                        fly.wait(5)
-                        pytest.fail(f"quadadrc fly did not end within {FLY_TIMEOUT_S:.0f} s\n{self.describe()}")
-                    self.timings["flown"] = time.monotonic() - t0
-                finally:
-                    for proc in (fly, bridge):
-                        if proc is not None and proc.poll() is None:
-                            proc.terminate()
-                            try:
-                                proc.wait(5)
-                            except subprocess.TimeoutExpired:
-                                proc.kill()
-                                proc.wait(5)
-            assert bridge.returncode == 0, f"bridge failed ({bridge.returncode})\n{self.describe()}"
-            self.fc_armed, self.fc_flags = _msp_status(sitl)
-            self.sitl_diag = sitl.diagnostics(max_chars=1500)
-        self.timings["total"] = time.monotonic() - t0
-        self.fly_out = (self.dir / "fly.out").read_text(errors="replace")
-        self.truth, self.cut_t = _read_truth(self.truth_path)
-        if self.flies:
-            self.header, self.rec, self.events = read_flight_log(self.log_path)
-        return self
-
-    def _wait(self, pred, timeout_s, what, proc):
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if pred():
-                return
-            if proc.poll() is not None:
-                pytest.fail(f"bridge exited ({proc.returncode}) while waiting for {what}\n{self.describe()}")
-            time.sleep(0.05)
-        pytest.fail(f"timed out after {timeout_s:.0f} s waiting for {what}\n{self.describe()}")
-
-    def describe(self) -> str:
-        out = []
-        for name in ("fly.out", "bridge.err"):
-            p = self.dir / name
-            if p.exists():
-                out.append(f"--- {name} (tail)\n" + "\n".join(p.read_text(errors="replace").splitlines()[-25:]))
-        try:
-            out.append(self.sitl.diagnostics(max_chars=1000))
-        except Exception:  # noqa: BLE001
-            pass
-        return "\n".join(out)
-
-    # --------------------------------------------------------------- analysis
-    def transitions(self) -> list[tuple[float, str, str, str]]:
-        return [(e["t_s"], e.get("from_state"), e.get("to_state"), e.get("message", ""))
-                for e in self.events if e.get("kind") == "transition"]
-
-    def t_takeoff(self) -> float:
-        for t, _a, b, _m in self.transitions():
-            if b == "flying":
-                return t
-        raise AssertionError(f"never FLYING: {self.transitions()}\n{self.describe()}")
-
-    def errors(self, t_from: float, t_to: float) -> np.ndarray:
-        r = self.rec
-        t = r["t_s"] - self.t_takeoff()
-        sel = (t >= t_from) & (t < t_to) & np.isfinite(r["ref_x_m"]) & np.isfinite(r["pose_x_m"])
-        d = np.stack([r[f"pose_{a}_m"][sel] - r[f"ref_{a}_m"][sel] for a in "xyz"], axis=1)
-        return np.linalg.norm(d, axis=1)
-
-
-def _event_names(fl: Flight) -> list[tuple[str, str]]:
-    return [(a, b) for _t, a, b, _m in fl.transitions()]
+def _event_names(fl: SitlFlight) -> list[tuple[str, str]]:
+    return fl.event_names()
 
 
 @pytest.mark.sitl
@@ -420,3 +255,56 @@ def test_sitl_pose_loss_failsafe_descends_and_disarms(sitl_binary, lab, tmp_path
     fl.metrics = {"cut_t": fl.cut_t, "hold_after_s": t_hold - fl.cut_t, "descend_after_s": t_desc - fl.cut_t,
                   "disarm_after_s": t_disarm - fl.cut_t, "z_cut": z_cut}
     print(f"\nSITL failsafe: {fl.metrics} timings={fl.timings}")
+
+
+def _circle_ok(fl: SitlFlight, rms_max_m: float, what: str, steady_max_m: float = 0.03) -> dict:
+    """The common asserts of a flown circle: flew, no breach, landed, disarmed, the circle's
+    RMS in the test's window (2 s after the jump: it holds the jump's transient, ~4 cm) and
+    from 5 s after the jump (the tracking: ~0.1 cm at no latency, ~1.2 cm at 30 ms
+    compensated); returns the metrics."""
+    names = fl.event_names()
+    detail = f"{what}\ntransitions={fl.transitions()}\ntimings={fl.timings}\n{fl.describe()}"
+    assert fl.fly_rc == 0, f"quadadrc fly exited {fl.fly_rc}\n{detail}"
+    m = fl.metrics()
+    print(f"\nSITL {what}: {m} timings={fl.timings}")
+    assert not m["breaches"], detail
+    assert names[-2:] == [("flying", "descend"), ("descend", "disarmed")], detail
+    assert m["circle_samples"] > 1000, detail
+    assert m["circle_rms_m"] < rms_max_m, f"{m}\n{detail}"
+    assert m["circle_steady_rms_m"] < steady_max_m, f"{m}\n{detail}"
+    assert fl.truth[-1, 3] < 0.05 and not fl.fc_armed, detail
+    assert fl.timings["total"] < 60.0, fl.timings
+    return m
+
+
+@pytest.mark.sitl
+def test_sitl_pose_latency_30ms_compensated(sitl_binary, tmp_path):
+    """Poses 30 ± 5 ms late (the bridge's injected latency, timestamps kept), the outer
+    loop compensating it (``outer_loop.pose_latency_s`` / ``input_latency_s``: measured on
+    the ground when the schema takes ``"measured"``, else the nominal values): the
+    paper's circle without a breach, the compensation logged as a ``latency`` event
+    before take-off and the measured pose age ≈ 30 ms."""
+    from quadadrc.sitl.flight import compensation_overrides
+
+    sets, measured = compensation_overrides(0.030)
+    fl = Flight(sitl_binary, None, tmp_path, lab_set=sets, pose_latency_s=0.030, pose_jitter_s=0.005).run()
+    m = _circle_ok(fl, 0.06, f"30 ± 5 ms pose latency, compensated ({'measured' if measured else 'configured'})")
+    assert 0.027 < m["pose_age_median_s"] < 0.037, m
+    lat = fl.events_of("latency")
+    assert len(lat) == 1 and lat[0]["t_s"] == pytest.approx(fl.t_takeoff(), abs=0.01), lat
+    assert lat[0]["delay_samples"] >= 6 and lat[0]["pose_latency_s"] >= 0.027, lat
+    assert "latency compensation: pose " in fl.fly_out
+
+
+@pytest.mark.sitl
+def test_sitl_heading_90_flies_the_circle(sitl_binary, tmp_path):
+    """Take-off at a 90° heading (the reference holds the take-off heading): the x–y law
+    (angle references (24)–(25) at the measured ψ) flies the world-frame circle as at 0°,
+    and the heading is held."""
+    fl = Flight(sitl_binary, None, tmp_path, yaw_deg=90.0).run()
+    _circle_ok(fl, 0.06, "take-off heading 90°", steady_max_m=0.02)
+    r = fl.rec
+    t = r["t_s"] - fl.t_takeoff()
+    sel = (t > 3.0) & (t < fl.cfg.reference.phases()["end"])
+    psi = np.degrees(r["pose_psi_rad"][sel])
+    assert np.all(np.abs(psi - 90.0) < 15.0), (psi.min(), psi.max())
