@@ -455,6 +455,10 @@ def test_physical_ranges_load_only_when_the_core_accepts(path, mass, zeta, wn, m
 
 # ------------------------------------------------------------------ the checks at load (LAB.toml)
 
+#: The paper's observer design on every axis (examples/lab-sitl.toml may tune its own).
+PAPER_OBSERVERS = [f"outer_loop.observer.{a}={{zeta = 4.0, wn = 35.0}}" for a in "xyz"]
+
+
 def _problems(path, overrides):
     with pytest.raises(LabConfigError) as exc:
         load_lab_config(path, overrides)
@@ -490,7 +494,7 @@ def test_controller_thrust_limit_beyond_the_stick_map():
 
 
 def test_observer_beyond_nyquist_and_refused_by_the_core_name_the_user_field():
-    assert _problems(SITL, ["outer_loop.observer.y.wn=3500"]) == [
+    assert _problems(SITL, [*PAPER_OBSERVERS, "outer_loop.observer.y.wn=3500"]) == [
         "outer_loop.observer.y.wn = 3500: the fastest observer pole 2.756e+04 rad/s is beyond the Nyquist rate "
         "π / outer_loop.period_s = 628.3 rad/s; lower the observer bandwidth or shorten the period"]
     problems = _problems(PAPER, ["outer_loop.observer.x.wn=75"])        # rk4 unstable at 5 ms
@@ -501,10 +505,10 @@ def test_observer_beyond_nyquist_and_refused_by_the_core_name_the_user_field():
 
 
 def test_controller_poles_against_the_loop_period_and_the_observer():
-    assert _problems(SITL, ["outer_loop.gains.k1z=600", "outer_loop.gains.k0z=90000"]) == [
+    assert _problems(SITL, [*PAPER_OBSERVERS, "outer_loop.gains.k1z=600", "outer_loop.gains.k0z=90000"]) == [
         "outer_loop.gains.k1z = 600, outer_loop.gains.k0z = 90000: the closed-loop pole 300 rad/s × dt = 1.5 exceeds "
         "1 at outer_loop.period_s = 0.005; lower the gains or shorten the period"]
-    warned = load_lab_config(SITL, ["outer_loop.gains.k1z=30", "outer_loop.gains.k0z=225"]).warnings
+    warned = load_lab_config(SITL, [*PAPER_OBSERVERS, "outer_loop.gains.k1z=30", "outer_loop.gains.k0z=225"]).warnings
     assert warned == ("outer_loop.gains.k1z = 30, outer_loop.gains.k0z = 225: the closed-loop pole 15 rad/s is "
                       "faster than the slowest observer pole 4.446 rad/s (outer_loop.observer); the estimates lag "
                       "the loop they feed — raise the observer bandwidth or lower the gains",)
@@ -517,7 +521,8 @@ def test_paper_lab_loads_with_the_hold_bias_warning_and_sitl_without():
                               "the reference's 0.867 m/s (a steady error of about 1.4 cm), above "
                               "outer_loop.hold_bias_max_mps2 = 0.02; observer_method = 'sampled' has no such bias",)
     assert load_lab_config(SITL).warnings == ()
-    zoh = load_lab_config(SITL, ['outer_loop.observer_method="zoh"', 'outer_loop.hold_bias="warn"']).warnings
+    zoh = load_lab_config(SITL, [*PAPER_OBSERVERS, 'outer_loop.observer_method="zoh"',
+                                 'outer_loop.hold_bias="warn"']).warnings
     assert zoh == ("outer_loop.observer_method = 'zoh': at outer_loop.period_s = 0.005 the held measurement biases "
                    "the x, y disturbance estimates by 0.0862 m/s² per m/s, 0.0271 m/s² at the reference's 0.314 m/s "
                    "(a steady error of about 1.2 cm), above outer_loop.hold_bias_max_mps2 = 0.02; observer_method = "
@@ -526,7 +531,7 @@ def test_paper_lab_loads_with_the_hold_bias_warning_and_sitl_without():
                    "the z disturbance estimate by 0.0862 m/s² per m/s, 0.0747 m/s² at the reference's 0.867 m/s "
                    "(a steady error of about 0.83 cm), above outer_loop.hold_bias_max_mps2 = 0.02; observer_method "
                    "= 'sampled' has no such bias")
-    refused = _problems(SITL, ['outer_loop.observer_method="zoh"'])       # the default: hold_bias = "refuse"
+    refused = _problems(SITL, [*PAPER_OBSERVERS, 'outer_loop.observer_method="zoh"'])   # default: "refuse"
     assert [p.endswith("(or set outer_loop.hold_bias = 'warn')") for p in refused] == [True, True]
     assert load_lab_config(SITL, ['outer_loop.observer_method="zoh"', 'outer_loop.hold_bias="off"']).warnings == ()
 
@@ -546,7 +551,7 @@ def test_hold_bias_matches_a_long_ramp_through_the_core(method):
 
 
 def test_observer_poles_are_the_design():
-    cfg = load_lab_config(SITL)
+    cfg = load_lab_config(SITL, PAPER_OBSERVERS)
     poles = labconfig.observer_poles(cfg)          # (s + 35)(s² + 280 s + 1225)
     root = 35.0 * math.sqrt(15.0)
     assert poles == pytest.approx(sorted([140.0 - root, 35.0, 140.0 + root]))

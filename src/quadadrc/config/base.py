@@ -73,7 +73,9 @@ class ProblemsError(Exception):
 class Strict(BaseModel):
     """Base of every table: unknown keys are errors, no silent type coercion."""
 
-    model_config = ConfigDict(extra="forbid", strict=True, validate_default=True)
+    # defer_build: a table's validator is built on first use, not at import (the CLI's
+    # parser imports the schemas; `quadadrc --help` should not pay for every one)
+    model_config = ConfigDict(extra="forbid", strict=True, validate_default=True, defer_build=True)
 
 
 class FileSpec(Strict):
