@@ -253,3 +253,18 @@ def test_measured_latencies_are_analysed_as_the_fly_loop_would_set_them():
     assert margin.delay_margin(p, model=PAPER_MODEL, latency_s=0.005).margin_s == pytest.approx(as_numbers.margin_s)
     problems, warnings = margin.margin_checks(p, PAPER_MODEL, 0.005, required_margin_s=0.03)
     assert problems == [] and "measured" in warnings[0]
+
+
+def test_params_may_be_a_spec_or_a_core_outer_loop():
+    """The same margin from the qa_outer_params fields, an OuterLoopSpec and a core.OuterLoop."""
+    from quadadrc.config.outer import OuterLoopSpec, outer_params
+
+    spec = OuterLoopSpec.model_validate({
+        "period_s": 0.005, "mass_kg": 0.45, "observer_method": "rk4", "estimator_form": "predictor",
+        "observer": {a: {"zeta": 4.0, "wn": 35.0} for a in "xyz"},
+        "gains": {"k0z": 9.0, "k1z": 6.0, "k0xy": 2.25, "k1xy": 3.0}})
+    fields = outer_params(spec, g=G, thrust_min_n=0.0, thrust_max_n=9.0)
+    reps = [margin.delay_margin(x, model=InnerLoopModelSpec(**PAPER_MODEL), latency_s=PAPER_LATENCY_S)
+            for x in (fields, spec, core.OuterLoop(fields))]
+    assert reps[0].margin_s == pytest.approx(0.0312, abs=5e-4)
+    assert all(r.margin_s == pytest.approx(reps[0].margin_s, abs=1e-9) for r in reps)
