@@ -152,27 +152,35 @@ class SafetyLimits:
         limit of the commanded tilt), and the deceleration the hold point is placed for.
     setpoint_rate_rad_s : float
         Largest rate of change of the roll and pitch setpoints the supervisor sends (each
-        axis; default 1.0 rad/s ≈ 57°/s). Betaflight's angle mode turns an angle error
-        into a rate setpoint with a P of angle_p_gain / 10 = 5 1/s (4.6 default 50), a
-        first-order loop of 0.2 s (the issue's SITL measured a 0.15 s pitch lag): it
-        follows a ramp of 1 rad/s 0.2 rad behind with a rate demand of 1 rad/s, far below
-        the rate loop's limits, where a snap of 0.4 rad asks for 2 rad/s at once on top
-        of the motion it is already making; the largest change the outer loop can ask of
-        the supervisor (its angle limit, 0.35–0.5 rad, to level) still takes ≤ 0.5 s.
+        axis, from the setpoint sent the iteration before; default 1.0 rad/s ≈ 57°/s).
+        Betaflight's angle mode turns the angle error into a rate setpoint with a P of
+        angle_p_gain / 10 = 5 1/s (4.6 default 50): a first-order loop of 0.2 s (the
+        issue's SITL measured 0.15 s of pitch lag). It follows a 1 rad/s ramp 0.2 rad
+        behind with a steady rate demand of 1 rad/s, far inside the rate loop's range,
+        where a snap of 0.4 rad demands 2 rad/s at once on top of the motion the
+        airframe already has (the issue: 65° of tilt after a snap to level); the largest
+        change the outer loop can leave the supervisor (its angle limit 0.35–0.5 rad back
+        to level) still takes at most 0.5 s. Measured on SITL with the pose cut
+        mid-circle: true tilt ≤ 5.7° after the cut.
     prediction_horizon_s : float
         Without pose, how long beyond ``pose_timeout_s`` the predicted position is held
-        (default 1.0 s); then only the predicted velocity is damped (levelling).
+        (default 1.0 s: the 0.38 m/s of a lab circle brakes in 0.25 s and the hold point
+        settles in about 1 s); then only the predicted velocity is damped (levelling).
     hold_fence_margin_m : float
-        The hold point is kept this far inside the geofence (x, y); a box narrower
-        than twice the margin holds at its centre line.
+        The hold point is kept this far inside the geofence (x, y; default 0.3 m, above
+        the 0.07 m a blind landing was measured to miss its hold point by, and the
+        0.2 m a drone braked from the circle's 0.38 m/s travels past where the pose was
+        lost); a box narrower than twice the margin holds at its centre line.
     hold_tilt_max_rad : float
         Hard limit of the tilt HOLD and DESCEND command (default 20°; never above
         ``tilt_limit_rad``): reached only when braking at ``brake_accel_mps2`` would
         not stop the drone inside the geofence (less half the margin).
     attitude_lag_s : float
         Time constant of the inner loop's attitude response (first order) the blind
-        prediction applies to the supervisor's own setpoints (default 0.2 s: Betaflight's
-        angle P of 5 1/s); 0: the setpoint's acceleration at once.
+        prediction puts between the commanded acceleration and the drone's (default
+        0.2 s: Betaflight's angle P of 5 1/s; the simulated Betaflight-like loop reaches
+        63 % of a 5° step in 0.18 s; in the virtual flights 0.2 s drifted least, 0.15 s
+        and 0.3 s more); 0: the command's acceleration at once.
     max_jump_m, max_jump_rad : float
         Measurement allowance of the jump test: a sample Δt after the last accepted one
         (Δt ≤ ``pose_timeout_s``) may differ by at most ``max_jump_m + max_speed_mps·Δt``
