@@ -338,6 +338,12 @@ class LimitsSpec(Strict):
     resume_on_pose_back: bool = _LIMIT_DEFAULTS["resume_on_pose_back"]
     pose_back_samples: Annotated[int, Field(ge=1, le=1_000_000)] = _LIMIT_DEFAULTS["pose_back_samples"]
     fc_status_timeout_s: PositiveFloat = _LIMIT_DEFAULTS["fc_status_timeout_s"]
+    setpoint_rate_rad_s: PositiveFloat = _LIMIT_DEFAULTS["setpoint_rate_rad_s"]
+    prediction_horizon_s: NonNegativeFloat = _LIMIT_DEFAULTS["prediction_horizon_s"]
+    hold_fence_margin_m: NonNegativeFloat = _LIMIT_DEFAULTS["hold_fence_margin_m"]
+    hold_tilt_max_rad: Annotated[float, Field(gt=0, le=1.5, allow_inf_nan=False)] = \
+        _LIMIT_DEFAULTS["hold_tilt_max_rad"]
+    attitude_lag_s: Annotated[float, Field(ge=0, le=1.0, allow_inf_nan=False)] = _LIMIT_DEFAULTS["attitude_lag_s"]
 
     @model_validator(mode="after")
     def _box(self):
