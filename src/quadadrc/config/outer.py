@@ -298,30 +298,11 @@ def observer_poles(lambdas: Sequence[float]) -> np.ndarray:
 
 def hold_bias_per_speed(lambdas: Sequence[float], dt: float, method: str) -> float:
     """Steady bias of the disturbance estimate ξ̂ per unit speed (s⁻¹) of a GPIO
-    discretization tracking a constant-speed ramp with no disturbance.
-
-    The observer is linear: its one-step map x̂⁺ = F x̂ + b y is read from the core (one
-    step from each unit state, one from the unit measurement), and the constant error of
-    the ramp x_k = (k dt, 1, 0, …) solves e = F e + (F x_0 + b dt − x_1). ``sampled``
-    (and ``euler``, which uses the new sample) give ≈ 0; a held measurement (``rk4``,
-    ``zoh``) does not (README, Observer discretizations).
-    """
-    gpio = core.GPIO(lambdas, dt, method)
-    n = gpio.n
-
-    def step(x, y):
-        gpio.state = x
-        return gpio.step(y, 0.0)
-
-    eye = np.eye(n)
-    b = step(np.zeros(n), 1.0)
-    F = np.column_stack([step(eye[i], 0.0) for i in range(n)])
-    x0 = np.zeros(n)
-    x0[1] = 1.0
-    x1 = x0.copy()
-    x1[0] = dt
-    err = np.linalg.solve(eye - F, F @ x0 + b * dt - x1)
-    return float(err[2])
+    discretization tracking a constant-speed ramp with no disturbance, computed by the
+    core (``qa_gpio_hold_bias``): ``sampled`` (and ``euler``, which uses the new sample)
+    give ≈ 0; a held measurement (``rk4``, ``zoh``) does not (README, Observer
+    discretizations)."""
+    return core.GPIO(lambdas, dt, method).hold_bias_per_speed
 
 
 def _reason(exc: Exception) -> str:
