@@ -24,7 +24,8 @@ from quadadrc.files import read_regular_file
 __all__ = ["ProblemsError", "Strict", "format_value", "parse_toml_text", "read_toml_file", "TomlSyntaxError",
            "strictly_increasing", "validation_problems", "nesting_depth", "MAX_FILE_BYTES", "MAX_NESTING",
            "MAX_EXTENDS", "parse_overrides", "apply_overrides", "deep_merge", "read_toml_extends", "Renamed",
-           "rename_fields", "rename_key", "renamer", "read_config", "name_old_keys", "FileSpec", "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "Vec3",
+           "rename_fields", "rename_key", "renamer", "read_config", "name_old_keys", "FileSpec", "PositiveFloat",
+           "NonNegativeFloat", "FiniteFloat", "Vec3",
            "NonNegativeVec3", "HurwitzGain", "Fraction", "WholeNumber", "multiple_of", "check_table"]
 
 #: Discriminator keys of the tagged unions in our files.
@@ -612,7 +613,10 @@ def read_config(path: str | Path, overrides: Sequence[str], error: type[Problems
     path = Path(path)
     warnings: list[str] = []
     prepare = renamer(renames, error, warnings)
-    data = read_toml_extends(path, error, prepare=prepare) if extends else prepare(read_toml_file(path, error), str(path))
+    if extends:
+        data = read_toml_extends(path, error, prepare=prepare)
+    else:
+        data = prepare(read_toml_file(path, error), str(path))
     data.setdefault("name", path.stem)
     parsed, aliases = [], {}
     for keys, value in parse_overrides(overrides, error):

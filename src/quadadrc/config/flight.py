@@ -490,8 +490,8 @@ def check_flight_with_core(scn: FlightScenarioSpec, source: str = "") -> None:
         status("outer_loop", lib.qa_outer_check(ffi.addressof(c, "outer_loop")), "outer loop")
     f_full = lib.qa_stick_us_to_thrust(ffi.addressof(c.bf, "sticks"), c.bf.sticks.us_max, ffi.NULL)
     if c.outer_loop.z.thrust_max_n > f_full * (1 + 1e-6):
-        problems.append(f"outer_loop.thrust_max_n = {c.outer_loop.z.thrust_max_n:.6g}: beyond what the stick map can send; "
-                        f"allowed: <= {f_full:.6g} N (thrust at full throttle)")
+        problems.append(f"outer_loop.thrust_max_n = {c.outer_loop.z.thrust_max_n:.6g}: beyond what the stick map "
+                        f"can send; allowed: <= {f_full:.6g} N (thrust at full throttle)")
     if not problems:
         status("scenario", lib.qa_flight_check(c), "flight configuration")
     if problems:

@@ -724,9 +724,9 @@ def _angle_checks(cfg: LabConfigSpec, warnings: list) -> None:
     """The controller's tilt command against the supervisor's breach tilt and the stick's range."""
     g = cfg.outer_loop
     if g.angle_max_rad >= cfg.limits.tilt_limit_rad:
-        warnings.append(f"outer_loop.angle_max_rad = {g.angle_max_rad:g}: the controller may command a tilt at or beyond "
-                        f"limits.tilt_limit_rad = {cfg.limits.tilt_limit_rad:g}, which the supervisor treats as a "
-                        f"breach ({cfg.limits.breach_action}); keep angle_max_rad below it")
+        warnings.append(f"outer_loop.angle_max_rad = {g.angle_max_rad:g}: the controller may command a tilt at or "
+                        f"beyond limits.tilt_limit_rad = {cfg.limits.tilt_limit_rad:g}, which the supervisor treats "
+                        f"as a breach ({cfg.limits.breach_action}); keep angle_max_rad below it")
     plan, heading = cfg.reference, g.heading
     if plan is not None and abs(plan.yaw_rate_radps) > heading.yaw_rate_max_radps:
         warnings.append(f"reference.yaw_rate_radps = {plan.yaw_rate_radps:g}: beyond outer_loop.heading."

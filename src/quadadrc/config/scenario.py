@@ -115,6 +115,7 @@ class DisturbancesSpec(Strict):
     theta: DisturbanceSpec = DisturbanceSpec()
     phi: DisturbanceSpec = DisturbanceSpec()
 
+
 # --------------------------------------------------------------------------- ADRC attitude
 
 class AttitudeObserversSpec(Strict):

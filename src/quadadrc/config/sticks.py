@@ -5,10 +5,10 @@ Every field may be left out: the core's documented default applies (read from
 ``qa_stick_map_default``: Betaflight 4.5 ranges, ACTUAL rates 67/67/0, angle limit 60°,
 the thrust curve 25 N, γ = 2). Bounds are Betaflight's CLI ranges (the stricter of what
 the two files accepted before): ``rc_rate`` 1–255, ``super_rate`` 0–255, ``expo`` 0–100,
-integers (the CLI's); ``angle_limit_deg`` 10–85 whole degrees; ``rate_limit_dps`` 200–1998; ``deadband_us`` 0–32; ``yaw_deadband_us`` 0–100;
-``min_check_us`` 1000–1200; ``us_mid`` 1200–1700 (``mid_rc``); ``us_min`` 750–1250 and
-``us_max`` 1750–2250 (the receiver range); a thrust table of 2–16 points, strictly
-increasing, thrust ≥ 0.
+integers (the CLI's); ``angle_limit_deg`` 10–85 whole degrees; ``rate_limit_dps``
+200–1998; ``deadband_us`` 0–32; ``yaw_deadband_us`` 0–100; ``min_check_us`` 1000–1200;
+``us_mid`` 1200–1700 (``mid_rc``); ``us_min`` 750–1250 and ``us_max`` 1750–2250 (the
+receiver range); a thrust table of 2–16 points, strictly increasing, thrust ≥ 0.
 
 The thrust map (``thrust``) is one of: ``{source = "from_plant"}`` (identified from the
 simulated plant and mixer, flight scenarios only); ``{source = "table", us = [...],
@@ -165,7 +165,8 @@ def stick_map_fields(spec: StickMapSpec, *, angle_from_rates: bool | None = None
     if afr is not None:
         d["angle_from_rates"] = int(afr)
     d["rates_type"] = RATES_TYPES[spec.rates_type]
-    d["rates"] = [{k: float(v) for k, v in getattr(spec.rates, a).model_dump().items()} for a in ("roll", "pitch", "yaw")]
+    d["rates"] = [{k: float(v) for k, v in getattr(spec.rates, axis).model_dump().items()}
+                  for axis in ("roll", "pitch", "yaw")]
     d["rate_limit_dps"] = list(spec.rate_limit_dps)
     th = spec.thrust
     if isinstance(th, ThrustTableSpec):
