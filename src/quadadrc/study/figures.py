@@ -71,9 +71,9 @@ def heatmap(df, x: str, y: str, value: str = "position_error_rms_m", agg: str = 
     ax.set_xlabel(_label(x))
     ax.set_ylabel(_label(y))
     for (i, j), v in np.ndenumerate(data):
-        if np.isfinite(v):
+        if np.isfinite(v):  # white on the dark half of the colour map
             ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=7,
-                    color="white" if norm is None and v < np.nanmedian(data) else "black")
+                    color="white" if mesh.norm(v) < 0.5 else "black")
     fig.colorbar(mesh, ax=ax, label=f"{agg} {value}")
     ax.set_title(title or f"{value} ({agg} over {int(df.groupby([x, y]).size().max())} runs per cell)", fontsize=9)
     return fig
