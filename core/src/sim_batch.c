@@ -208,7 +208,7 @@ typedef struct {
     qa_real rp[3][W], rv[3][W], ra[3][W], ryaw[W];
     controls u;
     /* summary accumulators */
-    qa_real acc_e2[W], acc_o2[W], acc_f2[W], acc_t2[W], max_e[W], diverged_at[W];
+    qa_real acc_e2[W], acc_o2[W], acc_f2[W], acc_t2[W], max_e2[W], diverged_at[W];
     /* counters and flags as reals (exact integers to 2^53 in double, 2^24 in float): the
      * compiler vectorises a loop whose lanes are all of one type */
     qa_real active[W], steps[W], n_stat[W], sat_f[W], sat_a[W], sat_t[W];
@@ -285,7 +285,7 @@ static void load_lane(block *b, int l, const qa_sim_config *c)
         for (k = 0; k < QA_DIST_SINES; k++) b->damp[i][k][l] = d->amp[k];
     }
     for (i = 0; i < QA_STATE_N; i++) b->s[i][l] = c->x0[i];
-    b->acc_e2[l] = 0; b->acc_o2[l] = 0; b->acc_f2[l] = 0; b->acc_t2[l] = 0; b->max_e[l] = 0;
+    b->acc_e2[l] = 0; b->acc_o2[l] = 0; b->acc_f2[l] = 0; b->acc_t2[l] = 0; b->max_e2[l] = 0;
     b->diverged_at[l] = 0;
     b->active[l] = 1; b->steps[l] = 0; b->n_stat[l] = 0; b->sat_f[l] = 0; b->sat_a[l] = 0; b->sat_t[l] = 0;
 }
@@ -559,14 +559,13 @@ static void statistics(block *b, const controls *u, int in_window)
         qa_real o2 = u->e_att[0][l] * u->e_att[0][l] + u->e_att[1][l] * u->e_att[1][l]
                      + u->e_att[2][l] * u->e_att[2][l];
         qa_real t2 = u->tau[0][l] * u->tau[0][l] + u->tau[1][l] * u->tau[1][l] + u->tau[2][l] * u->tau[2][l];
-        qa_real e = QA_SQRT(e2);
         qa_real on = window * b->active[l];
         b->acc_e2[l] += (on != 0) ? e2 : QA_R(0.0);
         b->acc_o2[l] += (on != 0) ? o2 : QA_R(0.0);
         b->acc_f2[l] += (on != 0) ? u->thrust[l] * u->thrust[l] : QA_R(0.0);
         b->acc_t2[l] += (on != 0) ? t2 : QA_R(0.0);
-        e = (on != 0) ? e : QA_R(0.0);
-        b->max_e[l] = (e > b->max_e[l]) ? e : b->max_e[l];
+        e2 = (on != 0) ? e2 : QA_R(0.0);
+        b->max_e2[l] = (e2 > b->max_e2[l]) ? e2 : b->max_e2[l]; /* sqrt is monotonic: max √e2 = √max e2 */
         b->n_stat[l] += on;
         b->sat_f[l] += b->active[l] * u->sat_f[l];
         b->sat_a[l] += b->active[l] * u->sat_a[l];
@@ -691,7 +690,7 @@ static void write_summary(const block *b, int l, qa_sim_summary *sum)
     sum->steps = (int)b->steps[l];
     sum->diverged = (b->active[l] == 0);
     sum->diverged_at_s = b->diverged_at[l];
-    sum->max_position_error_m = b->max_e[l];
+    sum->max_position_error_m = QA_SQRT(b->max_e2[l]);
     sum->thrust_saturated_steps = (int)b->sat_f[l];
     sum->angle_saturated_steps = (int)b->sat_a[l];
     sum->torque_saturated_steps = (int)b->sat_t[l];
