@@ -85,7 +85,7 @@ void qa_outer_step(qa_outer *c, const qa_real pose[6], int fresh, const qa_ref_s
 {
     qa_adrc_z_out zo;
     qa_adrc_xy_out xo;
-    qa_real zr[3], vel_hat[2], xi_hat[2], acc_ref[2], u_att[2], u_feed[2], est[QA_GPIO_MAX_N], q[3];
+    qa_real zr[3], vel_hat[2], xi_hat[2], acc_ref[2], u_att[2], u_cmd[3], u_feed[3], est[QA_GPIO_MAX_N], q[3];
     qa_ref_sample rs;
     qa_real psi = qa_isfinite(pose[3]) ? pose[3] : QA_R(0.0), tau = c->p.inner_lag_s;
     qa_real yaw_err, rate;
@@ -136,34 +136,36 @@ void qa_outer_step(qa_outer *c, const qa_real pose[6], int fresh, const qa_ref_s
     }
     qa_adrc_xy(&c->p.xy, r->pos, r->vel, acc_ref, q, vel_hat, xi_hat, zo.u_z_applied, psi, &xo);
     for (i = 0; i < 2; i++) {
-        u_feed[i] = xo.u_applied[i];
+        u_cmd[i] = xo.u_applied[i];
         if (tau > 0) {
             /* the inner-loop model's response over this period (exact first order; the
              * observers get its mean over the period) */
             qa_real prev = c->u_model[i], alpha = QA_R(1.0) - QA_EXP(-c->p.period_s / tau);
             c->u_model[i] = prev + alpha * (xo.u_applied[i] - prev);
             if (!qa_isfinite(c->u_model[i])) c->u_model[i] = 0;
-            u_feed[i] = QA_R(0.5) * (prev + c->u_model[i]);
+            u_cmd[i] = QA_R(0.5) * (prev + c->u_model[i]);
         }
-        if (attitude_input) u_feed[i] = u_att[i];
+    }
+    u_cmd[2] = zo.u_z_applied;
+    /* the history holds what was sent (the prediction over the delay uses it); the
+     * observers get the inputs at the pose's instant: those sent d samples ago, or (13)
+     * at the measured attitude, which is already the pose's instant */
+    c->head = (c->head + 1) % (QA_OUTER_MAX_DELAY + 1);
+    for (i = 0; i < 3; i++) {
+        c->u_hist[i][c->head] = u_cmd[i];
+        u_feed[i] = c->u_hist[i][(c->head + QA_OUTER_MAX_DELAY + 1 - c->delay) % (QA_OUTER_MAX_DELAY + 1)];
+        if (i < 2 && attitude_input) u_feed[i] = u_att[i];
     }
     out->thrust_n = zo.thrust_n;
     out->theta_ref = xo.theta_ref;
     out->phi_ref = xo.phi_ref;
     out->psi_ref = r->yaw;
-    out->u[0] = u_feed[0];
-    out->u[1] = u_feed[1];
-    out->u[2] = zo.u_z_applied;
+    for (i = 0; i < 3; i++) out->u[i] = u_feed[i];
     out->sat_thrust = zo.saturated;
     out->sat_angle = xo.saturated;
     yaw_err = qa_wrap_pi(r->yaw - psi);
     rate = c->p.k_psi * yaw_err + (qa_isfinite(r->yaw_rate) ? r->yaw_rate : QA_R(0.0));
     out->yaw_rate_cmd = qa_clamp(rate, -c->p.yaw_rate_max, c->p.yaw_rate_max);
-    /* observers advance with the inputs they are fed (those of d samples ago: the inputs at
-     * the pose's instant); a missing sample gives prediction only */
-    c->head = (c->head + 1) % (QA_OUTER_MAX_DELAY + 1);
-    for (i = 0; i < 3; i++) c->u_hist[i][c->head] = out->u[i];
-    for (i = 0; i < 3; i++)
-        qa_gpio_step(&c->obs[i], fresh ? pose[i] : (qa_real)NAN,
-                     c->u_hist[i][(c->head + QA_OUTER_MAX_DELAY + 1 - c->delay) % (QA_OUTER_MAX_DELAY + 1)]);
+    /* observers advance with the inputs they are fed; a missing sample gives prediction only */
+    for (i = 0; i < 3; i++) qa_gpio_step(&c->obs[i], fresh ? pose[i] : (qa_real)NAN, u_feed[i]);
 }

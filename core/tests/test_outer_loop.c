@@ -507,7 +507,9 @@ static void test_loop_delay(void)
                 qa_outer_step(&c, pose, 1, &r, &o);
                 for (i = 0; i < 3; i++) hat[k][i] = o.pos_hat[i];
                 for (j = 0; j < DI; j++) for (i = 0; i < 3; i++) cmd[j][i] = cmd[j + 1][i];
-                for (i = 0; i < 3; i++) cmd[DI][i] = o.u[i];
+                /* what the drone is told: (13) at the angle references, F/m (level) */
+                cmd[DI][2] = o.thrust_n / (qa_real)MASS;
+                qa_xy_accel_from_angles(o.theta_ref, o.phi_ref, 0, cmd[DI][2], &cmd[DI][0], &cmd[DI][1]);
                 pm_step(&m, cmd[0]);       /* the output of DI samples ago lands now */
             }
             /* from 2 s (observer error < 1e-6 of its start) to the end: estimate vs the

@@ -212,7 +212,7 @@ def _controller(design: AxisDesign, obs=None) -> tuple[np.ndarray, np.ndarray, n
     to u: (Ac, Bc, Cc, Dc) with Bc nc×2, Cc 1×nc, Dc 1×2.
 
     State: the observer x̂, the inner-lag model u_model (``inner_lag_s`` > 0) and, with a
-    compensated delay of d samples, the d last inputs fed (u_hist). Each signal is built
+    compensated delay of d samples, the d last inputs sent (u_hist). Each signal is built
     as a row over the basis (state, y, a).
     """
     ad, bd, ld, md = obs if obs is not None else _observer(design)
@@ -235,14 +235,14 @@ def _controller(design: AxisDesign, obs=None) -> tuple[np.ndarray, np.ndarray, n
     X = np.zeros((no, nb))
     X[:, :no] = np.eye(no)
     Y, A = unit(nc), unit(nc + 1)
-    H = [unit(i_h + j) for j in range(d)]            # H[j] = u_feed[k − 1 − j]
+    H = [unit(i_h + j) for j in range(d)]            # H[j] = u_cmd[k − 1 − j], the inputs sent
     UM = unit(i_um) if tau_m > 0 else None
     # the estimate the laws use: x̂[k|k−1] or x̂[k|k] (qa_gpio_current) ...
     est = X - np.outer(md, X[0]) + np.outer(md, Y) if current else X.copy()
     q = Y
     if d > 0:
         # ... predicted over d samples without correction (qa_gpio_step with y = NaN:
-        # x̂ <- (A_d + l_d e1ᵀ) x̂ + b_d u) with the inputs fed since, u_feed[k−d] … u_feed[k−1]
+        # x̂ <- (A_d + l_d e1ᵀ) x̂ + b_d u) with the inputs sent since, u_cmd[k−d] … u_cmd[k−1]
         phi_m = ad + np.outer(ld, np.eye(no)[0])
         for j in range(d, 0, -1):
             est = phi_m @ est + np.outer(bd, H[j - 1])
@@ -254,18 +254,15 @@ def _controller(design: AxisDesign, obs=None) -> tuple[np.ndarray, np.ndarray, n
         u = u + tau_m * (-k1 * a_hat - k0 * v)
         alpha = 1.0 - math.exp(-design.period_s / tau_m)
         um_next = (1.0 - alpha) * UM + alpha * u
-    if attitude:
-        u_feed = A
-    elif tau_m > 0:
-        u_feed = 0.5 * (UM + um_next)
-    else:
-        u_feed = u
-    obs_in = H[d - 1] if d > 0 else u_feed            # the input of d samples ago
+    u_cmd = 0.5 * (UM + um_next) if tau_m > 0 else u   # what is sent (the model's with a lag)
+    # the observers' input at the pose's instant: the attitude's acceleration (already at
+    # that instant), or what was sent d samples ago
+    obs_in = A if attitude else (H[d - 1] if d > 0 else u_cmd)
     rows = [ad @ X + np.outer(ld, Y) + np.outer(bd, obs_in)]
     if tau_m > 0:
         rows.append(um_next[None, :])
     if d > 0:
-        rows.append(np.vstack([u_feed] + H[:-1]))
+        rows.append(np.vstack([u_cmd] + H[:-1]))
     nxt = np.vstack(rows)
     return nxt[:, :nc], nxt[:, nc:], u[None, :nc], u[None, nc:]
 

@@ -62,7 +62,8 @@ typedef struct {
     qa_real u_model[2];            /* the inner-loop model's (u_x, u_y) (inner_lag_s > 0) */
     int delay;                     /* d of pose_latency_s + input_latency_s, samples */
     int head;                      /* u_hist slot of the newest input */
-    qa_real u_hist[3][QA_OUTER_MAX_DELAY + 1]; /* inputs fed, newest at head */
+    qa_real u_hist[3][QA_OUTER_MAX_DELAY + 1]; /* inputs sent (commanded; the model's with
+                                    * inner_lag_s), newest at head */
 } qa_outer;
 
 typedef struct {
