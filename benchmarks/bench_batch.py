@@ -18,7 +18,8 @@ one process, for
   and inner step and per vehicle and outer tick; one and two threads,
 
 with the ratios, and the largest relative difference of the batch summaries from the scalar
-ones. The machine may be shared: each figure is the best of --repeat runs.
+ones. The machine may be shared: each figure is the best of --repeat rounds, a round running
+every figure once (so that a burst of load elsewhere hits them alike).
 Issue 11 targets: <= 50 ns per vehicle-step on one core, >= 10x the NumPy loop.
 
 Usage: ``.venv/bin/python benchmarks/bench_batch.py [--batch 1000] [--seconds 4] [--repeat 3]``
@@ -117,24 +118,34 @@ def main() -> None:
     s_simd = ffi.new("qa_sim_summary[]", n)
 
     top = lib.qa_host_simd_level()
-    t_scalar = best_of(lambda: lib.qa_sim_run_batch(arr, n, ffi.NULL, 0, s_scalar), rep)
-    t_level = {lv: best_of(lambda lv=lv: lib.qa_host_sim_batch_level(arr, n, s_simd, lv), rep)
-               for lv in range(top + 1)}
+    np_steps = 500
+    pool = ProcessPoolExecutor(2)
+    list(pool.map(_process_part, [(0.01, 8)] * 2))  # start the workers
+    # every figure once per round, the rounds repeated: each sees the machine's load alike
+    runs = {
+        "scalar": lambda: lib.qa_sim_run_batch(arr, n, ffi.NULL, 0, s_scalar),
+        "scalar2": lambda: run_threads(lambda a, c, s: lib.qa_sim_run_batch(a, c, ffi.NULL, 0, s),
+                                       arr, s_scalar, n, 2),
+        **{lv: (lambda lv=lv: lib.qa_host_sim_batch_level(arr, n, s_simd, lv)) for lv in range(top + 1)},
+        "host": lambda: lib.qa_host_sim_batch(arr, n, s_simd),
+        "host2": lambda: run_threads(lib.qa_host_sim_batch, arr, s_simd, n, 2),
+        "numpy": lambda: numpy_loop(cfg, n, np_steps),
+    }
+    best = {k: float("inf") for k in list(runs) + ["proc2"]}
+    for _ in range(rep):
+        for key, fn in runs.items():
+            best[key] = min(best[key], best_of(fn, 1))
+        best["proc2"] = min(best["proc2"], max(pool.map(_process_part, [(args.seconds, n // 2),
+                                                                       (args.seconds, n - n // 2)])))
+    pool.shutdown()
+    t_scalar, t_scalar2, t_simd, t_simd2, t_np, t_proc2 = (best[k] for k in ("scalar", "scalar2", "host", "host2",
+                                                                              "numpy", "proc2"))
+    t_level = {lv: best[lv] for lv in range(top + 1)}
     same = True
     for lv in range(top + 1):
         s_lv = ffi.new("qa_sim_summary[]", n)
         lib.qa_host_sim_batch_level(arr, n, s_lv, lv)
         same = same and bytes(ffi.buffer(s_lv)) == bytes(ffi.buffer(s_simd))
-    t_simd = best_of(lambda: lib.qa_host_sim_batch(arr, n, s_simd), rep)
-    t_simd2 = best_of(lambda: run_threads(lib.qa_host_sim_batch, arr, s_simd, n, 2), rep)
-    t_scalar2 = best_of(lambda: run_threads(lambda a, c, s: lib.qa_sim_run_batch(a, c, ffi.NULL, 0, s),
-                                            arr, s_scalar, n, 2), rep)
-    with ProcessPoolExecutor(2) as pool:
-        list(pool.map(_process_part, [(0.01, 8)] * 2))  # start the workers
-        t_proc2 = min(max(pool.map(_process_part, [(args.seconds, n // 2), (args.seconds, n - n // 2)]))
-                      for _ in range(rep))
-    np_steps = 500
-    t_np = best_of(lambda: numpy_loop(cfg, n, np_steps), max(1, rep - 1))
     worst = max(abs(getattr(s_simd[i], f) - getattr(s_scalar[i], f)) / abs(getattr(s_scalar[i], f))
                 for i in range(n) for f in FIELDS if getattr(s_scalar[i], f))
     counts = all(getattr(s_simd[i], f) == getattr(s_scalar[i], f) for i in range(n)
