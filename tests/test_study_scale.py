@@ -163,7 +163,7 @@ def _trials(out: Path) -> pd.DataFrame:
     return pd.read_parquet(out / "trials.parquet").sort_values("number").reset_index(drop=True)
 
 
-def test_tune_on_a_dask_local_cluster_gives_the_local_trials_and_improves_a_poor_start(tmp_path):
+def test_tune_on_a_dask_local_cluster_resumes_gives_the_local_trials_and_improves_a_poor_start(tmp_path):
     distributed = pytest.importorskip("distributed")
     pytest.importorskip("optuna")
     local = tmp_path / "local"
@@ -172,9 +172,11 @@ def test_tune_on_a_dask_local_cluster_gives_the_local_trials_and_improves_a_poor
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp",
                                   dashboard_address=None) as cl:
         dask = tmp_path / "dask"
-        # the cluster's two threads: a batch of two by default
-        assert main(["tune", PAPER, "--out", str(dask), "--trials", "12", "--scheduler", cl.scheduler_address,
-                     "--quiet", *TUNE]) == 0
+        # the cluster's two threads: a batch of two by default; six trials, then resumed to twelve
+        for trials in ("6", "12"):
+            assert main(["tune", PAPER, "--out", str(dask), "--trials", trials, "--scheduler", cl.scheduler_address,
+                         "--quiet", *TUNE]) == 0
+            assert len(_trials(dask)) == int(trials)
     a, b = _trials(local), _trials(dask)
     assert len(a) == 12 and list(a["number"]) == list(range(12))
     pd.testing.assert_frame_equal(a, b)
