@@ -68,7 +68,10 @@ def test_a_categorical_grid_on_a_flight_scenario_types_its_columns_and_draws_its
     manifest = json.loads((out / "study.json").read_text())
     assert manifest["spec"]["axes"][0]["values"] == ["rk4", "sampled"]
     assert manifest["spec"]["indices"] == ["tilt_max_deg", "position_rms_m@1:2", "max_rms_position_error_m"]
-    assert "tilt_max_deg" in manifest["columns"]
+    assert "tilt_max_deg" in manifest["columns"] and manifest["column_types"]["tilt_max_deg"] == "double"
+    assert manifest["varied"] == {"outer_loop.observer_method": "string", "outer_loop.estimator_form": "string",
+                                  "plant.mass_kg": "number"}
+    assert manifest["column_types"]["outer_loop.estimator_form"] == "string"
     assert (out / "figures" / "heatmap_tilt_max_deg.png").stat().st_size > 1000
     # the figures keep the grid's order of a categorical axis
     from quadadrc.study.figures import axis_order

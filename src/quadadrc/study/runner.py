@@ -208,9 +208,11 @@ def open_study(spec: StudySpec, out: Path) -> list[int]:
         raise StudyError(f"--out {out}: not empty and not a study directory")
     else:
         flight = spec.flight()
+        schema = _schema(spec, flight)
         body = {"kind": "quadadrc.sweep", "digest": digest, "spec": spec.as_dict(), "source": spec.source,
-                "runs": spec.runs, "chunks": spec.chunks, "flight": flight,
-                "columns": _schema(spec, flight).names}
+                "runs": spec.runs, "chunks": spec.chunks, "flight": flight, "columns": schema.names,
+                "column_types": {f.name: str(f.type) for f in schema},
+                "varied": {v.key: v.kind for v in [*spec.axes, *spec.draws]}}  # number, bool or string
         atomic_write(manifest, lambda p: p.write_text(json.dumps(body, indent=1, default=str)))
     (out / PARTS).mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(out / PARTS)      # a part a killed run was writing: recomputed
