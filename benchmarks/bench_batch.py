@@ -12,7 +12,9 @@ one process, for
   ``simulate_batch(..., log=False)`` calls,
 * the same equations as a NumPy step loop vectorised over the vehicles (bench_core.py),
 * the data-parallel batch on two cores: two threads on disjoint halves of the vehicles
-  (cffi releases the GIL during the call) and two processes,
+  (cffi releases the GIL during the call) and two processes, in wall time, and the
+  threads' own CPU time (what two free cores would take: a shared machine's other load
+  shows in wall time only),
 * the rigid-body flight chain (``qa_flight_run``, paper-flight.toml: Betaflight-like loop at
   4 kHz, RK4 rigid body, outer ADRC every 5 ms), one vehicle after the other, per vehicle
   and inner step and per vehicle and outer tick; one and two threads,
@@ -69,6 +71,25 @@ def run_threads(fn, arr, sums, n: int, threads: int) -> None:
         t.start()
     for t in work:
         t.join()
+
+
+def thread_cpu(fn, arr, sums, n: int, threads: int) -> float:
+    """The largest CPU time (time.thread_time) of `threads` threads running fn on disjoint
+    ranges: the wall time two free cores would take, whatever else the machine runs."""
+    cuts = [n * k // threads for k in range(threads + 1)]
+    cpu = [0.0] * threads
+
+    def part(k: int, lo: int, hi: int) -> None:
+        t0 = time.thread_time()
+        fn(arr + lo, hi - lo, sums + lo)
+        cpu[k] = time.thread_time() - t0
+
+    work = [threading.Thread(target=part, args=(k, lo, hi)) for k, (lo, hi) in enumerate(zip(cuts[:-1], cuts[1:]))]
+    for t in work:
+        t.start()
+    for t in work:
+        t.join()
+    return max(cpu)
 
 
 def _process_part(args: tuple) -> float:
@@ -131,10 +152,12 @@ def main() -> None:
         "host2": lambda: run_threads(lib.qa_host_sim_batch, arr, s_simd, n, 2),
         "numpy": lambda: numpy_loop(cfg, n, np_steps),
     }
-    best = {k: float("inf") for k in list(runs) + ["proc2"]}
+    best = {k: float("inf") for k in list(runs) + ["proc2", "cpu1", "cpu2"]}
     for _ in range(rep):
         for key, fn in runs.items():
             best[key] = min(best[key], best_of(fn, 1))
+        best["cpu1"] = min(best["cpu1"], thread_cpu(lib.qa_host_sim_batch, arr, s_simd, n, 1))
+        best["cpu2"] = min(best["cpu2"], thread_cpu(lib.qa_host_sim_batch, arr, s_simd, n, 2))
         best["proc2"] = min(best["proc2"], max(pool.map(_process_part, [(args.seconds, n // 2),
                                                                        (args.seconds, n - n // 2)])))
     pool.shutdown()
@@ -176,7 +199,10 @@ def main() -> None:
               " (1 core)")
     print(f"ratio numpy / scalar batch (1 core):  {t_numpy / ns['scalar batch (qa_sim_run_batch), 1 core']:6.1f}x")
     print(f"2-core scaling of the SIMD batch:     threads {s1 / s2:4.2f}x, processes "
-          f"{s1 / ns['SIMD batch, widest, 2 processes']:4.2f}x (ideal 2)")
+          f"{s1 / ns['SIMD batch, widest, 2 processes']:4.2f}x (ideal 2; wall time, less on a busy machine)")
+    print(f"  from CPU time per thread:           {best['cpu1'] / best['cpu2']:4.2f}x "
+          f"({best['cpu1'] / per * 1e9:.1f} ns per vehicle-step on one thread, {best['cpu2'] / per * 1e9:.1f} ns"
+          " on two: the wall time when each gets a core of its own)")
     print(f"SIMD vs scalar summaries: largest relative difference {worst:.1e}; step and saturation counts "
           f"{'equal' if counts else 'DIFFER'}; every vector build {'bit-identical' if same else 'DIFFERS'}")
     print(f"rigid-body flight chain (qa_flight_run, {args.flight_batch} vehicles, {inner} inner steps at 4 kHz,"
