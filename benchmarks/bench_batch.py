@@ -92,13 +92,14 @@ def thread_cpu(fn, arr, sums, n: int, threads: int) -> float:
     return max(cpu)
 
 
-def _process_part(args: tuple) -> float:
-    seconds, n = args
+def _process_part(args: tuple) -> tuple[float, float]:
+    seconds, n, start_at = args
     arr = config_array(paper(seconds), n)
     sums = ffi.new("qa_sim_summary[]", n)
-    t0 = time.perf_counter()
+    time.sleep(max(0.0, start_at - time.perf_counter()))  # both start together
+    t0 = time.perf_counter()  # CLOCK_MONOTONIC: one clock for every process
     lib.qa_host_sim_batch(arr, n, sums)
-    return time.perf_counter() - t0
+    return t0, time.perf_counter()
 
 
 LEVELS = {0: "baseline (SSE2)", 1: "AVX2", 2: "AVX-512"}
@@ -141,7 +142,7 @@ def main() -> None:
     top = lib.qa_host_simd_level()
     np_steps = 500
     pool = ProcessPoolExecutor(2)
-    list(pool.map(_process_part, [(0.01, 8)] * 2))  # start the workers
+    list(pool.map(_process_part, [(0.01, 8, 0.0)] * 2))  # start the workers
     # every figure once per round, the rounds repeated: each sees the machine's load alike
     runs = {
         "scalar": lambda: lib.qa_sim_run_batch(arr, n, ffi.NULL, 0, s_scalar),
@@ -152,14 +153,22 @@ def main() -> None:
         "host2": lambda: run_threads(lib.qa_host_sim_batch, arr, s_simd, n, 2),
         "numpy": lambda: numpy_loop(cfg, n, np_steps),
     }
-    best = {k: float("inf") for k in list(runs) + ["proc2", "cpu1", "cpu2"]}
+    best = {k: float("inf") for k in list(runs) + ["proc2", "cpu1", "cpu2", "np_cpu"]
+            + [("cpu", lv) for lv in range(top + 1)]}
     for _ in range(rep):
         for key, fn in runs.items():
             best[key] = min(best[key], best_of(fn, 1))
         best["cpu1"] = min(best["cpu1"], thread_cpu(lib.qa_host_sim_batch, arr, s_simd, n, 1))
+        for lv in range(top + 1):
+            best["cpu", lv] = min(best["cpu", lv], thread_cpu(
+                lambda a, c, sm, lv=lv: lib.qa_host_sim_batch_level(a, c, sm, lv), arr, s_simd, n, 1))
         best["cpu2"] = min(best["cpu2"], thread_cpu(lib.qa_host_sim_batch, arr, s_simd, n, 2))
-        best["proc2"] = min(best["proc2"], max(pool.map(_process_part, [(args.seconds, n // 2),
-                                                                       (args.seconds, n - n // 2)])))
+        t0 = time.process_time()  # every thread of the process (a BLAS pool included)
+        numpy_loop(cfg, n, np_steps)
+        best["np_cpu"] = min(best["np_cpu"], time.process_time() - t0)
+        go = time.perf_counter() + 0.3
+        spans = list(pool.map(_process_part, [(args.seconds, n // 2, go), (args.seconds, n - n // 2, go)]))
+        best["proc2"] = min(best["proc2"], max(e for _, e in spans) - min(b for b, _ in spans))
     pool.shutdown()
     t_scalar, t_scalar2, t_simd, t_simd2, t_np, t_proc2 = (best[k] for k in ("scalar", "scalar2", "host", "host2",
                                                                               "numpy", "proc2"))
@@ -211,8 +220,14 @@ def main() -> None:
         print(f"  {label:<10s} {t / (args.flight_batch * inner) * 1e9:8.1f} ns / vehicle inner step,"
               f" {t / (args.flight_batch * outer) * 1e6:7.2f} us / vehicle outer tick,"
               f" {t / (args.flight_batch * inner / 4) * 1e9:8.1f} ns / vehicle-ms")
-    print(f"target <= 50 ns / vehicle-step on one core: {'met' if s1 <= 50e-9 else 'MISSED'};"
-          f" >= 10x numpy: {'met' if t_numpy / s1 >= 10 else 'MISSED'} ({LEVELS[top]})")
+    c1, c_np = best["cpu1"] / per, best["np_cpu"] / (np_steps * n)
+    print(f"in CPU time (the machine's other load left out), numpy {c_np * 1e9:.1f} ns per vehicle-step:")
+    for lv in range(top + 1):
+        c_lv = best["cpu", lv] / per
+        print(f"  SIMD {LEVELS[lv]:<16s} {c_lv * 1e9:6.1f} ns / vehicle-step, numpy / SIMD {c_np / c_lv:5.1f}x")
+    print(f"target <= 50 ns / vehicle-step on one core: {'met' if s1 <= 50e-9 else 'MISSED'} (wall),"
+          f" {'met' if c1 <= 50e-9 else 'MISSED'} (CPU time); >= 10x numpy: {'met' if t_numpy / s1 >= 10 else 'MISSED'}"
+          f" (wall), {'met' if c_np / c1 >= 10 else 'MISSED'} (CPU time); {LEVELS[top]}")
 
 
 if __name__ == "__main__":
