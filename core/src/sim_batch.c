@@ -3,10 +3,10 @@
  * at a time in structure-of-arrays form, so that every per-vehicle loop below is a plain
  * loop over lanes that the compiler turns into SIMD. Every sin, cos and atan (state, angle
  * references, reference trajectory, disturbance sines) is a polynomial kernel here (within
- * a few units in the last place of libm, see vsincos and vatan); the rest is the scalar
+ * about one unit in the last place of libm, see vsincos and vatan); the rest is the scalar
  * path's arithmetic, term for term. Rare cases (saturated angles, |ψ error| > 3π, dead
- * lanes) are tested for the whole block at once and only then handled lane by lane. Host
- * builds only: the embedded build keeps the scalar qa_sim_run. */
+ * lanes, arguments beyond a kernel's primary range) are tested for the whole block at once
+ * and only then handled. Host builds only: the embedded build keeps the scalar qa_sim_run. */
 #include <stdint.h>
 #include <string.h>
 #include "quadadrc/sim.h"
@@ -49,29 +49,56 @@ static int any_lane(const lane_int *f)
     return a != 0;
 }
 
-/* sin and cos of W angles. x = n π/2 + r with |r| <= π/4 (Cody–Waite), then fdlibm's
- * minimax polynomials (k_sin.c, k_cos.c: sin r to r^13, cos r to r^14, error < 2^-58 on
- * |r| <= π/4); the quadrant n mod 4 picks ±sin r or ±cos r. */
+/* fdlibm's k_sin.c and k_cos.c on |r| <= π/4 (z = r²): sin r to r^13, cos r to r^14,
+ * minimax, error < 2^-58 */
+static qa_real sin_kernel(qa_real r, qa_real z)
+{
+    qa_real p = QA_R(1.58969099521155010221e-10) * z - QA_R(2.50507602534068634195e-08);
+    p = p * z + QA_R(2.75573137070700676789e-06);
+    p = p * z - QA_R(1.98412698298579493134e-04);
+    p = p * z + QA_R(8.33333333332248946124e-03);
+    p = p * z - QA_R(1.66666666666666324348e-01);
+    return r + r * z * p;
+}
+
+static qa_real cos_kernel(qa_real z)
+{
+    qa_real p = QA_R(-1.13596475577881948265e-11) * z + QA_R(2.08757232129817482790e-09);
+    p = p * z - QA_R(2.75573143513906633035e-07);
+    p = p * z + QA_R(2.48015872894767294178e-05);
+    p = p * z - QA_R(1.38888888888741095749e-03);
+    p = p * z + QA_R(4.16666666666666019037e-02);
+    return (QA_R(1.0) - QA_R(0.5) * z) + z * z * p;
+}
+
+/* Cephes' atan.c on |t| <= 0.66: t + t z P(z)/Q(z), z = t² */
+static qa_real atan_kernel(qa_real t)
+{
+    qa_real z = t * t, p, q;
+    p = QA_R(-8.750608600031904122785e-1) * z - QA_R(1.615753718733365076637e1);
+    p = p * z - QA_R(7.500855792314704667340e1);
+    p = p * z - QA_R(1.228866684490136173410e2);
+    p = p * z - QA_R(6.485021904942025371773e1);
+    q = z + QA_R(2.485846490142306297962e1);
+    q = q * z + QA_R(1.650270098316988542046e2);
+    q = q * z + QA_R(4.328810604912902668951e2);
+    q = q * z + QA_R(4.853903996359136964868e2);
+    q = q * z + QA_R(1.945506571482613964425e2);
+    return t + t * (z * p / q);
+}
+
+/* sin and cos of W angles: x = n π/2 + r with |r| <= π/4 (Cody–Waite), the kernels above,
+ * and the quadrant n mod 4 picks ±sin r or ±cos r. */
 static void vsincos(const qa_real *restrict x, qa_real *restrict sn, qa_real *restrict cs)
 {
-    lane_int big[W];
+    lane_int big[W]; /* |x| > π/4, then |x| > TRIG_LIMIT */
     int l;
     for (l = 0; l < W; l++) big[l] = (QA_FABS(x[l]) <= QA_R(0.78539816339744830962)) ? 0 : 1;
     if (!any_lane(big)) { /* every |x| <= π/4 (attitude angles): n = 0, r = x, the same values */
         for (l = 0; l < W; l++) {
-            qa_real r = x[l], z = r * r, ps, pc;
-            ps = QA_R(1.58969099521155010221e-10) * z - QA_R(2.50507602534068634195e-08);
-            ps = ps * z + QA_R(2.75573137070700676789e-06);
-            ps = ps * z - QA_R(1.98412698298579493134e-04);
-            ps = ps * z + QA_R(8.33333333332248946124e-03);
-            ps = ps * z - QA_R(1.66666666666666324348e-01);
-            sn[l] = r + r * z * ps;
-            pc = QA_R(-1.13596475577881948265e-11) * z + QA_R(2.08757232129817482790e-09);
-            pc = pc * z - QA_R(2.75573143513906633035e-07);
-            pc = pc * z + QA_R(2.48015872894767294178e-05);
-            pc = pc * z - QA_R(1.38888888888741095749e-03);
-            pc = pc * z + QA_R(4.16666666666666019037e-02);
-            cs[l] = (QA_R(1.0) - QA_R(0.5) * z) + z * z * pc;
+            qa_real z = x[l] * x[l];
+            sn[l] = sin_kernel(x[l], z);
+            cs[l] = cos_kernel(z);
         }
         return;
     }
@@ -81,19 +108,7 @@ static void vsincos(const qa_real *restrict x, qa_real *restrict sn, qa_real *re
         qa_real r = REDUCE(xl, n);
         qa_real z = r * r;
         qa_real f = n - QA_R(4.0) * ((n * QA_R(0.25) + ROUND_MAGIC) - ROUND_MAGIC); /* n mod 4 in −2..2 */
-        qa_real ps, pc, sr, cr, sw_s, sw_c;
-        ps = QA_R(1.58969099521155010221e-10) * z - QA_R(2.50507602534068634195e-08);
-        ps = ps * z + QA_R(2.75573137070700676789e-06);
-        ps = ps * z - QA_R(1.98412698298579493134e-04);
-        ps = ps * z + QA_R(8.33333333332248946124e-03);
-        ps = ps * z - QA_R(1.66666666666666324348e-01);
-        sr = r + r * z * ps;
-        pc = QA_R(-1.13596475577881948265e-11) * z + QA_R(2.08757232129817482790e-09);
-        pc = pc * z - QA_R(2.75573143513906633035e-07);
-        pc = pc * z + QA_R(2.48015872894767294178e-05);
-        pc = pc * z - QA_R(1.38888888888741095749e-03);
-        pc = pc * z + QA_R(4.16666666666666019037e-02);
-        cr = (QA_R(1.0) - QA_R(0.5) * z) + z * z * pc;
+        qa_real sr = sin_kernel(r, z), cr = cos_kernel(z), sw_s, sw_c;
         /* quadrant 0: (sr, cr), 1: (cr, −sr), 2 (f = ±2): (−sr, −cr), 3 (f = −1): (−cr, sr) */
         sw_s = (f * f == QA_R(1.0)) ? cr : sr;
         sw_c = (f * f == QA_R(1.0)) ? sr : cr;
@@ -108,28 +123,18 @@ static void vsincos(const qa_real *restrict x, qa_real *restrict sn, qa_real *re
             if (big[l]) { sn[l] = QA_SIN(x[l]); cs[l] = QA_COS(x[l]); }
 }
 
-/* atan of W values, Cephes' atan.c: |x| > tan(3π/8) → π/2 + atan(−1/|x|), |x| > 0.66 →
- * π/4 + atan((|x| − 1)/(|x| + 1)), then t + t z P(z)/Q(z) with z = t² (relative error
- * 1.8e-16 on [−10, 10]); one division for the reduction, one for the rational. */
+/* atan of W values as Cephes' atan.c: |x| > tan(3π/8) → π/2 + atan(−1/|x|), |x| > 0.66 →
+ * π/4 + atan((|x| − 1)/(|x| + 1)), then the rational kernel (relative error 1.8e-16 on
+ * [−10, 10]); one division for the reduction, one in the kernel. */
 static void vatan(const qa_real *restrict x, qa_real *restrict y)
 {
-    const qa_real morebits = QA_R(6.123233995736765886130e-17); /* π/2 − PIO2 in double */
+    const qa_real morebits = QA_R(6.123233995736765886130e-17); /* π/2 − (double)(π/2) */
     lane_int far[W];
     int l;
     for (l = 0; l < W; l++) far[l] = (QA_FABS(x[l]) <= QA_R(0.66)) ? 0 : 1;
     if (!any_lane(far)) { /* every |x| <= 0.66: no reduction (t = |x|), the same values */
         for (l = 0; l < W; l++) {
-            qa_real t = QA_FABS(x[l]), z = t * t, p, q, r;
-            p = QA_R(-8.750608600031904122785e-1) * z - QA_R(1.615753718733365076637e1);
-            p = p * z - QA_R(7.500855792314704667340e1);
-            p = p * z - QA_R(1.228866684490136173410e2);
-            p = p * z - QA_R(6.485021904942025371773e1);
-            q = z + QA_R(2.485846490142306297962e1);
-            q = q * z + QA_R(1.650270098316988542046e2);
-            q = q * z + QA_R(4.328810604912902668951e2);
-            q = q * z + QA_R(4.853903996359136964868e2);
-            q = q * z + QA_R(1.945506571482613964425e2);
-            r = t + t * (z * p / q);
+            qa_real r = atan_kernel(QA_FABS(x[l]));
             y[l] = (x[l] < QA_R(0.0)) ? -r : r;
         }
         return;
@@ -142,17 +147,7 @@ static void vatan(const qa_real *restrict x, qa_real *restrict y)
         qa_real den = (hi != 0) ? ax : ((mid != 0) ? ax + QA_R(1.0) : QA_R(1.0));
         qa_real y0 = (hi != 0) ? QA_R(1.57079632679489661923) : ((mid != 0) ? QA_R(0.78539816339744830962) : QA_R(0.0));
         qa_real mb = (hi != 0) ? morebits : ((mid != 0) ? QA_R(0.5) * morebits : QA_R(0.0));
-        qa_real t = num / den, z = t * t, p, q, r;
-        p = QA_R(-8.750608600031904122785e-1) * z - QA_R(1.615753718733365076637e1);
-        p = p * z - QA_R(7.500855792314704667340e1);
-        p = p * z - QA_R(1.228866684490136173410e2);
-        p = p * z - QA_R(6.485021904942025371773e1);
-        q = z + QA_R(2.485846490142306297962e1);
-        q = q * z + QA_R(1.650270098316988542046e2);
-        q = q * z + QA_R(4.328810604912902668951e2);
-        q = q * z + QA_R(4.853903996359136964868e2);
-        q = q * z + QA_R(1.945506571482613964425e2);
-        r = y0 + ((t + t * (z * p / q)) + mb);
+        qa_real r = y0 + (atan_kernel(num / den) + mb);
         y[l] = (x[l] < QA_R(0.0)) ? -r : r;
     }
 }
