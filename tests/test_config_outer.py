@@ -274,3 +274,44 @@ def test_one_stick_map_schema_with_betaflights_ranges():
     scn = load_scenario(FLIGHT, ["inner_loop.sticks.thrust={source = 'hover', us = 1431.0}"])
     sticks = flight_config(scn)["bf"]["sticks"]
     assert sticks["thrust_max_n"] > 0 and flight_config(scn)["thrust_map"] == "as_given"
+
+
+# --------------------------------------------------------------------------- latencies, margin
+
+def test_measured_latency_is_the_fly_loops_word_and_a_flight_scenario_takes_what_it_would_measure():
+    from quadadrc.runtime import labconfig
+    from quadadrc.scenario import ScenarioError, flight_config, load_scenario
+
+    lab = labconfig.load_lab_config(LAB_SITL, ["outer_loop.pose_latency_s='measured'"],
+                                    check_files=False)
+    params = labconfig.outer_params(lab)
+    assert params["pose_latency_s"] == "measured"          # the runtime measures it on the ground
+    with pytest.raises(core.ConfigError, match="only quadadrc fly resolves this"):
+        core.OuterLoop(params)
+    scn = load_scenario(ROOT / "scenarios" / "paper-flight-improved.toml",
+                        ["outer_loop.pose_latency_s='measured'", "outer_loop.input_latency_s='measured'"])
+    ol = flight_config(scn)["outer_loop"]
+    mocap, link = scn.sensing.mocap, scn.sensing.link
+    assert ol["pose_latency_s"] == mocap.latency_s == 0.005
+    assert ol["input_latency_s"] == pytest.approx(link.latency_s + link.jitter_s / 2) == 0.015
+    with pytest.raises(ScenarioError, match=r"outer_loop.pose_latency_s = 'measured': the paper model has no delays"):
+        load_scenario(SIM, ["outer_loop.pose_latency_s='measured'"])
+
+
+def test_an_identified_inner_loop_refuses_gains_without_delay_margin():
+    """[inner_loop_model] (quadadrc identify): the paper's gains and observers keep ≈ 29 ms of
+    delay margin (sampled, current form) with the in-silico Betaflight-like loop (τ 171 ms,
+    T 31.5 ms); ωc = 2.5 rad/s has none."""
+    from quadadrc.runtime import labconfig
+
+    model = ["inner_loop_model.tau_s=0.171", "inner_loop_model.delay_s=0.0315", "inner_loop_model.latency_s=0.005",
+             "inner_loop_model.warn_margin_s=0.025"]
+    model += [f"outer_loop.observer.{a}.{k}={v}" for a in "xy" for k, v in (("zeta", 4.0), ("wn", 35.0))]
+    ok = labconfig.load_lab_config(LAB_SITL, model, check_files=False)
+    assert not [w for w in ok.warnings if w.startswith("inner_loop_model")]
+    with pytest.raises(labconfig.LabConfigError) as exc:
+        labconfig.load_lab_config(LAB_SITL, model + ["outer_loop.gains.k0xy=6.25",
+                                                                       "outer_loop.gains.k1xy=5.0"],
+                                  check_files=False)
+    msg = "\n".join(exc.value.problems)
+    assert "inner_loop_model: outer_loop: the x-y loop" in msg and "propose_gains" in msg

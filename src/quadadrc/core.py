@@ -78,6 +78,10 @@ def outer_loop_fields(values: Mapping[str, Any], where: str = "outer_loop") -> d
                        ("observer_input", OBSERVER_INPUTS)):
         if isinstance(p.get(key), str):
             p[key] = _method(p[key], table, f"{where}.{key}")
+    for key in ("pose_latency_s", "input_latency_s"):
+        if isinstance(p.get(key), str):
+            raise ConfigError(f"{where}.{key} = {p[key]!r}: only quadadrc fly resolves this (it measures the "
+                              f"latency on the ground); give seconds here")
     return p
 
 

@@ -149,7 +149,9 @@ def _params_dict(params: Any) -> dict:
         from quadadrc.config.outer import outer_params
 
         return outer_params(params, g=9.81, mass_kg=params.mass_kg or 1.0)
-    return core.outer_loop_fields(params, "outer_loop")
+    p = dict(params)
+    words = {k: p.pop(k) for k in ("pose_latency_s", "input_latency_s") if p.get(k) == MEASURED}
+    return {**core.outer_loop_fields(p, "outer_loop"), **words}   # "measured": resolve_measured
 
 
 def axis_design(params: Any, axis: int = 0) -> AxisDesign:

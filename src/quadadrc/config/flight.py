@@ -307,7 +307,14 @@ def flight_outer_params(scn: "FlightScenarioSpec", sticks: Mapping[str, Any], mo
     if mode == "as_given":
         limits = {"thrust_min_n": _stick_thrust(sticks, "min_check_us", 1.0),
                   "thrust_max_n": _stick_thrust(sticks, "us_max", 0.8)}
-    return outer_params(scn.outer_loop, g=G_MPS2, mass_kg=_controller_mass(scn), **limits)
+    params = outer_params(scn.outer_loop, g=G_MPS2, mass_kg=_controller_mass(scn), **limits)
+    # "measured": what quadadrc fly would measure in this flight (runtime/latency.py)
+    mocap, link = scn.sensing.mocap, scn.sensing.link
+    if params["pose_latency_s"] == "measured":
+        params["pose_latency_s"] = mocap.latency_s
+    if params["input_latency_s"] == "measured":
+        params["input_latency_s"] = link.latency_s + 0.5 * link.jitter_s
+    return params
 
 
 def flight_config(scn: FlightScenarioSpec, wind: bool = True) -> dict:

@@ -43,6 +43,7 @@ from pydantic_core import PydanticCustomError
 from quadadrc.config.base import (FileSpec, NonNegativeFloat, PositiveFloat, ProblemsError, Renamed,
                                   Strict, Vec3, format_value, name_old_keys, read_config, rename_fields,
                                   validation_problems)
+from quadadrc.config.inner import InnerLoopModelSpec
 from quadadrc.config.outer import OuterLoopSpec, outer_checks, outer_renames
 from quadadrc.config.outer import outer_params as spec_outer_params
 from quadadrc.config.plant import G_MPS2
@@ -409,6 +410,7 @@ class LabConfigSpec(FileSpec):
     stick_map: StickMapSpec = StickMapSpec()
     aux: AuxSpec = AuxSpec()
     reference: FlightPlanSpec | None = None
+    inner_loop_model: InnerLoopModelSpec | None = None
     log_dir: NonEmpty = "logs"
 
     @model_validator(mode="after")
@@ -758,7 +760,9 @@ def lab_checks(cfg: LabConfigSpec) -> tuple[list[str], list[str]]:
     and the stick's range, and the outer loop's acceptance checks
     (:func:`~quadadrc.config.outer.outer_checks`: observer poles against the Nyquist rate
     and the method's stability limit, the measurement-hold bias at the flight plan's
-    speeds, controller poles against the period and the observer).
+    speeds, controller poles against the period and the observer), and with an
+    ``[inner_loop_model]`` (``quadadrc identify``) the delay margin of the linearized loop
+    (:func:`quadadrc.margin.margin_checks`).
 
     Returns
     -------
@@ -791,5 +795,9 @@ def lab_checks(cfg: LabConfigSpec) -> tuple[list[str], list[str]]:
     found, warned = outer_checks(cfg.outer_loop, outer_params(cfg), speeds_mps=speeds)
     problems += found
     warnings += warned
+    if cfg.inner_loop_model is not None:   # the delay margin against the identified inner loop
+        found, warned = cfg.inner_loop_model.checks(outer_params(cfg))
+        problems += [f"inner_loop_model: {p}" for p in found]
+        warnings += [f"inner_loop_model: {w}" for w in warned]
     problems += _limits_problems(cfg)
     return problems, warnings

@@ -191,7 +191,12 @@ class OuterLoopSpec(Strict):
     ``tilt_cos_min``: floor on cθcφ before dividing, eq. (12); ``angle_max_rad``: |θ*|, |φ*|
     limit of (24)–(25); ``u_z_min_mps2``: floor on u_z, eq. (14). ``pose_latency_s`` /
     ``input_latency_s``: the loop delay compensated by prediction (``qa_outer_params``;
-    0: none, the paper). ``hold_bias`` /
+    0: none, the paper), in s, or ``"measured"``: ``quadadrc fly`` measures it on the
+    ground (:mod:`quadadrc.runtime.latency`), a flight scenario takes what that would
+    measure there (the motion capture's latency; the link's latency + half its jitter),
+    the paper model (no delays) refuses it. Set the input latency to the transport delay
+    only (link, serial task), never the attitude loop's lag: over-compensation
+    destabilizes (``[inner_loop_model]`` checks the margin). ``hold_bias`` /
     ``hold_bias_max_mps2``: what loading does with a design whose held measurement biases
     ξ̂ by more than the bound at the reference's speed (:func:`outer_checks`); 0.02 m/s²
     is a steady error of about 1 cm with k0xy = 2.25 (the error is bias / k0).
@@ -203,8 +208,10 @@ class OuterLoopSpec(Strict):
     estimator_form: Literal[tuple(ESTIMATOR_FORMS)] = _default("estimator_form")  # type: ignore[valid-type]
     observer_input: Literal[tuple(OBSERVER_INPUTS)] = _default("observer_input")  # type: ignore[valid-type]
     inner_lag_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = _default("inner_lag_s")
-    pose_latency_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = _default("pose_latency_s")
-    input_latency_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = _default("input_latency_s")
+    pose_latency_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] | Literal["measured"] = \
+        _default("pose_latency_s")
+    input_latency_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] | Literal["measured"] = \
+        _default("input_latency_s")
     observer_init_from_state: bool = True
     observer: PositionObserversSpec
     gains: PositionGainsSpec
@@ -450,8 +457,9 @@ def outer_checks(spec: OuterLoopSpec, params: Mapping[str, Any] | None = None, *
         return problems, warnings
     if "thrust_min_n" not in z or "thrust_max_n" not in z:  # the flight stepper derives them (its own check)
         return problems, warnings
-    try:
-        core.OuterLoop(params)
+    try:   # a "measured" latency is set by the fly loop after take-off checks: built with 0
+        core.OuterLoop({**params, **{k: 0.0 for k in ("pose_latency_s", "input_latency_s")
+                                     if isinstance(params.get(k), str)}})
     except (core.CoreError, core.ConfigError) as exc:
         problems.append(f"{where}: refused by the core: {_reason(exc)}")
     return problems, warnings

@@ -277,6 +277,10 @@ class ScenarioSpec(FileSpec):
                 "controller_undefined", "names {missing} without a [controller.<name>] section; defined: {have}",
                 {"field": "run.controllers", "value": self.run.controllers, "missing": missing,
                  "have": self.defined_controllers()})
+        for key in ("pose_latency_s", "input_latency_s"):
+            if getattr(self.outer_loop, key) == "measured":
+                raise PydanticCustomError("measured", "the paper model has no delays to measure; give seconds (0)",
+                                          {"field": f"outer_loop.{key}", "value": "measured"})
         if self.outer_loop.thrust_max_n is None:
             raise PydanticCustomError("thrust_max", "required in a paper scenario (no stick map to take it from)",
                                       {"field": "outer_loop.thrust_max_n", "value": None})
