@@ -50,8 +50,8 @@ from quadadrc.config.outer import (IMPROVED_DEFAULTS, PAPER_CHOICES, HeadingSpec
 __all__ = ["Controller", "Pose", "ReferenceSample", "ControlOutput", "Estimates", "ControllerError", "RateError",
            "RateWarning", "ControllerWarning", "G_MPS2", "RATE_TOLERANCE", "POSITION_LIMIT_M"]
 
-#: Gravity (m/s²) unless ``g_mps2`` says otherwise (the paper's, ``plant.g_mps2``).
-G_MPS2 = 9.81
+#: Gravity (m/s²) unless ``g_mps2`` says otherwise (the paper's, ``plant.g_mps2``): the core's.
+G_MPS2 = core.G_MPS2
 #: Default tolerance of the call-rate check: successive ``t`` may differ from ``period_s``
 #: by 20 %. The observers and laws are discretized for ``period_s``: a sample 20 % late
 #: moves the observer's discrete poles by about 20 % of |s| dt (≈ 0.04 at the design's

@@ -60,6 +60,10 @@ def check(code: int, where: str) -> None:
         raise CoreError(code, where)
 
 
+#: Standard gravity as the core writes it (QA_G, qa_types.h), m/s²: the one value the
+#: Python side uses (configuration defaults, the library, the supervisor).
+G_MPS2 = 9.81
+
 DISCRETIZATIONS = {"euler": lib.QA_DISC_EULER, "rk4": lib.QA_DISC_RK4, "zoh": lib.QA_DISC_ZOH,
                    "sampled": lib.QA_DISC_SAMPLED}
 INTEGRATORS = {"euler": lib.QA_INT_EULER, "rk4": lib.QA_INT_RK4}

@@ -8,12 +8,11 @@ from pydantic import Field, model_validator
 from pydantic_core import PydanticCustomError
 
 from quadadrc.config.base import FiniteFloat, NonNegativeFloat, NonNegativeVec3, PositiveFloat, Strict
+# gravity of the rigid body and of LAB.toml's controller (the core's QA_G); the paper model's is plant.g_mps2
+from quadadrc.core import G_MPS2  # noqa: F401
 
 __all__ = ["InertiaSpec", "PaperPlantSpec", "RigidInertiaSpec", "RigidPlantSpec", "PlantSpec", "G_MPS2"]
 
-#: Gravity of the rigid body (the core's QA_G) and of LAB.toml's controller (m/s², as the
-#: supervisor's ``runtime.safety.G_MPS2``); the paper model's is ``plant.g_mps2``.
-G_MPS2 = 9.81
 
 
 class InertiaSpec(Strict):
