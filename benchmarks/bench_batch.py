@@ -29,11 +29,11 @@ Usage: ``.venv/bin/python benchmarks/bench_batch.py [--batch 1000] [--seconds 4]
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import sys
 import threading
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -92,14 +92,29 @@ def thread_cpu(fn, arr, sums, n: int, threads: int) -> float:
     return max(cpu)
 
 
-def _process_part(args: tuple) -> tuple[float, float]:
-    seconds, n, start_at = args
+def _process_part(seconds: float, n: int, barrier, out) -> None:
+    """One of the two processes: its half of the vehicles, timed from a common start (a
+    barrier) on CLOCK_MONOTONIC, one clock for every process."""
     arr = config_array(paper(seconds), n)
     sums = ffi.new("qa_sim_summary[]", n)
-    time.sleep(max(0.0, start_at - time.perf_counter()))  # both start together
-    t0 = time.perf_counter()  # CLOCK_MONOTONIC: one clock for every process
+    lib.qa_host_sim_batch(arr, min(n, 2 * lib.QA_SIM_BLOCK), sums)  # warm up (pages, clocks)
+    barrier.wait()
+    t0 = time.perf_counter()
     lib.qa_host_sim_batch(arr, n, sums)
-    return t0, time.perf_counter()
+    out.put((t0, time.perf_counter()))
+
+
+def two_processes(seconds: float, n: int) -> float:
+    """Wall time of two processes on disjoint halves, from the common start to the last end."""
+    barrier, out = multiprocessing.Barrier(2), multiprocessing.Queue()
+    procs = [multiprocessing.Process(target=_process_part, args=(seconds, k, barrier, out))
+             for k in (n // 2, n - n // 2)]
+    for p in procs:
+        p.start()
+    spans = [out.get() for _ in procs]
+    for p in procs:
+        p.join()
+    return max(e for _, e in spans) - min(b for b, _ in spans)
 
 
 LEVELS = {0: "baseline (SSE2)", 1: "AVX2", 2: "AVX-512"}
@@ -141,8 +156,6 @@ def main() -> None:
 
     top = lib.qa_host_simd_level()
     np_steps = 500
-    pool = ProcessPoolExecutor(2)
-    list(pool.map(_process_part, [(0.01, 8, 0.0)] * 2))  # start the workers
     # every figure once per round, the rounds repeated: each sees the machine's load alike
     runs = {
         "scalar": lambda: lib.qa_sim_run_batch(arr, n, ffi.NULL, 0, s_scalar),
@@ -166,10 +179,7 @@ def main() -> None:
         t0 = time.process_time()  # every thread of the process (a BLAS pool included)
         numpy_loop(cfg, n, np_steps)
         best["np_cpu"] = min(best["np_cpu"], time.process_time() - t0)
-        go = time.perf_counter() + 0.3
-        spans = list(pool.map(_process_part, [(args.seconds, n // 2, go), (args.seconds, n - n // 2, go)]))
-        best["proc2"] = min(best["proc2"], max(e for _, e in spans) - min(b for b, _ in spans))
-    pool.shutdown()
+        best["proc2"] = min(best["proc2"], two_processes(args.seconds, n))
     t_scalar, t_scalar2, t_simd, t_simd2, t_np, t_proc2 = (best[k] for k in ("scalar", "scalar2", "host", "host2",
                                                                               "numpy", "proc2"))
     t_level = {lv: best[lv] for lv in range(top + 1)}
