@@ -70,6 +70,8 @@ CASES = [
          lab_set=FAST_CIRCLE + ["outer_loop.inner_lag_s=0.15"], compensate=True),
     Case("heading90", "take-off heading 90°", "as heading 0°", yaw_deg=90.0),
     Case("heading180", "take-off heading 180°", "as heading 0°", yaw_deg=180.0),
+    Case("yaw_to_90", "take-off at 0°, reference yaw 90° (turns in the climb)", "as heading 0°",
+         lab_set=["reference.yaw_rad=1.5707963"]),
     Case("yaw_sweep", "yaw sweep 0.2 rad/s from take-off", "as heading 0°",
          lab_set=["reference.yaw_rate_radps=0.2"]),
     Case("fw100", "firmware at serial_update_rate_hz = 100", "refused at preflight naming the setting",
