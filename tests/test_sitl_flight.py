@@ -17,7 +17,11 @@ Run 1 flies the LAB.toml's ``[reference]``: take-off, hover at 1 m, the paper's 
 below 10 cm. Run 2 cuts the pose stream during the hover: the supervisor must go
 HOLD → DESCEND → DISARMED, and the drone must come down. Both end with MSP_STATUS
 saying disarmed. Also: the throttle → motor-output curve the LAB.toml's thrust map is
-derived from is re-measured against SITL. Facts: ``docs/betaflight-sitl.md`` §9.
+derived from is re-measured against SITL; a firmware left at serial_update_rate_hz = 100
+is refused at preflight; the circle is flown with 30 ± 5 ms of pose latency, compensated
+(measured on the ground), and after a 90° take-off heading. The session is
+:class:`quadadrc.sitl.flight.SitlFlight` (shared with ``benchmarks/bench_sitl.py``).
+Facts: ``docs/betaflight-sitl.md`` §9–10.
 """
 from __future__ import annotations
 
