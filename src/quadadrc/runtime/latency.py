@@ -155,7 +155,10 @@ class LatencyPlan:
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], **kw: Any) -> "LatencyPlan":
-        """From ``qa_outer_params`` fields (missing latencies: 0)."""
+        """From ``qa_outer_params`` fields (missing latencies: 0; the loop rate, unless
+        given, from ``period_s``)."""
+        if "loop_hz" not in kw and "serial_rate_hz" not in kw and params.get("period_s"):
+            kw["loop_hz"] = 1.0 / float(params["period_s"])
         return cls(params.get("pose_latency_s", 0.0), params.get("input_latency_s", 0.0), **kw)
 
     @staticmethod
