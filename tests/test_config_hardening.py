@@ -43,8 +43,9 @@ FUZZ = settings(max_examples=200, deadline=None, derandomize=True,
 
 # ------------------------------------------------------------------ helpers
 
-def assert_one_line_problems(exc: Exception) -> None:
-    """The error's problems: at least one, each a non-empty single line without placeholders."""
+def assert_one_line_problems(exc: Exception, given: str = "") -> None:
+    """The error's problems: at least one, each a non-empty single line without placeholders
+    (other than those the user's own input ``given`` spelled, which a problem quotes)."""
     assert isinstance(exc, (LabConfigError, ScenarioError)), repr(exc)
     assert exc.problems
     for line in exc.problems:
@@ -52,7 +53,7 @@ def assert_one_line_problems(exc: Exception) -> None:
         assert "\n" not in line and "\r" not in line, line
         assert len(line) < 1000, line[:200]
         for placeholder in ("{field}", "{value}", "{why}", "{lo}", "{hz}", "{ts}", "{dt}", "{n}"):
-            assert placeholder not in line, line
+            assert placeholder not in line or placeholder in given, line
 
 
 def assert_lab_builds(cfg) -> None:
@@ -81,7 +82,7 @@ def load_lab_or_problems(path, overrides=()):
     try:
         cfg = load_lab_config(path, overrides)
     except LabConfigError as exc:
-        assert_one_line_problems(exc)
+        assert_one_line_problems(exc, " ".join(overrides))
         return None
     assert_lab_builds(cfg)
     return cfg
@@ -91,7 +92,7 @@ def load_scenario_or_problems(path, overrides=()):
     try:
         scn = load_scenario(path, overrides)
     except ScenarioError as exc:
-        assert_one_line_problems(exc)
+        assert_one_line_problems(exc, " ".join(overrides))
         return None
     assert_scenario_runs_check(scn)
     return scn
