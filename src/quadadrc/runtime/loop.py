@@ -48,6 +48,7 @@ from typing import Any, Callable, Iterator, Mapping
 
 from quadadrc.core import OuterLoop, Reference
 from quadadrc.runtime.flightlog import FLIGHT_FIELDS, FlightLogWriter
+from quadadrc.runtime.latency import LatencyPlan
 from quadadrc.runtime.ratelimit import RateLimiter
 from quadadrc.runtime.safety import IDLE_SETPOINT, STATE_CODES, FcStatus, OperatorCommand, SafetySupervisor
 from quadadrc.runtime.scheduler import PeriodicScheduler, TimingStats
@@ -166,6 +167,12 @@ class FlyLoop:
         then every logged row and event goes to its non-blocking ``offer(t_s, row)`` /
         ``offer_event(t_s, kind, message, data)``, each call guarded like a component
         ("live" faults). Needs ``log`` (the row is the log's); the caller closes it.
+    latency : LatencyPlan, optional
+        The loop delay to compensate (:mod:`quadadrc.runtime.latency`); default: from
+        ``outer_params`` (``pose_latency_s`` / ``input_latency_s``, numbers or
+        ``"measured"``). Pose ages are collected in PREFLIGHT and ARMING and the values
+        applied with ``OuterLoop.set_latency`` when FLYING is first entered (a
+        ``latency`` event), never changed in the air.
     """
 
     def __init__(self, pose_source: Any, sink: Any, outer_params: Mapping[str, Any], reference: Any = None,
@@ -173,10 +180,12 @@ class FlyLoop:
                  reference_factory: Callable[[Pose], Any] | None = None, log: FlightLogWriter | None = None,
                  scheduler: PeriodicScheduler | None = None, clock: Callable[[], float] = time.monotonic,
                  auto_arm: bool = True, arm_delay_s: float = 0.2,
-                 operator: Callable[[float, FlightState], Any] | None = None, live: Any = None):
+                 operator: Callable[[float, FlightState], Any] | None = None, live: Any = None,
+                 latency: LatencyPlan | None = None):
         self.pose_source = pose_source
         self.sink = sink
-        self.outer_params = dict(outer_params)
+        self.latency = latency if latency is not None else LatencyPlan.from_params(outer_params)
+        self.outer_params = LatencyPlan.construction_params(outer_params)
         self.period_s = float(self.outer_params["period_s"])
         if (reference is None) == (reference_factory is None):
             raise ValueError("give exactly one of reference and reference_factory")
@@ -490,6 +499,11 @@ class FlyLoop:
     def _take_off(self, held: Pose, now: float) -> None:
         """Entering FLYING: a fresh outer loop at the measured pose (and the reference)."""
         self.outer = OuterLoop(self.outer_params, pos=held.position_m)
+        first = self.latency.decision is None
+        decided = self.latency.apply(self.outer)   # decided once, on the ground; the same on a re-entry
+        if first:
+            log.info("%s", decided.message)
+            self._log_event(now, "latency", decided.message, **decided.data)
         if self.t_takeoff_s is None:
             self.t_takeoff_s = now
             if self.reference_factory is not None:
@@ -521,13 +535,16 @@ class FlyLoop:
         cmd = self._operator_command(now, state, duration_s)
         before = sup.last_pose
         link_ok = self._guard("sink", sink.link_ok, now, now=now, default=False)
-        decision = sup.update(now, pose, fc, link_ok is True, cmd)
+        decision = sup.update(now, pose, fc, link_ok is True, cmd, estimate=self.last_output,
+                              last_setpoint=self.last_setpoint)   # HOLD / DESCEND start from these
         if sup.internal_errors != self.fault_counts.get("supervisor", 0):
             self._fault("supervisor", sup.last_internal_error or "internal error", now,
                         tb=sup.last_internal_traceback)
         held = sup.last_pose
         accepted = pose is not None and held is not before
         st = decision.state
+        if accepted and st in (FlightState.PREFLIGHT, FlightState.ARMING):
+            self.latency.observe_pose(held)     # pose ages on the ground, for a measured latency
         if st is FlightState.FLYING and state is not FlightState.FLYING and held is not None:
             try:
                 self._take_off(held, now)
@@ -817,6 +834,8 @@ def build_fly_loop(cfg: Any, *, log_path: str | Path | None = None, clock: Calla
         for thing in own:
             thing.close()
         raise
+    latency = LatencyPlan.from_params(outer, loop_hz=cfg.rates.loop_hz)
+    latency.measure_link(sink)   # round trips at setup, when input_latency_s = "measured"
     spec = getattr(cfg, "reference", None)
     if reference is not None:
         ref_kw = {"reference": reference}
@@ -825,7 +844,7 @@ def build_fly_loop(cfg: Any, *, log_path: str | Path | None = None, clock: Calla
     else:
         ref_kw = {"reference_factory": lambda pose: takeoff_reference(pose, height_m)}
     return FlyLoop(pose_source, sink, outer, supervisor=supervisor, log=writer, scheduler=sched, clock=clock,
-                   live=live, **ref_kw)
+                   live=live, latency=latency, **ref_kw)
 
 
 def run_fly(lab_config: Any, *, duration_s: float | None = None, quiet: bool = False,
