@@ -81,7 +81,7 @@ import traceback
 from dataclasses import dataclass
 from typing import Any, Callable, Literal, Sequence
 
-from quadadrc.core import angle_references, xy_accel_from_angles
+from quadadrc.core import G_MPS2, angle_references, xy_accel_from_angles
 from quadadrc.runtime.types import AttitudeSetpoint, FlightState, Pose, SafetyDecision
 
 __all__ = [
@@ -89,7 +89,6 @@ __all__ = [
     "SafetyEvent", "STATE_CODES", "state_from_code", "IDLE_SETPOINT", "limits_from_mapping", "PoseStatus",
 ]
 
-G_MPS2 = 9.81
 
 #: Numeric code of each state, for the flight log's ``state_code`` column (stable order).
 STATE_CODES: dict[FlightState, int] = {s: i for i, s in enumerate(FlightState)}
