@@ -497,8 +497,9 @@ class FlyLoop:
         return None
 
     def _take_off(self, held: Pose, now: float) -> None:
-        """Entering FLYING: a fresh outer loop at the measured pose (and the reference)."""
-        self.outer = OuterLoop(self.outer_params, pos=held.position_m)
+        """Entering FLYING: a fresh outer loop at the measured pose and the supervisor's
+        velocity estimate (resuming after a HOLD the drone is moving), and the reference."""
+        self.outer = OuterLoop(self.outer_params, pos=held.position_m, vel=self.supervisor.velocity_estimate())
         first = self.latency.decision is None
         decided = self.latency.apply(self.outer)   # decided once, on the ground; the same on a re-entry
         if first:

@@ -1100,6 +1100,16 @@ class SafetySupervisor:
 
     # --- horizontal estimate
 
+    def velocity_estimate(self) -> tuple[float, float, float]:
+        """The best velocity estimate (m/s): horizontally the one HOLD and DESCEND use (the
+        observers' while they had samples, predicted while blind, corrected by the samples
+        since), vertically the samples' over the last 0.1 s. What a fresh outer loop starts
+        from when FLYING resumes (zero would make its first setpoints jump)."""
+        vx, vy = self._est_v
+        vz = self._velocity()[2]
+        out = (float(vx), float(vy), float(vz))
+        return out if all(math.isfinite(v) for v in out) else (0.0, 0.0, 0.0)
+
     def _take_sent(self, last_setpoint: Any, estimate: Any) -> None:
         """Where this iteration's supervisor setpoint ramps from: the setpoint sent the
         iteration before (``last_setpoint``), else the supervisor's own override then,
