@@ -17,7 +17,6 @@ control inside the geofence.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -241,77 +240,8 @@ def test_a_geofence_breach_descends_back_inside(tmp_path):
 
 # ------------------------------------------------------------ Betaflight SITL
 
-def _sitl_skip_reason():
-    import os
-    import shutil
-
-    from quadadrc.sitl import netns_unavailable_reason
-    if os.geteuid() != 0:
-        return "Betaflight SITL runs in a private network namespace, which needs root"
-    reason = netns_unavailable_reason()
-    if reason is not None:
-        return f"cannot create a network namespace for SITL: {reason}"
-    if shutil.which("gcc") is None or shutil.which("make") is None:
-        from quadadrc.sitl.launcher import _binary_in, default_cache_dir
-        if not _binary_in(default_cache_dir() / "site").is_file():
-            return "building Betaflight SITL needs gcc and make on PATH"
-    return None
-
-
-def _fly_sitl(binary, lab_path, lab, workdir, cut_after_airborne_s):
-    """One SITL session (the rig of tests/test_sitl_flight.py, kept to the package's
-    SitlProcess API): configure with ``betaflight-config`` lines, run the bridge (pose
-    cut ``cut_after_airborne_s`` after rising above 0.5 m) and ``quadadrc fly`` in the
-    namespace; returns (fly exit code, truth rows, cut time, flight-log transitions)."""
-    import subprocess
-    import sys
-
-    from quadadrc.runtime.betaflight_cli import betaflight_cli_lines
-    from quadadrc.runtime.flightlog import read_flight_log
-    from quadadrc.sitl import SitlProcess, realtime_priority_prefix
-
-    prefix = realtime_priority_prefix()
-    rt = [prefix[0], "-f", "5"] if prefix else []
-    lines = [ln for ln in betaflight_cli_lines(lab) if ln and not ln.startswith("#") and ln != "save"]
-    truth_path, log_path = workdir / "truth.csv", workdir / "flight.qalog"
-    with SitlProcess(binary, workdir / "sitl", keep_workdir=True) as sitl:
-        sitl.configure(lines + ["set pwr_on_arm_grace = 0"])
-        bridge = sitl.popen([*rt, sys.executable, "-m", "quadadrc.sitl.bridge", "--truth", str(truth_path),
-                             "--pose-port", str(lab.pose.port), "--duration", "90",
-                             "--cut-after-airborne", str(cut_after_airborne_s)],
-                            stdout=subprocess.DEVNULL, stderr=open(workdir / "bridge.err", "wb"), cwd=workdir)
-        fly = None
-        try:
-            deadline = time.monotonic() + 10.0
-            while not (truth_path.exists() and truth_path.stat().st_size > 200):
-                assert time.monotonic() < deadline and bridge.poll() is None, "the bridge did not start"
-                time.sleep(0.05)
-            fly = sitl.popen([*rt, sys.executable, "-m", "quadadrc.cli", "fly", str(lab_path), "--log",
-                              str(log_path)], stdout=open(workdir / "fly.out", "wb"), stderr=subprocess.STDOUT,
-                             cwd=workdir)
-            rc = fly.wait(timeout=60.0)
-        finally:
-            for proc in (fly, bridge):
-                if proc is not None and proc.poll() is None:
-                    proc.terminate()
-                    try:
-                        proc.wait(5)
-                    except subprocess.TimeoutExpired:
-                        proc.kill()
-                        proc.wait(5)
-    rows, cut = [], None
-    for line in truth_path.read_text().splitlines():
-        if line.startswith("# pose stream cut at t = "):
-            cut = float(line.split("=")[1].split("(")[0])
-        elif line and not line.startswith("#") and not line.startswith("t,"):
-            rows.append([float(v) for v in line.split(",")])
-    _header, _rec, events = read_flight_log(log_path)
-    transitions = [(e["t_s"], e.get("from_state"), e.get("to_state")) for e in events if e.get("kind") == "transition"]
-    return rc, np.array(rows), cut, transitions, (workdir / "fly.out").read_text(errors="replace")
-
-
 @pytest.mark.sitl
-def test_sitl_pose_cut_mid_circle_lands_close(tmp_path):
+def test_sitl_pose_cut_mid_circle_lands_close(sitl_binary, tmp_path):
     """Betaflight 4.6 SITL with examples/lab-sitl.toml: the pose stream is cut mid-circle
     (r = 0.5 m, 0.1 Hz: 0.31 m/s); HOLD → DESCEND → DISARMED on the prediction, and the
     drone lands within 0.5 m of where the pose was lost, never tilted beyond 25° (the
@@ -319,21 +249,16 @@ def test_sitl_pose_cut_mid_circle_lands_close(tmp_path):
     from pathlib import Path
 
     from quadadrc.runtime.labconfig import load_lab_config
+    from quadadrc.sitl.flight import SitlFlight
 
-    reason = _sitl_skip_reason()
-    if reason is not None:
-        pytest.skip(reason)
-    from quadadrc.sitl import SitlUnavailable, install_betaflight_sitl
-    try:
-        binary = install_betaflight_sitl(timeout_s=900)
-    except SitlUnavailable as exc:
-        pytest.skip(str(exc))
     lab_path = Path(__file__).resolve().parents[1] / "examples" / "lab-sitl.toml"
     lab = load_lab_config(lab_path)
     ph = lab.reference.phases()
     # "airborne" is z > 0.5 m, half-way up the take-off: cut 5 s into the circle
     cut_after = ph["circle"] + 0.5 * lab.reference.circle_period_s - 0.5 * ph["hover"]
-    rc, tr, cut_t, transitions, out = _fly_sitl(binary, lab_path, lab, tmp_path, cut_after)
+    fl = SitlFlight(sitl_binary, lab_path, tmp_path, cut_after_airborne_s=cut_after).run()
+    rc, tr, cut_t, out = fl.fly_rc, fl.truth, fl.cut_t, fl.fly_out
+    transitions = [(t, a, b) for t, a, b, _m in fl.transitions()]
     detail = f"exit {rc}; transitions {transitions}\n" + "\n".join(out.splitlines()[-15:])
     names = [(a, b) for _t, a, b in transitions]
     assert rc == 0 and cut_t is not None, detail

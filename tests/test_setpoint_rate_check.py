@@ -6,34 +6,17 @@ Over loopback TCP (as SITL's UART) and a pty (as a serial port).
 """
 from __future__ import annotations
 
-import os
-import socket
 import time
 
 import pytest
 
 from quadadrc.msp import commands as msp
 from quadadrc.msp.fake_fc import FakeFlightController
-from quadadrc.msp.transport import FdTransport, TcpTransport
 from quadadrc.runtime.sink import SETPOINT_LAG_MAX_S, MspSetpointSink, SetpointRateError
 from quadadrc.sticks import StickMap
+from test_runtime_sink import pty_pair, tcp_pair  # the loopback and pty transport pairs
 
 CALIBRATION = {"angle_limit_deg": 45.0, "hover": {"us": 1420, "thrust_n": 0.45 * 9.81}}
-
-
-def tcp_pair():
-    srv = socket.socket()
-    srv.bind(("127.0.0.1", 0))
-    srv.listen(1)
-    client = TcpTransport("127.0.0.1", srv.getsockname()[1])
-    conn, _ = srv.accept()
-    srv.close()
-    return client, TcpTransport.from_socket(conn)
-
-
-def pty_pair():
-    a, b = os.openpty()
-    return FdTransport(a, name="pty sink"), FdTransport(b, name="pty fc")
 
 
 @pytest.fixture(params=["tcp", "pty"])

@@ -25,8 +25,6 @@ Facts: ``docs/betaflight-sitl.md`` §9–10.
 """
 from __future__ import annotations
 
-import os
-import shutil
 import socket
 import struct
 import time
@@ -38,9 +36,6 @@ import pytest
 from quadadrc.sitl import (
     FDM_TIMESTAMP_STEP_S,
     SitlProcess,
-    SitlUnavailable,
-    install_betaflight_sitl,
-    netns_unavailable_reason,
     pack_fdm_state,
     unpack_motor_packet,
 )
@@ -55,35 +50,6 @@ MSP_STATUS = 101
 MSP_SET_RAW_RC = 200
 
 HOVER_ERROR_MAX_M = 0.10
-
-
-def _skip_reason() -> str | None:
-    if os.geteuid() != 0:
-        return "Betaflight SITL runs in a private network namespace, which needs root"
-    reason = netns_unavailable_reason()
-    if reason is not None:
-        return f"cannot create a network namespace for SITL: {reason}"
-    if shutil.which("gcc") is None or shutil.which("make") is None:
-        if not _cached_binary_exists():
-            return "building Betaflight SITL needs gcc and make on PATH"
-    return None
-
-
-def _cached_binary_exists() -> bool:
-    from quadadrc.sitl.launcher import _binary_in, default_cache_dir
-
-    return _binary_in(default_cache_dir() / "site").is_file()
-
-
-@pytest.fixture(scope="module")
-def sitl_binary():
-    reason = _skip_reason()
-    if reason is not None:
-        pytest.skip(reason)
-    try:
-        return install_betaflight_sitl(timeout_s=900)
-    except SitlUnavailable as exc:
-        pytest.skip(str(exc))
 
 
 @pytest.fixture(scope="module")

@@ -54,6 +54,25 @@ class FlightError(AssertionError):
     """The flight could not be run or did not end (the message has the processes' tails)."""
 
 
+def unavailable_reason() -> str | None:
+    """Why Betaflight SITL cannot fly here (None: it can): it runs in a private network
+    namespace (root), and building it needs gcc and make unless a build is cached."""
+    import os
+    import shutil
+
+    from quadadrc.sitl.launcher import _binary_in, default_cache_dir, netns_unavailable_reason
+
+    if os.geteuid() != 0:
+        return "Betaflight SITL runs in a private network namespace, which needs root"
+    reason = netns_unavailable_reason()
+    if reason is not None:
+        return f"cannot create a network namespace for SITL: {reason}"
+    if (shutil.which("gcc") is None or shutil.which("make") is None) and \
+            not _binary_in(default_cache_dir() / "site").is_file():
+        return "building Betaflight SITL needs gcc and make on PATH"
+    return None
+
+
 def load_lab(path: str | Path, overrides: Sequence[str] = ()) -> Any:
     """The LAB.toml as ``quadadrc fly --set …`` would load it."""
     from quadadrc.runtime.labconfig import load_lab_config
