@@ -9,6 +9,20 @@ static long outer_delay(const qa_outer_params *p)
     return (long)(d + QA_R(0.5));
 }
 
+/* the latencies: finite, not negative, a delay the input history holds */
+static int latency_check(const qa_outer_params *p)
+{
+    if (!qa_isfinite(p->pose_latency_s) || !qa_isfinite(p->input_latency_s)) return QA_ERR_NONFINITE;
+    if (p->pose_latency_s < 0 || p->input_latency_s < 0) return QA_ERR_PARAM;
+    return outer_delay(p) > QA_OUTER_MAX_DELAY ? QA_ERR_CAPACITY : QA_OK;
+}
+
+/* the input sent k samples before the newest one in the history (k <= QA_OUTER_MAX_DELAY) */
+static qa_real sent_before(const qa_outer *c, int axis, int k)
+{
+    return c->u_hist[axis][(c->head + QA_OUTER_MAX_DELAY + 1 - k) % (QA_OUTER_MAX_DELAY + 1)];
+}
+
 /* the checks of qa_outer_check, designing the three observers into obs on the way */
 static int outer_design(const qa_outer_params *p, qa_gpio obs[3])
 {
@@ -24,9 +38,7 @@ static int outer_design(const qa_outer_params *p, qa_gpio obs[3])
         return QA_ERR_METHOD;
     if (!qa_isfinite(p->inner_lag_s)) return QA_ERR_NONFINITE;
     if (p->inner_lag_s < 0 || p->inner_lag_s > QA_R(1.0)) return QA_ERR_PARAM;
-    if (!qa_isfinite(p->pose_latency_s) || !qa_isfinite(p->input_latency_s)) return QA_ERR_NONFINITE;
-    if (p->pose_latency_s < 0 || p->input_latency_s < 0) return QA_ERR_PARAM;
-    if (outer_delay(p) > QA_OUTER_MAX_DELAY) return QA_ERR_CAPACITY;
+    if ((st = latency_check(p)) != QA_OK) return st;
     for (i = 0; i < 3; i++)
         if ((st = qa_gpio_init(&obs[i], p->obs[i].r, p->obs[i].lambda, p->period_s, p->observer_method)) != QA_OK)
             return st;
@@ -72,9 +84,7 @@ int qa_outer_set_latency(qa_outer *c, qa_real pose_latency_s, qa_real input_late
     p = c->p;
     p.pose_latency_s = pose_latency_s;
     p.input_latency_s = input_latency_s;
-    if (!qa_isfinite(pose_latency_s) || !qa_isfinite(input_latency_s)) return QA_ERR_NONFINITE;
-    if (pose_latency_s < 0 || input_latency_s < 0) return QA_ERR_PARAM;
-    if ((st = (outer_delay(&p) > QA_OUTER_MAX_DELAY) ? QA_ERR_CAPACITY : QA_OK) != QA_OK) return st;
+    if ((st = latency_check(&p)) != QA_OK) return st;
     c->p = p;
     c->delay = (int)outer_delay(&p);
     return QA_OK;
@@ -96,8 +106,7 @@ void qa_outer_step(qa_outer *c, const qa_real pose[6], int fresh, const qa_ref_s
         if (c->delay > 0) { /* Smith predictor: over the loop delay with the inputs sent since */
             qa_gpio ahead = c->obs[i];
             for (j = 0; j < ahead.n; j++) ahead.x[j] = est[j];
-            for (j = c->delay; j >= 1; j--)
-                qa_gpio_step(&ahead, (qa_real)NAN, c->u_hist[i][(c->head + QA_OUTER_MAX_DELAY + 1 - j + 1) % (QA_OUTER_MAX_DELAY + 1)]);
+            for (j = c->delay - 1; j >= 0; j--) qa_gpio_step(&ahead, (qa_real)NAN, sent_before(c, i, j));
             for (j = 0; j < ahead.n; j++) est[j] = ahead.x[j];
         }
         out->pos_hat[i] = est[0];
@@ -153,7 +162,7 @@ void qa_outer_step(qa_outer *c, const qa_real pose[6], int fresh, const qa_ref_s
     c->head = (c->head + 1) % (QA_OUTER_MAX_DELAY + 1);
     for (i = 0; i < 3; i++) {
         c->u_hist[i][c->head] = u_cmd[i];
-        u_feed[i] = c->u_hist[i][(c->head + QA_OUTER_MAX_DELAY + 1 - c->delay) % (QA_OUTER_MAX_DELAY + 1)];
+        u_feed[i] = sent_before(c, i, c->delay);
         if (i < 2 && attitude_input) u_feed[i] = u_att[i];
     }
     out->thrust_n = zo.thrust_n;
