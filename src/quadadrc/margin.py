@@ -60,11 +60,12 @@ from __future__ import annotations
 import cmath
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
 import numpy as np
 
 from quadadrc import core
+from quadadrc.config.outer import LATENCY_FIELDS, MEASURED
 
 __all__ = ["InnerModel", "AxisDesign", "MarginReport", "LoopMargins", "axis_design", "closed_loop",
            "spectral_radius", "delay_margin", "delay_margin_lti", "controller_lti", "loop_margins", "margin_checks", "propose_gains",
@@ -150,7 +151,7 @@ def _params_dict(params: Any) -> dict:
 
         return outer_params(params, g=9.81, mass_kg=params.mass_kg or 1.0)
     p = dict(params)
-    words = {k: p.pop(k) for k in ("pose_latency_s", "input_latency_s") if p.get(k) == MEASURED}
+    words = {k: p.pop(k) for k in LATENCY_FIELDS if p.get(k) == MEASURED}
     return {**core.outer_loop_fields(p, "outer_loop"), **words}   # "measured": resolve_measured
 
 
@@ -170,9 +171,6 @@ def axis_design(params: Any, axis: int = 0) -> AxisDesign:
                       delay_samples=_compensated_samples(p))
 
 
-#: ``outer_loop.pose_latency_s`` / ``input_latency_s`` given as this word are measured by
-#: the fly loop on the ground (quadadrc.runtime.latency).
-MEASURED = "measured"
 
 
 def resolve_measured(params: Any, latency_s: float) -> tuple[dict, list[str]]:

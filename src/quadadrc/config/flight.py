@@ -19,7 +19,7 @@ from quadadrc import core
 from quadadrc._core import lib
 from quadadrc.config.base import (FileSpec, FiniteFloat, Fraction, NonNegativeFloat, NonNegativeVec3, PositiveFloat,
                                   Renamed, Strict, Vec3, check_table, format_value, multiple_of)
-from quadadrc.config.outer import OuterLoopSpec, outer_checks, outer_params, outer_renames
+from quadadrc.config.outer import MEASURED, OuterLoopSpec, outer_checks, outer_params, outer_renames
 from quadadrc.config.plant import G_MPS2, PlantSpec, RigidPlantSpec
 from quadadrc.config.reference import ReferenceSpec, max_speeds
 from quadadrc.config.scenario import MAX_LOG_EVERY, MAX_STEPS, MetricSettingsSpec, ScenarioError
@@ -310,9 +310,9 @@ def flight_outer_params(scn: "FlightScenarioSpec", sticks: Mapping[str, Any], mo
     params = outer_params(scn.outer_loop, g=G_MPS2, mass_kg=_controller_mass(scn), **limits)
     # "measured": what quadadrc fly would measure in this flight (runtime/latency.py)
     mocap, link = scn.sensing.mocap, scn.sensing.link
-    if params["pose_latency_s"] == "measured":
+    if params["pose_latency_s"] == MEASURED:
         params["pose_latency_s"] = mocap.latency_s
-    if params["input_latency_s"] == "measured":
+    if params["input_latency_s"] == MEASURED:
         params["input_latency_s"] = link.latency_s + 0.5 * link.jitter_s
     return params
 

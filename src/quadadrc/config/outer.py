@@ -56,6 +56,16 @@ ESTIMATOR_FORMS: dict[str, int] = _core_enum(("predictor", "current"), "QA_FORM_
 OBSERVER_INPUTS: dict[str, int] = _core_enum(("commanded", "attitude"), "QA_OBS_INPUT_")
 #: What loading does with a design whose measurement-hold bias exceeds the bound.
 HOLD_BIAS_POLICIES = ("refuse", "warn", "off")
+#: A latency given as this word is measured by ``quadadrc fly`` on the ground
+#: (:mod:`quadadrc.runtime.latency`); these are the two latency fields.
+MEASURED = "measured"
+LATENCY_FIELDS = ("pose_latency_s", "input_latency_s")
+
+
+def without_measured(params: Mapping[str, Any]) -> dict:
+    """``qa_outer_params`` fields with a ``"measured"`` latency replaced by 0: what the outer
+    loop is built with before the fly loop sets the measured value."""
+    return {**params, **{k: 0.0 for k in LATENCY_FIELDS if params.get(k) == MEASURED}}
 
 #: Defaults of every new configuration (fields a file leaves out). Measured on the paper's
 #: flight circle (README, "Tracking beyond the paper"): ``sampled`` observers have no
@@ -208,9 +218,9 @@ class OuterLoopSpec(Strict):
     estimator_form: Literal[tuple(ESTIMATOR_FORMS)] = _default("estimator_form")  # type: ignore[valid-type]
     observer_input: Literal[tuple(OBSERVER_INPUTS)] = _default("observer_input")  # type: ignore[valid-type]
     inner_lag_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = _default("inner_lag_s")
-    pose_latency_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] | Literal["measured"] = \
+    pose_latency_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] | Literal[MEASURED] = \
         _default("pose_latency_s")
-    input_latency_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] | Literal["measured"] = \
+    input_latency_s: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] | Literal[MEASURED] = \
         _default("input_latency_s")
     observer_init_from_state: bool = True
     observer: PositionObserversSpec
@@ -458,8 +468,7 @@ def outer_checks(spec: OuterLoopSpec, params: Mapping[str, Any] | None = None, *
     if "thrust_min_n" not in z or "thrust_max_n" not in z:  # the flight stepper derives them (its own check)
         return problems, warnings
     try:   # a "measured" latency is set by the fly loop after take-off checks: built with 0
-        core.OuterLoop({**params, **{k: 0.0 for k in ("pose_latency_s", "input_latency_s")
-                                     if isinstance(params.get(k), str)}})
+        core.OuterLoop(without_measured(params))
     except (core.CoreError, core.ConfigError) as exc:
         problems.append(f"{where}: refused by the core: {_reason(exc)}")
     return problems, warnings

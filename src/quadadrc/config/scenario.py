@@ -34,8 +34,8 @@ from quadadrc._core import lib
 from quadadrc.config.base import (FileSpec, FiniteFloat, HurwitzGain, NonNegativeFloat, PositiveFloat, ProblemsError,
                                   Renamed, Strict, Vec3, multiple_of, name_old_keys, read_config, rename_fields,
                                   validation_problems)
-from quadadrc.config.outer import (ObserverSpec, OuterLoopSpec, observer_check, outer_checks, outer_params,
-                                   outer_renames)
+from quadadrc.config.outer import (LATENCY_FIELDS, MEASURED, ObserverSpec, OuterLoopSpec, observer_check,
+                                   outer_checks, outer_params, outer_renames)
 from quadadrc.config.plant import PaperPlantSpec, PlantSpec
 from quadadrc.config.reference import ReferenceSpec, max_speeds
 
@@ -277,10 +277,10 @@ class ScenarioSpec(FileSpec):
                 "controller_undefined", "names {missing} without a [controller.<name>] section; defined: {have}",
                 {"field": "run.controllers", "value": self.run.controllers, "missing": missing,
                  "have": self.defined_controllers()})
-        for key in ("pose_latency_s", "input_latency_s"):
-            if getattr(self.outer_loop, key) == "measured":
+        for key in LATENCY_FIELDS:
+            if getattr(self.outer_loop, key) == MEASURED:
                 raise PydanticCustomError("measured", "the paper model has no delays to measure; give seconds (0)",
-                                          {"field": f"outer_loop.{key}", "value": "measured"})
+                                          {"field": f"outer_loop.{key}", "value": MEASURED})
         if self.outer_loop.thrust_max_n is None:
             raise PydanticCustomError("thrust_max", "required in a paper scenario (no stick map to take it from)",
                                       {"field": "outer_loop.thrust_max_n", "value": None})

@@ -53,11 +53,12 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
+from quadadrc.config.outer import MEASURED, without_measured
+
 __all__ = ["MEASURED", "LatencyPlan", "LatencyDecision", "measure_link_rtt", "POSE_AGE_MAX_S",
            "MIN_POSE_SAMPLES", "RTT_REQUESTS"]
 
 #: The LAB.toml value that asks for a measurement.
-MEASURED = "measured"
 #: A median pose age beyond this (or below 0) is not a latency but a clock offset.
 POSE_AGE_MAX_S = 0.2
 #: Fewest timestamped pose samples for a measured pose latency.
@@ -165,11 +166,7 @@ class LatencyPlan:
     def construction_params(params: Mapping[str, Any]) -> dict:
         """``params`` with a ``"measured"`` latency replaced by 0 (what the outer loop is
         built with; :meth:`apply` then sets the decided values)."""
-        out = dict(params)
-        for key in ("pose_latency_s", "input_latency_s"):
-            if isinstance(out.get(key), str):
-                out[key] = 0.0
-        return out
+        return without_measured(params)
 
     @property
     def measures_pose(self) -> bool:
