@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadadrc import core, flight, scenario
+from quadadrc import core, flight, metrics, scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -47,9 +47,7 @@ STEADY = (25.0, 30.0)
 
 def rms(res: core.SimResult, window: tuple[float, float]) -> float:
     """RMS of the true 3-D position error over t0 <= t < t1 (m)."""
-    t = res["t_s"]
-    w = (t >= window[0]) & (t < window[1])
-    return float(np.sqrt(np.mean(sum((res[f"{a}_m"][w] - res[f"{a}_ref_m"][w]) ** 2 for a in "xyz"))))
+    return metrics.rms(metrics.position_error(res.signals), res["t_s"], *window)
 
 
 def fly(base: dict, **outer) -> core.SimResult:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadadrc import core, flight, scenario
+from quadadrc import core, flight, metrics, scenario
 from quadadrc.config.outer import IMPROVED_DEFAULTS
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -19,9 +19,7 @@ OPTIONS = ("observer_method", "estimator_form", "observer_input", "inner_lag_s")
 
 def circle_rms(name):
     res = flight.simulate_flight(scenario.flight_config(scenario.load_scenario(SCENARIOS / name), wind=True))
-    t = res["t_s"]
-    w = (t >= 23.0) & (t < 30.0)
-    return float(np.sqrt(np.mean(sum((res[f"{a}_m"][w] - res[f"{a}_ref_m"][w]) ** 2 for a in "xyz"))))
+    return metrics.rms(metrics.position_error(res.signals), res["t_s"], 23.0, 30.0)
 
 
 @pytest.mark.parametrize("paper, twin, target", [
@@ -59,8 +57,7 @@ def test_loop_delay_compensation_keeps_a_60_ms_pose_latency_flying():
         cfg = {**late, "outer_loop": {**late["outer_loop"], "pose_latency_s": comp[0], "input_latency_s": comp[1]}}
         res = flight.simulate_flight(cfg)
         t = res["t_s"]
-        w = (t >= 23.0) & (t < 30.0)
-        got[name] = float(np.sqrt(np.mean(sum((res[f"{a}_m"][w] - res[f"{a}_ref_m"][w]) ** 2 for a in "xyz"))))
+        got[name] = metrics.rms(metrics.position_error(res.signals), t, 23.0, 30.0)
         got[name + "_tilt"] = float(np.degrees(np.max(np.hypot(res["theta_rad"], res["phi_rad"])[t > 5.0])))
     assert got["none"] > 0.10 and got["none_tilt"] > 15.0
     assert got["compensated"] < 0.02 and got["compensated_tilt"] < 10.0

@@ -102,25 +102,28 @@ def rms_window(t: np.ndarray, s: np.ndarray, window_s: float) -> np.ndarray:
     return out
 
 
-def rms(s: np.ndarray, t: np.ndarray | None = None, t_from: float = -np.inf) -> float:
-    """Whole-run RMS sqrt(mean ‖s‖²), optionally over samples with t ≥ ``t_from``.
+def rms(s: np.ndarray, t: np.ndarray | None = None, t_from: float = -np.inf, t_to: float = np.inf) -> float:
+    """Whole-run RMS sqrt(mean ‖s‖²), optionally over the samples with
+    ``t_from`` ≤ t < ``t_to``.
 
     Parameters
     ----------
     s : numpy.ndarray
         Shape (n,) or (n, m).
     t : numpy.ndarray, optional
-        Sample times, needed with ``t_from``.
-    t_from : float
-        First time included (s).
+        Sample times, needed with ``t_from`` / ``t_to``.
+    t_from, t_to : float
+        First time included, first time excluded (s).
 
     Returns
     -------
     float
+        NaN when no sample is in the window.
     """
     e2 = squared_norm(s)
     if t is not None:
-        e2 = e2[np.asarray(t) >= t_from - 1e-9]
+        t = np.asarray(t)
+        e2 = e2[(t >= t_from - 1e-9) & (t < t_to - 1e-9)]
     return float(np.sqrt(np.mean(e2))) if e2.size else float("nan")
 
 

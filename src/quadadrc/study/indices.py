@@ -132,12 +132,7 @@ def log_indices(items: Sequence[str], flight: bool) -> list[str]:
 
 
 def _rms_between(sig: Mapping[str, np.ndarray], t0: float, t1: float) -> float:
-    t = np.asarray(sig["t_s"])
-    w = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
-    if not w.any():
-        return float("nan")
-    e2 = sum((np.asarray(sig[f"{a}_m"])[w] - np.asarray(sig[f"{a}_ref_m"])[w]) ** 2 for a in "xyz")
-    return float(np.sqrt(np.mean(e2)))
+    return metrics.rms(metrics.position_error(sig), sig["t_s"], t0, t1)
 
 
 def compute(items: Sequence[str], sig: Mapping[str, np.ndarray], scn: Any) -> dict[str, float]:
