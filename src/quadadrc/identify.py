@@ -50,6 +50,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from quadadrc.core import G_MPS2
+
 __all__ = [
     "AxisFit", "InnerLoopIdentification", "first_order_delay_response", "fit_first_order_delay",
     "identify_signals", "identify_flight_log", "identify_flight_sim", "log_latency", "pure_delay",
@@ -565,7 +567,7 @@ def betaflight_like_response(reference: Callable[[float], tuple[float, float]], 
     out = ffi.new("qa_bf_output *")
     eta = ffi.new("qa_real[3]")
     air = ffi.new("qa_real[3]")
-    hover_n = float(body.mass_kg) * 9.81
+    hover_n = float(body.mass_kg) * G_MPS2
     n_total = int(round(duration_s / dt))
     every_sp = max(1, int(round(setpoint_period_s / dt)))
     every_out = max(1, int(round(sample_period_s / dt)))
@@ -611,7 +613,7 @@ def excitation_reference(hover_m: Sequence[float] = (0.0, 0.0, 1.0), *, start_m:
                          max_amp_m: float = EXCITATION_DEFAULTS["max_amp_m"],
                          freqs_radps: Sequence[float] = EXCITATION_DEFAULTS["freqs_radps"],
                          seconds_per_freq: float = EXCITATION_DEFAULTS["seconds_per_freq"],
-                         land: bool = True, g: float = 9.81) -> list[dict]:
+                         land: bool = True, g: float = G_MPS2) -> list[dict]:
     """A short flight that excites the attitude loop: stepped sines around hover.
 
     Take-off (§8's smooth polynomial) to ``hover_m``, hold ``settle_s``, then for each

@@ -149,7 +149,7 @@ def _params_dict(params: Any) -> dict:
     if hasattr(params, "model_dump") and hasattr(params, "period_s") and hasattr(params, "gains"):
         from quadadrc.config.outer import outer_params
 
-        return outer_params(params, g=9.81, mass_kg=params.mass_kg or 1.0)
+        return outer_params(params, g=core.G_MPS2, mass_kg=params.mass_kg or 1.0)
     p = dict(params)
     words = {k: p.pop(k) for k in LATENCY_FIELDS if p.get(k) == MEASURED}
     return {**core.outer_loop_fields(p, "outer_loop"), **words}   # "measured": resolve_measured

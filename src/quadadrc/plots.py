@@ -22,6 +22,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from quadadrc.metrics import (ANGLES, ANGLES_REF, DISTURBANCE_ESTIMATES, TORQUES,  # noqa: E402
                               orientation_error, position_error)
+from quadadrc.core import G_MPS2  # noqa: E402
 from quadadrc.files import atomic_write  # noqa: E402
 
 __all__ = [
@@ -244,7 +245,7 @@ def figure_disturbances(runs: Mapping[str, Signals], emphasis: str | None = None
     for _, s, kw in _styles(runs, emphasis, colours):
         for ax, key in zip(axes, DISTURBANCE_ESTIMATES):
             ax.plot(s["t_s"], s[key], **kw)
-    axes[2].axhline(-9.81, label="−g", **REFERENCE_STYLE)
+    axes[2].axhline(-G_MPS2, label="−g", **REFERENCE_STYLE)
     for ax, axis in zip(axes, "xyz"):
         ax.set_ylabel(f"ξ̂{axis} (m/s²)")
         ax.grid(alpha=0.3)
