@@ -430,14 +430,12 @@ class OuterLoop:
     def set_latency(self, pose_latency_s: float, input_latency_s: float = 0.0) -> None:
         """Compensate a new loop delay from the next sample on (``qa_outer_set_latency``):
         the pose's age and the time from the loop's output to the drone, in s."""
-        period = float(self._p.period_s)
-        most = lib.QA_OUTER_MAX_DELAY * period
-        total = float(pose_latency_s) + float(input_latency_s)
-        if np.isfinite(total) and total > most + period / 2:
-            raise ConfigError(f"pose_latency_s + input_latency_s = {total:g} s: "
+        code = lib.qa_outer_set_latency(self._c, float(pose_latency_s), float(input_latency_s))
+        if code == lib.QA_ERR_CAPACITY:   # the core's bound: more delay than its input history holds
+            most = lib.QA_OUTER_MAX_DELAY * float(self._p.period_s)
+            raise ConfigError(f"pose_latency_s + input_latency_s = {float(pose_latency_s) + float(input_latency_s):g} s: "
                               f"beyond the {lib.QA_OUTER_MAX_DELAY} periods ({most:g} s) the outer loop can compensate")
-        check(lib.qa_outer_set_latency(self._c, float(pose_latency_s), float(input_latency_s)),
-              f"OuterLoop latency (pose {pose_latency_s!r} s, input {input_latency_s!r} s)")
+        check(code, f"OuterLoop latency (pose {pose_latency_s!r} s, input {input_latency_s!r} s)")
 
     @property
     def delay_samples(self) -> int:
