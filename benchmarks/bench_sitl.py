@@ -10,9 +10,11 @@ Each case is ``examples/lab-sitl.toml`` flown by :class:`quadadrc.sitl.flight.Si
 bridge options; flights run one after another (SITL's timing is sensitive to load: run it
 on an otherwise idle machine; the load average is printed). Printed per case: flights,
 breaches (FLYING left other than by the planned landing, or killed), circle RMS in the
-test's and the issue's window (2 s after the reference's jump onto the circle to the end
-of the laps: it still holds the jump's transient) and "steady" (from 5 s after the jump:
-the tracking itself), median and worst over the flights, the largest true tilt in flight
+test's and the issue's window (the whole manoeuvre: the spiral from the centre onto the
+circle, the laps and the spiral back, ``[reference] circle_entry = "spiral"``; for the
+paper's ``"jump"`` 2 s after the jump to the jump back, which still holds the jump's
+transient) and "steady" (the laps on the full circle; after a jump from 5 s after it),
+median and worst over the flights, the largest true tilt in flight
 (bridge truth, take-off to landing; in brackets over the steady window), and the
 compensated delay in controller periods. The firmware case checks that ``fly`` refuses at
 preflight naming ``serial_update_rate_hz`` (exit 2, nothing flown). ``--json FILE``
@@ -59,6 +61,10 @@ class Case:
 
 CASES = [
     Case("paper", "paper circle r 0.5 m, 0.1 Hz", "0 breaches, RMS <= 2 cm", paper=True),
+    Case("paper_jump", "paper circle, the paper's jump onto it (circle_entry = jump)", "-",
+         lab_set=["reference.circle_entry=\"jump\""]),
+    Case("paper_lag", "paper circle, inner_lag_s 0.15", "0 breaches, RMS <= 2 cm",
+         lab_set=["outer_loop.inner_lag_s=0.15"]),
     Case("latency30_off", "30 ± 5 ms pose latency, no compensation", "-", latency_s=0.030, jitter_s=0.005),
     Case("latency30_on", "30 ± 5 ms pose latency, compensated", "0 breaches, RMS <= 3 cm",
          latency_s=0.030, jitter_s=0.005, compensate=True),
@@ -66,6 +72,8 @@ CASES = [
     Case("latency60_on", "60 ms pose latency, compensated", "0 breaches, RMS <= 5 cm",
          latency_s=0.060, compensate=True),
     Case("fast", "r 1 m at 0.2 Hz", "RMS <= 3 cm, tilt <= 30°", lab_set=FAST_CIRCLE),
+    Case("fast_lag_only", "r 1 m at 0.2 Hz, inner_lag_s 0.15", "RMS <= 3 cm, tilt <= 30°",
+         lab_set=FAST_CIRCLE + ["outer_loop.inner_lag_s=0.15"]),
     Case("fast_lag", "r 1 m at 0.2 Hz, inner_lag_s 0.15 + input latency", "RMS <= 3 cm, tilt <= 30°",
          lab_set=FAST_CIRCLE + ["outer_loop.inner_lag_s=0.15"], compensate=True),
     Case("heading90", "take-off heading 90°", "as heading 0°", yaw_deg=90.0),

@@ -524,8 +524,13 @@ def test_paper_lab_loads_with_the_hold_bias_warning_and_sitl_without():
     assert load_lab_config(SITL).warnings == ()
     zoh = load_lab_config(SITL, [*PAPER_OBSERVERS, 'outer_loop.observer_method="zoh"',
                                  'outer_loop.hold_bias="warn"']).warnings
+    # x is fastest on the spiral onto the circle (radial + tangential: 0.319 m/s), y on the circle
     assert zoh == ("outer_loop.observer_method = 'zoh': at outer_loop.period_s = 0.005 the held measurement biases "
-                   "the x, y disturbance estimates by 0.0862 m/s² per m/s, 0.0271 m/s² at the reference's 0.314 m/s "
+                   "the x disturbance estimate by 0.0862 m/s² per m/s, 0.0275 m/s² at the reference's 0.319 m/s "
+                   "(a steady error of about 1.2 cm), above outer_loop.hold_bias_max_mps2 = 0.02; observer_method = "
+                   "'sampled' has no such bias",
+                   "outer_loop.observer_method = 'zoh': at outer_loop.period_s = 0.005 the held measurement biases "
+                   "the y disturbance estimate by 0.0862 m/s² per m/s, 0.0271 m/s² at the reference's 0.314 m/s "
                    "(a steady error of about 1.2 cm), above outer_loop.hold_bias_max_mps2 = 0.02; observer_method = "
                    "'sampled' has no such bias",
                    "outer_loop.observer_method = 'zoh': at outer_loop.period_s = 0.005 the held measurement biases "
@@ -533,7 +538,7 @@ def test_paper_lab_loads_with_the_hold_bias_warning_and_sitl_without():
                    "(a steady error of about 0.83 cm), above outer_loop.hold_bias_max_mps2 = 0.02; observer_method "
                    "= 'sampled' has no such bias")
     refused = _problems(SITL, [*PAPER_OBSERVERS, 'outer_loop.observer_method="zoh"'])   # default: "refuse"
-    assert [p.endswith("(or set outer_loop.hold_bias = 'warn')") for p in refused] == [True, True]
+    assert [p.endswith("(or set outer_loop.hold_bias = 'warn')") for p in refused] == [True, True, True]
     assert load_lab_config(SITL, ['outer_loop.observer_method="zoh"', 'outer_loop.hold_bias="off"']).warnings == ()
 
 

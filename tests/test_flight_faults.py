@@ -499,17 +499,22 @@ def test_an_exception_inside_a_component_mid_flight_never_disarms_in_the_air(tmp
         # resumed (the circle went on 0.4 s without the drone: 0.10 m behind 1.5 s later)
         assert f.states() == [S.ARMING, S.FLYING, S.HOLD, S.FLYING, S.DESCEND, S.DISARMED]
         assert f.deviation_from_circle(t0 + 1.5, 7.0) < 0.10
-        # resuming, the fresh outer loop starts from the supervisor's velocity estimate: its
-        # first setpoints move ≤ 5° per tick (from zero velocity: 6.5°, and 0.102 m behind)
+        # resuming, the fresh outer loop starts from the supervisor's velocity estimate (from
+        # zero velocity: 6.5° at the first tick, and 0.102 m behind), and its first setpoints
+        # ramp from the hold's last one at setpoint_rate_rad_s (without: 4° at the first tick)
         rec = f.log.records
         st = rec["state_code"]
         fly, hold = STATE_CODES[S.FLYING], STATE_CODES[S.HOLD]
         resumed = [i for i in range(1, len(st)) if st[i] == fly and st[i - 1] == hold]
         assert len(resumed) == 1
         w = slice(resumed[0] - 1, resumed[0] + 60)
+        step = f.loop.supervisor.limits.setpoint_rate_rad_s * 0.05        # the ramp's bound
         for axis in ("roll", "pitch"):
-            assert max(abs(b - a) for a, b in zip(rec[f"setpoint_{axis}_rad"][w][:-1],
-                                                  rec[f"setpoint_{axis}_rad"][w][1:])) < math.radians(5.0)
+            sp = rec[f"setpoint_{axis}_rad"]
+            moves = [abs(b - a) for a, b in zip(sp[w][:-1], sp[w][1:])]
+            print(f"\nresume {axis}: first tick {math.degrees(moves[0]):.3f}°, largest in 0.3 s "
+                  f"{math.degrees(max(moves)):.3f}°")
+            assert moves[0] <= step + 1e-12 and max(moves) < math.radians(2.0)
     else:
         # inputs that failed briefly: the circle goes on as if nothing happened
         assert f.states() == [S.ARMING, S.FLYING, S.DESCEND, S.DISARMED]

@@ -254,8 +254,8 @@ def test_sitl_pose_cut_mid_circle_lands_close(sitl_binary, tmp_path):
     lab_path = Path(__file__).resolve().parents[1] / "examples" / "lab-sitl.toml"
     lab = load_lab_config(lab_path)
     ph = lab.reference.phases()
-    # "airborne" is z > 0.5 m, half-way up the take-off: cut 5 s into the circle
-    cut_after = ph["circle"] + 0.5 * lab.reference.circle_period_s - 0.5 * ph["hover"]
+    # "airborne" is z > 0.5 m, half-way up the take-off: cut half a lap into the full circle
+    cut_after = ph["laps"] + 0.5 * lab.reference.circle_period_s - 0.5 * ph["hover"]
     fl = SitlFlight(sitl_binary, lab_path, tmp_path, cut_after_airborne_s=cut_after).run()
     rc, tr, cut_t, out = fl.fly_rc, fl.truth, fl.cut_t, fl.fly_out
     transitions = [(t, a, b) for t, a, b, _m in fl.transitions()]
@@ -264,7 +264,7 @@ def test_sitl_pose_cut_mid_circle_lands_close(sitl_binary, tmp_path):
     assert rc == 0 and cut_t is not None, detail
     assert names[-3:] == [("flying", "hold"), ("hold", "descend"), ("descend", "disarmed")], detail
     t_flying = next(t for t, _a, b in transitions if b == "flying")
-    assert t_flying + ph["circle"] + 2.0 < cut_t < t_flying + ph["circle"] + lab.reference.circle_period_s - 2.0
+    assert t_flying + ph["laps"] + 2.0 < cut_t < t_flying + ph["laps_end"] - 2.0
     k = int(np.searchsorted(tr[:, 0], cut_t))
     d = np.hypot(tr[k:, 1] - tr[k, 1], tr[k:, 2] - tr[k, 2])
     speed = float(np.hypot(tr[k, 4], tr[k, 5]))

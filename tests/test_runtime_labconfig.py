@@ -40,7 +40,8 @@ def test_sitl_example():
     assert cfg.mode == "rx_msp" and cfg.pose.kind == "udp" and cfg.pose.port == 9100
     ph = cfg.reference.phases()
     assert (cfg.reference.circle_radius_m, cfg.reference.circle_period_s) == (0.5, 10.0)  # EQUATIONS.md §8
-    assert ph == {"hover": 3.0, "circle": 8.0, "circle_end": 18.0, "land": 21.0, "end": 24.0}
+    assert ph == {"hover": 3.0, "circle": 8.0, "laps": 13.0, "laps_end": 23.0, "circle_end": 28.0, "land": 31.0,
+                  "end": 34.0}   # spirals of circle_entry_s = 5 s onto the circle and off it
 
 
 def test_reference_section_defaults_and_errors():
@@ -60,8 +61,10 @@ def test_reference_section_defaults_and_errors():
     ref = Reference(spec.segments((0.2, -0.1, 0.0), 0.0))
     top = ref(3.0)["pos"]
     assert tuple(round(v, 9) for v in top) == (0.2, -0.1, 1.0)
-    assert ref(8.0 + 2.5)["pos"][1] == pytest.approx(-0.1 + 0.5)  # quarter lap: y = y0 + r
-    assert ref(24.5)["pos"][2] == pytest.approx(0.05)
+    # the angle ω τ counts from the spiral's start (8 s): half a lap by the laps' start (13 s),
+    # three quarters a quarter lap later: y = y0 − r
+    assert ref(13.0 + 2.5)["pos"][1] == pytest.approx(-0.1 - 0.5)
+    assert ref(34.5)["pos"][2] == pytest.approx(0.05)
 
 
 def test_overrides_apply():

@@ -157,14 +157,11 @@ def test_sitl_flies_circle_and_lands(sitl_binary, lab, tmp_path):
     assert ("arming", "flying") in names, detail
     assert names[-2:] == [("flying", "descend"), ("descend", "disarmed")], detail
     assert not any(b in ("hold", "killed") for _a, b in names), detail
-    hover = fl.errors(ph["hover"] + 2.0, ph["circle"])
-    circle = fl.errors(ph["circle"] + 2.0, ph["circle_end"])
-    assert hover.size > 100 and circle.size > 1000, detail
-    fl.metrics = {"hover_max_m": float(hover.max()), "hover_rms_m": float(np.sqrt(np.mean(hover ** 2))),
-                  "circle_max_m": float(circle.max()), "circle_rms_m": float(np.sqrt(np.mean(circle ** 2)))}
-    print(f"\nSITL flight: {fl.metrics} timings={fl.timings}")
-    assert fl.metrics["hover_max_m"] < HOVER_ERROR_MAX_M, f"{fl.metrics}\n{detail}"
-    assert fl.metrics["circle_rms_m"] < 0.15 and fl.metrics["circle_max_m"] < 0.30, f"{fl.metrics}\n{detail}"
+    m = fl.metrics()
+    assert ph["circle"] is not None and m["circle_samples"] > 1000, detail
+    print(f"\nSITL flight: {m} timings={fl.timings}")
+    assert m["hover_max_m"] < HOVER_ERROR_MAX_M, f"{m}\n{detail}"
+    assert m["circle_rms_m"] < 0.15 and m["circle_max_m"] < 0.30, f"{m}\n{detail}"
     # landed: on the ground, and the firmware itself says disarmed
     assert fl.truth[-1, 3] < 0.05, f"truth z at the end {fl.truth[-1, 3]:.3f} m\n{detail}"
     assert not fl.fc_armed, f"MSP_STATUS still armed after the flight\n{detail}"

@@ -8,16 +8,17 @@ int qa_reference_check(const qa_reference *r)
     if (r->count < 1 || r->count > QA_REF_MAX_SEGMENTS) return QA_ERR_PARAM;
     for (i = 0; i < r->count; i++) {
         const qa_ref_segment *s = &r->seg[i];
-        if (s->kind < QA_REF_HOLD || s->kind > QA_REF_POLY) return QA_ERR_METHOD;
+        if (s->kind < QA_REF_HOLD || s->kind > QA_REF_SPIRAL) return QA_ERR_METHOD;
         if (!qa_all_finite(s->p0, 3) || !qa_all_finite(s->p1, 3) || !qa_all_finite(s->amp, 3) ||
             !qa_all_finite(s->freq, 3) || !qa_all_finite(s->phase, 3) || !qa_all_finite(s->offset, 3) ||
             !qa_isfinite(s->t_begin) || !qa_isfinite(s->radius) || !qa_isfinite(s->omega) ||
-            !qa_isfinite(s->phase0) || !qa_isfinite(s->duration) || !qa_isfinite(s->yaw0) ||
+            !qa_isfinite(s->phase0) || !qa_isfinite(s->radius0) || !qa_isfinite(s->duration) || !qa_isfinite(s->yaw0) ||
             !qa_isfinite(s->yaw_rate) || !qa_isfinite(s->yaw_amp) || !qa_isfinite(s->yaw_freq) ||
             !qa_isfinite(s->yaw_phase))
             return QA_ERR_NONFINITE;
-        if (s->kind == QA_REF_POLY && s->duration <= 0) return QA_ERR_PARAM;
-        if (s->kind == QA_REF_CIRCLE && s->radius < 0) return QA_ERR_PARAM;
+        if ((s->kind == QA_REF_POLY || s->kind == QA_REF_SPIRAL) && !(s->duration > 0)) return QA_ERR_PARAM;
+        if ((s->kind == QA_REF_CIRCLE || s->kind == QA_REF_SPIRAL) && s->radius < 0) return QA_ERR_PARAM;
+        if (s->kind == QA_REF_SPIRAL && s->radius0 < 0) return QA_ERR_PARAM;
         if (i > 0 && s->t_begin < r->seg[i - 1].t_begin) return QA_ERR_PARAM;
     }
     return QA_OK;
@@ -68,14 +69,31 @@ static void eval_segment(const qa_ref_segment *g, qa_real tau, qa_ref_sample *o)
             o->snap[i] = a * w * w * w * w * sn;
         }
         break;
-    case QA_REF_CIRCLE: {
-        qa_real w = g->omega, r = g->radius, ang = w * tau + g->phase0;
-        qa_real cs = QA_COS(ang), sn = QA_SIN(ang);
-        o->pos[0] = g->p0[0] + r * cs;      o->pos[1] = g->p0[1] + r * sn;
-        o->vel[0] = -r * w * sn;            o->vel[1] = r * w * cs;
-        o->acc[0] = -r * w * w * cs;        o->acc[1] = -r * w * w * sn;
-        o->jerk[0] = r * w * w * w * sn;    o->jerk[1] = -r * w * w * w * cs;
-        o->snap[0] = r * w * w * w * w * cs; o->snap[1] = r * w * w * w * w * sn;
+    case QA_REF_CIRCLE:
+    case QA_REF_SPIRAL: {
+        /* p = c + ρ u, u = (cos, sin)(ω τ + φ0), n = u rotated by 90°: u' = ω n, n' = −ω u,
+         * so d^k p = Σ_j C(k, j) ρ^(k−j) ω^j R^j u (Leibniz) with R^j u = u, n, −u, −n, u.
+         * Circle: ρ = radius; spiral: ρ = radius0 + (radius − radius0) β(τ / duration), §8 β */
+        qa_real w = g->omega, w2 = w * w, ang = w * tau + g->phase0;
+        qa_real cs = QA_COS(ang), sn = QA_SIN(ang), rho[5], au[5], an[5];
+        rho[0] = g->radius; rho[1] = 0; rho[2] = 0; rho[3] = 0; rho[4] = 0;
+        if (g->kind == QA_REF_SPIRAL) {
+            qa_real d[5], inv = QA_R(1.0) / g->duration, scale = g->radius - g->radius0;
+            qa_smooth_step(tau * inv, d);
+            rho[0] = g->radius0 + scale * d[0];
+            for (i = 1; i < 5; i++) { scale *= inv; rho[i] = scale * d[i]; }
+        }
+        au[0] = rho[0];                                         an[0] = 0;
+        au[1] = rho[1];                                         an[1] = rho[0] * w;
+        au[2] = rho[2] - rho[0] * w2;                           an[2] = QA_R(2.0) * rho[1] * w;
+        au[3] = rho[3] - QA_R(3.0) * rho[1] * w2;               an[3] = (QA_R(3.0) * rho[2] - rho[0] * w2) * w;
+        au[4] = rho[4] - QA_R(6.0) * rho[2] * w2 + rho[0] * w2 * w2;
+        an[4] = QA_R(4.0) * (rho[3] - rho[1] * w2) * w;
+        o->pos[0] = g->p0[0] + au[0] * cs;  o->pos[1] = g->p0[1] + au[0] * sn;
+        o->vel[0] = au[1] * cs - an[1] * sn;  o->vel[1] = au[1] * sn + an[1] * cs;
+        o->acc[0] = au[2] * cs - an[2] * sn;  o->acc[1] = au[2] * sn + an[2] * cs;
+        o->jerk[0] = au[3] * cs - an[3] * sn; o->jerk[1] = au[3] * sn + an[3] * cs;
+        o->snap[0] = au[4] * cs - an[4] * sn; o->snap[1] = au[4] * sn + an[4] * cs;
         break;
     }
     case QA_REF_POLY: {

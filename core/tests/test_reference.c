@@ -228,6 +228,73 @@ static void test_circle(void)
     }
 }
 
+/* spiral: onto the circle from its centre (radius0 = 0) and off it again. Every derivative
+ * 0 at the start (a hold at the centre joins it smoothly), the circle's sample from τ =
+ * duration on, the distance from the centre ρ = r β(τ/T) and the angle ω τ + φ0 between,
+ * derivatives against central differences (over both kinks too), and a spiral off the
+ * circle (radius0 = r, radius = 0) starting on the circle's sample. */
+static void test_spiral(void)
+{
+    qa_reference r = single(QA_REF_SPIRAL), c = single(QA_REF_CIRCLE);
+    const double rad = 0.5, w = TWO_PI / 10.0, T = 6.0;
+    double b[5];
+    qa_ref_sample o, oc;
+    int i, k;
+    r.seg[0].p0[0] = QA_R(0.2); r.seg[0].p0[1] = QA_R(-0.1); r.seg[0].p0[2] = QA_R(1.0);
+    r.seg[0].radius = (qa_real)rad; r.seg[0].omega = (qa_real)w; r.seg[0].phase0 = QA_R(0.25);
+    r.seg[0].duration = (qa_real)T;
+    c.seg[0] = r.seg[0]; c.seg[0].kind = QA_REF_CIRCLE; c.seg[0].duration = 0;
+    CHECK(qa_reference_check(&r) == QA_OK);
+    qa_reference_eval(&r, QA_R(0.0), &o);
+    for (i = 0; i < 3; i++) {
+        CHECK(o.pos[i] == r.seg[0].p0[i]);
+        CHECK(o.vel[i] == 0 && o.acc[i] == 0 && o.jerk[i] == 0 && o.snap[i] == 0);
+    }
+    for (k = 0; k < 4; k++) {
+        double t = T + 2.1 * k;
+        qa_reference_eval(&r, (qa_real)t, &o);
+        qa_reference_eval(&c, (qa_real)t, &oc);
+        for (i = 0; i < 3; i++) {
+            CHECK_NEAR(o.pos[i], oc.pos[i], 1e-15); CHECK_NEAR(o.vel[i], oc.vel[i], 1e-15);
+            CHECK_NEAR(o.acc[i], oc.acc[i], 1e-15); CHECK_NEAR(o.jerk[i], oc.jerk[i], 1e-15);
+            CHECK_NEAR(o.snap[i], oc.snap[i], 1e-15);
+        }
+    }
+    for (k = 1; k < 12; k++) {
+        double t = k * T / 12.0, dx, dy;
+        qa_reference_eval(&r, (qa_real)t, &o);
+        beta_oracle(t / T, b);
+        dx = o.pos[0] - 0.2; dy = o.pos[1] + 0.1;
+        CHECK_NEAR(sqrt(dx * dx + dy * dy), rad * b[0], 1e-15);
+        /* the angle to the rounding of a position ρ from the centre (β(1/12) ≈ 1e-4) */
+        CHECK_NEAR(atan2(dy, dx), atan2(sin(w * t + 0.25), cos(w * t + 0.25)),
+                   4.0 * (QA_TEST_SINGLE ? QA_TEST_U : 1.1e-16) / (rad * b[0]));
+        /* radial speed ρ' = r β'/T, tangential ρ ω */
+        CHECK_NEAR((dx * o.vel[0] + dy * o.vel[1]) / (rad * b[0]), rad * b[1] / T, 1e-14);
+        CHECK_NEAR((dx * o.vel[1] - dy * o.vel[0]) / (rad * b[0]), rad * b[0] * w, 1e-14);
+        CHECK(o.pos[2] == QA_R(1.0) && o.vel[2] == 0 && o.acc[2] == 0);
+        /* |d⁵p| ≤ Σ C(5, j) |ρ^(5−j)| ω^j: |ρ^(m)| ≤ r·|β^(m)|max/T^m, |β⁽⁵⁾| < 2·10⁴ */
+        check_fd(&r, t, FD_H, rad * (2e4 / pow(T, 5) + 5 * 60 / pow(T, 4) * w + 10 * 360 / pow(T, 3) * w * w +
+                                     10 * 40 / (T * T) * pow(w, 3) + 5 * 3 / T * pow(w, 4) + pow(w, 5)), 1.5);
+    }
+    /* off the circle: starts on it, ends at the centre with every derivative 0 */
+    r.seg[0].radius0 = (qa_real)rad; r.seg[0].radius = 0;
+    CHECK(qa_reference_check(&r) == QA_OK);
+    qa_reference_eval(&r, QA_R(0.0), &o);
+    qa_reference_eval(&c, QA_R(0.0), &oc);
+    for (i = 0; i < 3; i++) {
+        CHECK_NEAR(o.pos[i], oc.pos[i], 1e-15); CHECK_NEAR(o.vel[i], oc.vel[i], 1e-15);
+        CHECK_NEAR(o.acc[i], oc.acc[i], 1e-15); CHECK_NEAR(o.snap[i], oc.snap[i], 1e-15);
+    }
+    qa_reference_eval(&r, (qa_real)(T + 1.0), &o);
+    CHECK_NEAR(o.pos[0], 0.2, 1e-15); CHECK_NEAR(o.pos[1], -0.1, 1e-15);
+    for (i = 0; i < 3; i++) CHECK(o.vel[i] == 0 && o.acc[i] == 0 && o.jerk[i] == 0 && o.snap[i] == 0);
+    /* refused: no duration, a negative start radius */
+    r.seg[0].duration = 0; CHECK(qa_reference_check(&r) == QA_ERR_PARAM);
+    r.seg[0].duration = (qa_real)T; r.seg[0].radius0 = QA_R(-0.1); CHECK(qa_reference_check(&r) == QA_ERR_PARAM);
+    r.seg[0].radius0 = (qa_real)NAN; CHECK(qa_reference_check(&r) == QA_ERR_NONFINITE);
+}
+
 /* poly: p0 at τ = 0, p1 at τ = T, p0 + (p1 − p0) β(τ/T) between, derivatives scaled by
  * 1/T^k; held at p1 after T and at p0 before 0. */
 static void test_poly(void)
@@ -354,7 +421,7 @@ static void test_check(void)
     CHECK(qa_reference_check(NULL) == QA_ERR_NULL);
     r.count = 0; CHECK(qa_reference_check(&r) == QA_ERR_PARAM);
     r.count = QA_REF_MAX_SEGMENTS + 1; CHECK(qa_reference_check(&r) == QA_ERR_PARAM);
-    r = flight_timeline(); r.seg[3].kind = 4; CHECK(qa_reference_check(&r) == QA_ERR_METHOD);
+    r = flight_timeline(); r.seg[3].kind = 5; CHECK(qa_reference_check(&r) == QA_ERR_METHOD);
     r = flight_timeline(); r.seg[2].omega = (qa_real)NAN; CHECK(qa_reference_check(&r) == QA_ERR_NONFINITE);
     r = flight_timeline(); r.seg[1].yaw_phase = (qa_real)INFINITY; CHECK(qa_reference_check(&r) == QA_ERR_NONFINITE);
     r = flight_timeline(); r.seg[0].duration = 0; CHECK(qa_reference_check(&r) == QA_ERR_PARAM);
@@ -370,6 +437,7 @@ int main(void)
     test_hold_and_yaw();
     test_lissajous();
     test_circle();
+    test_spiral();
     test_poly();
     test_segment_switching();
     test_check();

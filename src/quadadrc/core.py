@@ -616,17 +616,17 @@ class PaperPlant:
 
 
 class Reference:
-    """A reference sequence (hold, Lissajous, circle, smooth polynomial segments).
+    """A reference sequence (hold, Lissajous, circle, spiral, smooth polynomial segments).
 
     Parameters
     ----------
     segments : sequence of mapping
         Fields of ``qa_ref_segment``; ``kind`` may be a name ("hold", "lissajous",
-        "circle", "poly").
+        "circle", "poly", "spiral").
     """
 
     KINDS = {"hold": lib.QA_REF_HOLD, "lissajous": lib.QA_REF_LISSAJOUS,
-             "circle": lib.QA_REF_CIRCLE, "poly": lib.QA_REF_POLY}
+             "circle": lib.QA_REF_CIRCLE, "poly": lib.QA_REF_POLY, "spiral": lib.QA_REF_SPIRAL}
 
     def __init__(self, segments: Sequence[Mapping[str, Any]]):
         self._r = ffi.new("qa_reference *")

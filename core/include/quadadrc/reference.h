@@ -10,7 +10,10 @@ typedef enum {
     QA_REF_HOLD = 0,       /* p = p0 */
     QA_REF_LISSAJOUS = 1,  /* p_i = offset_i + amp_i sin(freq_i τ + phase_i) */
     QA_REF_CIRCLE = 2,     /* x = cx + r cos(ω τ + φ0), y = cy + r sin(ω τ + φ0), z = cz */
-    QA_REF_POLY = 3        /* p = p0 + (p1 − p0) β(τ / duration), β of §8 */
+    QA_REF_POLY = 3,       /* p = p0 + (p1 − p0) β(τ / duration), β of §8 */
+    QA_REF_SPIRAL = 4      /* the circle with radius ρ = radius0 + (radius − radius0) β(τ / duration):
+                            * onto a circle from its centre (radius0 = 0) or off it, all four
+                            * derivatives continuous; a circle of radius `radius` after duration */
 } qa_ref_kind;
 
 /* One primitive; τ = t − t_begin is the segment's local time. Yaw, for every kind:
@@ -20,8 +23,9 @@ typedef struct {
     qa_real t_begin;                 /* s, start of the segment in a sequence */
     qa_real p0[3], p1[3];            /* hold point / poly start and end / circle centre = p0 */
     qa_real amp[3], freq[3], phase[3], offset[3]; /* Lissajous */
-    qa_real radius, omega, phase0;   /* circle */
-    qa_real duration;                /* poly, s */
+    qa_real radius, omega, phase0;   /* circle, spiral (its end radius) */
+    qa_real radius0;                 /* spiral: start radius */
+    qa_real duration;                /* poly, spiral, s */
     qa_real yaw0, yaw_rate, yaw_amp, yaw_freq, yaw_phase;
 } qa_ref_segment;
 

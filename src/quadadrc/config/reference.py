@@ -18,7 +18,8 @@ from pydantic_core import PydanticCustomError
 from quadadrc._core import lib
 from quadadrc.config.base import FiniteFloat, NonNegativeFloat, PositiveFloat, Strict, Vec3
 
-__all__ = ["HoldSegmentSpec", "LissajousSegmentSpec", "CircleSegmentSpec", "PolySegmentSpec", "SegmentSpec",
+__all__ = ["HoldSegmentSpec", "LissajousSegmentSpec", "CircleSegmentSpec", "SpiralSegmentSpec", "PolySegmentSpec",
+           "SegmentSpec",
            "ReferenceSpec", "FlightPlanSpec", "max_speeds"]
 
 
@@ -89,6 +90,25 @@ class CircleSegmentSpec(_SegmentSpec):
         return 2.0 * math.pi / abs(self.omega_radps) if self.omega_radps != 0 else 1.0
 
 
+class SpiralSegmentSpec(CircleSegmentSpec):
+    """The circle with a radius going smoothly from ``radius_from_m`` to ``radius_m`` over
+    ``duration_s`` (ρ = r0 + (r − r0) β(τ / duration), §8 β), then a circle of ``radius_m``:
+    onto a circle from its centre (``radius_from_m = 0``) or off it (``radius_m = 0``) with
+    the velocity, acceleration, jerk and snap continuous (no jump for the loop to absorb)."""
+
+    kind: Literal["spiral"]
+    radius_m: NonNegativeFloat
+    radius_from_m: NonNegativeFloat = 0.0
+    duration_s: PositiveFloat
+
+    def core(self) -> dict:
+        """Fields of ``qa_ref_segment``."""
+        return {**super().core(), "kind": "spiral", "radius0": self.radius_from_m, "duration": self.duration_s}
+
+    def span_s(self) -> float:
+        return max(self.duration_s, super().span_s())
+
+
 class PolySegmentSpec(_SegmentSpec):
     """Smooth polynomial transition p = p0 + (p1 − p0) β(τ / duration) of §8."""
 
@@ -105,7 +125,8 @@ class PolySegmentSpec(_SegmentSpec):
         return self.duration_s
 
 
-SegmentSpec = Annotated[Union[HoldSegmentSpec, LissajousSegmentSpec, CircleSegmentSpec, PolySegmentSpec],
+SegmentSpec = Annotated[Union[HoldSegmentSpec, LissajousSegmentSpec, CircleSegmentSpec, SpiralSegmentSpec,
+                              PolySegmentSpec],
                         Field(discriminator="kind")]
 
 
@@ -155,9 +176,12 @@ class FlightPlanSpec(Strict):
                    over takeoff_s, then a hold for hover_s (omit: hold until
                    --duration / Ctrl-C; nothing below is flown)
         circle     (circle_radius_m > 0) x = x0 + r cos ωτ, y = y0 + r sin ωτ at the hover
-                   height, ω = 2π / circle_period_s, for circle_laps laps; as in §8 the
-                   reference jumps from the centre onto the circle and back, then holds
-                   the centre for hover_after_s
+                   height, ω = 2π / circle_period_s, for circle_laps laps, then the centre
+                   held for hover_after_s. circle_entry = "spiral" (default): onto the
+                   circle from its centre and back along spirals of circle_entry_s each
+                   (default one period; radius r β(τ / circle_entry_s), §8 β) with every
+                   derivative continuous; "jump": as in the paper's experiment (§8) the
+                   reference jumps from the centre onto the circle and back
         land       (land = true) poly down to land_height_m over land_s, then the
                    supervisor's LAND (controlled descent below landed_height_m, spool
                    down, disarm); the session ends DISARMED
@@ -173,6 +197,8 @@ class FlightPlanSpec(Strict):
     circle_radius_m: NonNegativeFloat = 0.0
     circle_period_s: PositiveFloat = 10.0
     circle_laps: PositiveFloat = 1.0
+    circle_entry: Literal["spiral", "jump"] = "spiral"
+    circle_entry_s: PositiveFloat | None = Field(None, description="default: circle_period_s")
     hover_after_s: NonNegativeFloat = 2.0
     land: bool = False
     land_s: PositiveFloat = 3.0
@@ -206,8 +232,18 @@ class FlightPlanSpec(Strict):
             {"kind": "hold", "point_m": top, **yaw(self.takeoff_s)}]
         phase = self.phases()
         if phase["circle"] is not None:
-            segs.append({"kind": "circle", "centre_m": top, "radius_m": self.circle_radius_m,
-                         "omega_radps": 2.0 * math.pi / self.circle_period_s, **yaw(phase["circle"])})
+            circle = {"centre_m": top, "radius_m": self.circle_radius_m,
+                      "omega_radps": 2.0 * math.pi / self.circle_period_s}
+            if self.circle_entry == "jump":
+                segs.append({"kind": "circle", **circle, **yaw(phase["circle"])})
+            else:
+                entry_s, w = self.entry_s(), circle["omega_radps"]
+                segs.append({"kind": "spiral", **circle, "duration_s": entry_s, **yaw(phase["circle"])})
+                # off the circle where the laps end: the angle ω (entry + laps · period)
+                segs.append({"kind": "spiral", **circle, "radius_m": 0.0, "radius_from_m": self.circle_radius_m,
+                             "duration_s": entry_s,
+                             "phase0_rad": math.remainder(w * (phase["laps_end"] - phase["circle"]), 2.0 * math.pi),
+                             **yaw(phase["laps_end"])})
             segs.append({"kind": "hold", "point_m": top, **yaw(phase["circle_end"])})
         if phase["land"] is not None:
             low = [x, y, self.land_height_m]
@@ -220,17 +256,27 @@ class FlightPlanSpec(Strict):
         """``qa_ref_segment`` fields of :meth:`reference` (for :class:`quadadrc.core.Reference`)."""
         return self.reference(start_m, yaw_rad).core()
 
+    def entry_s(self) -> float:
+        """How long each spiral onto and off the circle takes (0 for ``"jump"``)."""
+        if self.circle_entry == "jump":
+            return 0.0
+        return self.circle_entry_s if self.circle_entry_s is not None else self.circle_period_s
+
     def phases(self) -> dict:
-        """Start times (s from take-off) of each phase: ``hover``, ``circle``, ``circle_end``,
-        ``land``, ``end`` (the LAND command); None for phases not flown."""
-        out = {"hover": self.takeoff_s, "circle": None, "circle_end": None, "land": None, "end": None}
+        """Start times (s from take-off) of each phase: ``hover``, ``circle`` (leaving the
+        centre), ``laps`` (on the full circle), ``laps_end``, ``circle_end`` (back at the
+        centre), ``land``, ``end`` (the LAND command); None for phases not flown. With
+        ``circle_entry = "jump"`` laps = circle and laps_end = circle_end."""
+        out = {"hover": self.takeoff_s, "circle": None, "laps": None, "laps_end": None, "circle_end": None,
+               "land": None, "end": None}
         if self.hover_s is None:
             return out
         t = self.takeoff_s + self.hover_s
         if self.circle_radius_m > 0:
             out["circle"] = t
-            t += self.circle_laps * self.circle_period_s
-            out["circle_end"] = t
+            out["laps"] = t = t + self.entry_s()
+            out["laps_end"] = t = t + self.circle_laps * self.circle_period_s
+            out["circle_end"] = t = t + self.entry_s()
             t += self.hover_after_s
         if self.land:
             out["land"] = t

@@ -228,6 +228,7 @@ class FlyLoop:
                 self._row.append(_NAN)
         self._polled_early = False
         self._hangup_pending = False
+        self._resume_ramp = False          # FLYING re-entered: the controller's setpoints ramp in
         self.fault_counts: dict[str, int] = {}
         self._limiter = RateLimiter(EVENT_INTERVAL_S, clock)
         self._notes_seen = 0
@@ -509,6 +510,8 @@ class FlyLoop:
             self.t_takeoff_s = now
             if self.reference_factory is not None:
                 self.reference = self.reference_factory(held)
+        else:
+            self._resume_ramp = True   # after a HOLD: from the hold's last setpoint, no snap
 
     def _control(self, held: Pose, accepted: bool, now: float) -> tuple:
         """Reference and outer-loop step: (ref, out); raises on a non-finite setpoint."""
@@ -568,7 +571,12 @@ class FlyLoop:
             decision = sup.controller_fault(now, "no outer-loop output in FLYING")
             st = decision.state
         if decision.use_controller:
-            setpoint = AttitudeSetpoint(out.phi_ref, out.theta_ref, out.yaw_rate_cmd, out.thrust_n)
+            roll, pitch = out.phi_ref, out.theta_ref
+            if self._resume_ramp:
+                ramped = sup.ramped(now, roll, pitch)
+                self._resume_ramp = max(abs(ramped[0] - roll), abs(ramped[1] - pitch)) > 1e-12
+                roll, pitch = ramped
+            setpoint = AttitudeSetpoint(roll, pitch, out.yaw_rate_cmd, out.thrust_n)
         else:
             setpoint = decision.override or IDLE_SETPOINT
         frame = self._guard("sink", lambda: sink.send(setpoint, decision.arm, now, poll=False), now=now)

@@ -61,7 +61,8 @@ stop inside the geofence, never beyond ``hold_tilt_max_rad``.
   its failsafe sink) moves at most ``setpoint_rate_rad_s`` · Δt per axis from the one
   sent the iteration before (``update(…, last_setpoint=)``, the controller's in FLYING),
   so FLYING → HOLD / DESCEND, HOLD → DESCEND and a land command ramp from the last
-  command. Thrust is ``thrust / (cos θ cos φ)`` of the attitude actually sent.
+  command; on HOLD → FLYING the fly loop ramps the controller's setpoints the same way
+  (:meth:`SafetySupervisor.ramped`) until they meet. Thrust is ``thrust / (cos θ cos φ)`` of the attitude actually sent.
 
 Descent: zero yaw rate. With pose (fresh samples), thrust is closed on
 z around a ramp ``z_ref = z0 − v t`` (m (k_p e + k_d ė) + hover thrust); without
@@ -1132,6 +1133,15 @@ class SafetySupervisor:
             att = (0.0, 0.0)
         self._sent_att = att
         self._sent_t = self._now
+
+    def ramped(self, t: float, roll: float, pitch: float) -> tuple[float, float]:
+        """(roll, pitch) moved at most ``setpoint_rate_rad_s`` · Δt from the setpoint sent
+        the iteration before (the one given to this iteration's :meth:`update`): the fly
+        loop passes the controller's first setpoints through it when FLYING resumes after
+        a HOLD, until they meet. Non-finite input: the last setpoint sent."""
+        if not (math.isfinite(roll) and math.isfinite(pitch)):
+            return self._sent_att
+        return self._rate_limited(t, roll, pitch)
 
     def _rate_limited(self, t: float, roll: float, pitch: float) -> tuple[float, float]:
         """(roll, pitch) moved at most ``setpoint_rate_rad_s`` · Δt from the last one sent

@@ -309,24 +309,28 @@ class SitlFlight:
         landing), breaches, the latency event.
 
         ``circle_rms_m`` / ``circle_max_m``: the window of tests/test_sitl_flight.py and
-        issue 10, 2 s after the reference's jump onto the circle to the end of the laps;
-        with the paper's gains (a critically damped pair at 1.5 rad/s) that window still
-        holds the jump's transient (about 10 cm at 2 s after a 0.5 m jump).
-        ``circle_steady_rms_m`` / ``_max_m``: from ``steady_after_s`` after the jump (the
-        tracking itself); ``tilt_steady_max_deg`` over the same window."""
+        issue 10, the whole manoeuvre (leaving the hover point to being back at it); with
+        ``circle_entry = "jump"`` from 2 s after the reference's jump onto the circle (with
+        the paper's gains, a critically damped pair at 1.5 rad/s, that window still holds the
+        jump's transient: about 10 cm at 2 s after a 0.5 m jump) to the jump back.
+        ``circle_steady_rms_m`` / ``_max_m``: the laps on the full circle (after a jump from
+        ``steady_after_s`` after it: the tracking itself); ``tilt_steady_max_deg`` over the
+        same window."""
         ph = self.cfg.reference.phases()
         out: dict[str, Any] = {"breaches": self.breaches()}
         hover = self.errors(ph["hover"] + 2.0, ph["circle"] if ph["circle"] is not None else ph["hover"] + 5.0)
         if hover.size:
             out.update(hover_max_m=float(hover.max()), hover_rms_m=float(np.sqrt(np.mean(hover ** 2))))
         if ph["circle"] is not None:
-            circle = self.errors(ph["circle"] + 2.0, ph["circle_end"])
+            jump = self.cfg.reference.circle_entry == "jump"
+            circle = self.errors(ph["circle"] + (2.0 if jump else 0.0), ph["circle_end"])
             if circle.size:
                 out.update(circle_max_m=float(circle.max()), circle_rms_m=float(np.sqrt(np.mean(circle ** 2))),
                            circle_samples=int(circle.size))
-            steady = self.errors(ph["circle"] + steady_after_s, ph["circle_end"])
+            steady_from = ph["laps"] + (steady_after_s if jump else 0.0)
+            steady = self.errors(steady_from, ph["laps_end"])
             if steady.size:
-                tilt = self.true_tilt_deg(ph["circle"] + steady_after_s, ph["circle_end"])
+                tilt = self.true_tilt_deg(steady_from, ph["laps_end"])
                 out.update(circle_steady_rms_m=float(np.sqrt(np.mean(steady ** 2))),
                            circle_steady_max_m=float(steady.max()),
                            tilt_steady_max_deg=float(tilt.max()) if tilt.size else math.nan)
