@@ -268,3 +268,114 @@ def test_params_may_be_a_spec_or_a_core_outer_loop():
             for x in (fields, spec, core.OuterLoop(fields))]
     assert reps[0].margin_s == pytest.approx(0.0312, abs=5e-4)
     assert all(r.margin_s == pytest.approx(reps[0].margin_s, abs=1e-9) for r in reps)
+
+
+# --------------------------------------------------------------------------- the jitter margin
+
+@pytest.mark.parametrize("wc", [2.0, 5.0, 10.0])
+def test_jitter_margin_of_a_pd_on_a_double_integrator_is_one_over_k1(wc):
+    """Given a critically damped PD (k0 = ωc², k1 = 2ωc) on ẍ = u at Ts = 1 ms, no delay:
+    T = (2ωc s + ωc²)/(s + ωc)², and with x = ω²/ωc², ω²|T|²/ωc² = x(4x + 1)/(x + 1)²
+    rises monotonically (derivative (7x + 1)/(x + 1)³ > 0) to 4: sup ω|T| = k1 at high
+    frequency, so Kao & Lincoln's bound is J = 1/k1. The sampled loop's is that less about
+    one period (its ZOH and backward difference), in both forms of the criterion; the peak
+    is far above the crossover."""
+    ts = 0.001
+    k0, k1 = wc * wc, 2 * wc
+    for whole in (False, True):
+        jm, hz = margin.jitter_margin_lti(_pd(k0, k1, ts), ts, margin.InnerModel(0.0, 0.0), whole_samples=whole)
+        assert 1 / k1 - 1.5 * ts < jm < 1 / k1
+        assert 2 * math.pi * hz > 5 * wc
+
+
+def _bandwidth_outer(wo: float, **kw) -> dict:
+    p = flight_config(load_scenario("scenarios/paper-flight-improved.toml"), wind=False)["outer_loop"]
+    lam = [float(v) for v in core.gpio_gains_bandwidth(1, wo)]
+    p["obs"] = [{"r": 1, "lambda": lam}, {"r": 1, "lambda": lam}, p["obs"][2]]
+    p.update(kw)
+    return p
+
+
+COMPENSATED_30 = {"pose_latency_s": 0.030, "input_latency_s": 0.015}
+
+
+def test_jitter_margin_falls_with_the_observer_bandwidth():
+    """The paper's gains, (s + ωo)³ observers, 30 ms pose latency compensated: the jitter
+    margin falls strictly as ωo rises (30 → 18 → 11 → 1.3 ms for ωo = 6, 8, 10, 15 rad/s) and
+    is 0 once the loop is unstable (ωo = 20)."""
+    jm = [margin.jitter_margin(_bandwidth_outer(wo, **COMPENSATED_30), PAPER_MODEL, 0.030) for wo in (6, 8, 10, 15, 20)]
+    assert all(a > b for a, b in zip(jm, jm[1:-1]))
+    assert jm[0] > 0.025 and 0.0005 < jm[3] < 0.005 and jm[-1] == 0.0
+    assert not margin.delay_margin(_bandwidth_outer(20, **COMPENSATED_30), model=PAPER_MODEL, latency_s=0.03).stable
+
+
+@pytest.mark.parametrize("case", [
+    ("paper", None, 0.005, {}), ("paper", None, 0.030, COMPENSATED_30), ("(s+8)^3", 8.0, 0.030, COMPENSATED_30),
+    ("(s+10)^3", 10.0, 0.005, {"pose_latency_s": 0.005})], ids=lambda c: f"{c[0]}-{c[2]}")
+def test_jitter_margin_is_at_most_the_delay_margin_and_the_continuous_form_at_most_the_sampled(case):
+    """A constant extra delay is one of the time-varying ones the criterion covers, so J
+    cannot exceed the delay margin; for these one-crossover loops it is close to it (within
+    15 %, its peak at the crossover). The continuous form (any sub-sample age) is at most
+    the whole-samples form (it bounds the per-sample difference by the velocity)."""
+    _, wo, lat, kw = case
+    p = _bandwidth_outer(wo, **kw) if wo else {**flight_config(load_scenario("scenarios/paper-flight-improved.toml"),
+                                                               wind=False)["outer_loop"], **kw}
+    rep = margin.delay_margin(p, model=PAPER_MODEL, latency_s=lat)
+    assert rep.stable and 0 < rep.jitter_margin_s <= rep.margin_s
+    assert rep.jitter_margin_s > 0.85 * rep.margin_s
+    assert rep.jitter_hz == pytest.approx(rep.critical_hz, rel=0.2)
+    assert rep.jitter_margin_s <= margin.jitter_margin(p, PAPER_MODEL, lat, whole_samples=True) + 1e-9
+    lm = margin.loop_margins(p, model=PAPER_MODEL, latency_s=lat)
+    assert lm.jitter_margin_s == pytest.approx(rep.jitter_margin_s, rel=1e-9)
+    assert "jitter margin" in rep.describe() and f"{rep.jitter_margin_s * 1e3:.1f} ms" in rep.describe()
+
+
+def test_an_unread_attitude_channel_does_not_enter_but_a_read_one_does():
+    """With the commanded input the observers never read the pose's attitude, so its jitter
+    cannot act; with observer_input = "attitude" it does, and the jitter margin is smaller."""
+    base = _outer(pose_latency_s=0.005)
+    cmd = margin.jitter_margin(base, PAPER_MODEL, 0.005)
+    att = margin.jitter_margin({**base, "observer_input": "attitude"}, PAPER_MODEL, 0.005)
+    assert 0 < att < cmd
+
+
+def test_jitter_checks_refuse_and_warn_with_the_field_and_the_numbers():
+    """(s + 10)³ observers at 30 ms compensated: jitter_s refuses when the jitter margin
+    at the shortest pose age (30 − jitter_s/2 ms) is below it, warns below twice it,
+    passes otherwise; the messages name [inner_loop_model] jitter_s and carry both numbers;
+    jitter_s = 0 (the default) checks nothing."""
+    p = _bandwidth_outer(10.0, **COMPENSATED_30)
+    lat = 0.030
+
+    def jm(j):
+        return margin.jitter_margin(p, PAPER_MODEL, lat - j / 2)
+
+    assert margin.margin_checks(p, PAPER_MODEL, lat, 0.005) == ([], [])
+    assert 2 * 0.004 < jm(0.004)
+    assert margin.margin_checks(p, PAPER_MODEL, lat, 0.005, jitter_s=0.004) == ([], [])
+    assert 0.010 < jm(0.010) < 0.020
+    problems, warnings = margin.margin_checks(p, PAPER_MODEL, lat, 0.005, jitter_s=0.010)
+    assert problems == [] and len(warnings) == 1
+    assert "jitter margin" in warnings[0] and "[inner_loop_model] jitter_s = 20 ms" in warnings[0]
+    assert f"{jm(0.010) * 1e3:.1f} ms" in warnings[0] and "pose age 25.0-35.0 ms" in warnings[0]
+    assert jm(0.030) < 0.030
+    problems, _ = margin.margin_checks(p, PAPER_MODEL, lat, 0.005, jitter_s=0.030)
+    assert len(problems) == 1 and "below the expected pose jitter [inner_loop_model] jitter_s = 30 ms" in problems[0]
+    assert f"jitter margin {jm(0.030) * 1e3:.1f} ms" in problems[0] and "propose_gains" in problems[0]
+    # through the configuration table: jitter_s is the spec's
+    spec = InnerLoopModelSpec(tau_s=0.171, delay_s=0.0315, latency_s=0.030, jitter_s=0.030, required_margin_s=0.005)
+    assert "jitter_s = 30 ms" in spec.checks(p)[0][0]
+
+
+def test_propose_gains_respects_the_jitter():
+    """With a pose jitter larger than the plain proposal's jitter margin (the paper's loop
+    at 30 ms compensated, jitter_s 40 ms), the proposal is slower and meets it (the x axis's
+    jitter margin at the shortest age ≥ jitter_s; margin_checks passes it)."""
+    p = {**flight_config(load_scenario("scenarios/paper-flight-improved.toml"), wind=False)["outer_loop"],
+         **COMPENSATED_30}
+    plain = margin.propose_gains(p, PAPER_MODEL, 0.030, 0.015)
+    assert margin._jitter_at(margin.axis_design(plain.params), PAPER_MODEL, 0.030, 0.04)[0] < 0.04
+    prop = margin.propose_gains(p, PAPER_MODEL, 0.030, 0.015, jitter_s=0.04)
+    assert prop.wc_radps < plain.wc_radps
+    assert prop.jitter_margin_s >= 0.04 and "jitter margin" in prop.toml()
+    assert margin.margin_checks(prop.params, PAPER_MODEL, 0.030, 0.015, jitter_s=0.04)[0] == []

@@ -161,7 +161,8 @@ def test_excitation_flight_identifies_the_loop(paper_cfg):
 
 def _write_log(path, tau, delay, transport, to_loop, clock_offset=0.0, seed=3):
     """A log as the runtime writes it: setpoints sent at t + compute, attitude captured
-    `transport` before it is received, received `to_loop` before the setpoint is written."""
+    `transport` (a number or one per row) before it is received, received `to_loop` before
+    the setpoint is written."""
     n = 3000
     t = 100.0 + np.arange(n) * TS
     compute = 0.0005
@@ -230,3 +231,47 @@ def test_inner_loop_model_spec_is_strict():
         InnerLoopModelSpec(tau_s="0.1", delay_s=0.03)
     with pytest.raises(ValidationError):
         InnerLoopModelSpec(tau_s=0.1, delay_s=0.03, required_margin_s=0.05, warn_margin_s=0.02)
+
+
+# --------------------------------------------------------------------------- the pose jitter
+
+def test_latency_jitter_is_the_band_about_the_median_holding_p1_to_p99():
+    """Uniform ages 30 ± 5 ms: p1, p99 = 30 ∓ 4.9 ms, jitter_s = 9.8 ms; exponential ages
+    (20 ms + Exp(2 ms), a long tail): the band is set by the tail, jitter_s =
+    2 (p99 − median) = 4 ms · ln(100/2) = 15.6 ms; a constant age has none."""
+    rng = np.random.default_rng(5)
+    jit, p1, p99 = identify.latency_jitter(0.030 + rng.uniform(-0.005, 0.005, 200_000))
+    assert jit == pytest.approx(0.0098, abs=1e-4)
+    assert p1 == pytest.approx(0.0251, abs=1e-4) and p99 == pytest.approx(0.0349, abs=1e-4)
+    jit, _, _ = identify.latency_jitter(0.020 + rng.exponential(0.002, 200_000))
+    assert jit == pytest.approx(0.004 * math.log(50.0), rel=0.02)
+    assert identify.latency_jitter(np.full(100, 0.005))[0] == 0.0
+    with pytest.raises(ValueError):
+        identify.latency_jitter([math.nan])
+
+
+def test_flight_log_jitter_is_measured_and_printed(tmp_path, capsys):
+    """A log whose capture → receipt time is 3 ms + U[0, 6) ms (receipt → setpoint 2 ms):
+    the pose ages are 5–11 ms, median 8 ms; identify gives latency_s = 8 ms and jitter_s =
+    2 · 0.49 · 6 ms = 5.9 ms, exactly latency_jitter of the ages written; the snippet
+    carries jitter_s and loads as [inner_loop_model] (and the fit is unchanged)."""
+    rng = np.random.default_rng(11)
+    transport = 0.003 + rng.uniform(0.0, 0.006, 3000)
+    p = tmp_path / "flight.qalog"
+    _write_log(p, 0.06, 0.025, transport, 0.002)
+    ident = identify.identify_flight_log(p)
+    ages = 0.002 + transport[100:]                        # the rows flown (state FLYING from row 100)
+    assert ident.latency_s == pytest.approx(float(np.median(ages)), abs=1e-6)
+    assert ident.latency_s == pytest.approx(0.008, abs=2e-4)
+    assert ident.jitter_s == pytest.approx(identify.latency_jitter(ages)[0], abs=1e-6)
+    assert ident.jitter_s == pytest.approx(0.0059, abs=2e-4)
+    assert ident.latency_p1_s < ident.latency_s < ident.latency_p99_s
+    assert ident.pitch.delay_s == pytest.approx(0.025, abs=5e-4) and ident.pitch.vaf_pct > 99.9
+    spec = InnerLoopModelSpec.model_validate(tomllib.loads(ident.toml())["inner_loop_model"])
+    assert spec.jitter_s == pytest.approx(ident.jitter_s, abs=1e-4)
+    assert ident.to_dict()["jitter_s"] == ident.jitter_s
+    from quadadrc.cli import main
+
+    assert main(["identify", str(p)]) == 0
+    out = capsys.readouterr().out
+    assert f"jitter_s = {ident.jitter_s:.4f}" in out and "p1 " in out and "p99 " in out

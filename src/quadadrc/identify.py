@@ -41,9 +41,11 @@ Examples
 tau_s = 0.052
 delay_s = 0.024
 latency_s = 0.011
+jitter_s = 0.006
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Callable, Mapping, Sequence
@@ -54,7 +56,7 @@ from quadadrc.core import G_MPS2
 
 __all__ = [
     "AxisFit", "InnerLoopIdentification", "first_order_delay_response", "fit_first_order_delay",
-    "identify_signals", "identify_flight_log", "identify_flight_sim", "log_latency", "pure_delay",
+    "identify_signals", "identify_flight_log", "identify_flight_sim", "log_latency", "latency_jitter", "pure_delay",
     "betaflight_like_response", "excitation_reference", "excitation_toml", "EXCITATION_DEFAULTS", "run_identify",
 ]
 
@@ -126,6 +128,11 @@ class InnerLoopIdentification:
         Where the data came from.
     notes : list of str
         How the time bases were aligned, what is included in which number.
+    jitter_s : float or None
+        The pose age's peak-to-peak spread about ``latency_s`` (:func:`latency_jitter`):
+        ``[inner_loop_model] jitter_s``; None when not measured.
+    latency_p1_s, latency_p99_s : float or None
+        The 1st and 99th percentiles it comes from.
     """
 
     pitch: AxisFit
@@ -134,6 +141,9 @@ class InnerLoopIdentification:
     latency_p95_s: float | None = None
     source: str = ""
     notes: list = field(default_factory=list)
+    jitter_s: float | None = None
+    latency_p1_s: float | None = None
+    latency_p99_s: float | None = None
 
     @property
     def tau_s(self) -> float:
@@ -163,12 +173,17 @@ class InnerLoopIdentification:
             p95 = (f", p95 {self.latency_p95_s * 1e3:.1f} ms" if self.latency_p95_s is not None
                    and math.isfinite(self.latency_p95_s) else "")
             lines.append(f"latency_s = {self.latency_s:.4f}   # pose -> setpoint written (median{p95})")
+        if self.jitter_s is not None and math.isfinite(self.jitter_s):
+            spread = (f": p1 {self.latency_p1_s * 1e3:.1f} ms, p99 {self.latency_p99_s * 1e3:.1f} ms"
+                      if self.latency_p1_s is not None and self.latency_p99_s is not None else "")
+            lines.append(f"jitter_s = {self.jitter_s:.4f}    # its spread, peak to peak about the median{spread}")
         return "\n".join(lines) + "\n"
 
     def to_dict(self) -> dict:
         """Everything as plain values (JSON)."""
         return {"pitch": asdict(self.pitch), "roll": asdict(self.roll), "latency_s": self.latency_s,
-                "latency_p95_s": self.latency_p95_s, "source": self.source, "notes": list(self.notes),
+                "latency_p95_s": self.latency_p95_s, "jitter_s": self.jitter_s, "latency_p1_s": self.latency_p1_s,
+                "latency_p99_s": self.latency_p99_s, "source": self.source, "notes": list(self.notes),
                 "model": self.model()}
 
 
@@ -356,15 +371,19 @@ def fit_first_order_delay(t_u: Sequence[float], u: Sequence[float], t_y: Sequenc
 def identify_signals(t_u: Sequence[float], pitch_ref: Sequence[float], roll_ref: Sequence[float],
                      t_y: Sequence[float], pitch: Sequence[float], roll: Sequence[float], *,
                      latency_s: float | None = None, latency_p95_s: float | None = None, source: str = "",
-                     notes: Sequence[str] = (), **fit: Any) -> InnerLoopIdentification:
+                     notes: Sequence[str] = (), latency_samples_s: Sequence[float] | None = None,
+                     **fit: Any) -> InnerLoopIdentification:
     """Fit both axes from arrays (θ*, φ* at ``t_u``; θ, φ at ``t_y``).
 
+    ``latency_samples_s``: the pose ages, for the jitter (:func:`latency_jitter`).
     ``fit`` goes to :func:`fit_first_order_delay` (``delay_max_s``, ``fit_gain`` …).
     """
+    jit = latency_jitter(latency_samples_s) if latency_samples_s is not None and len(latency_samples_s) else None
     return InnerLoopIdentification(
         pitch=fit_first_order_delay(t_u, pitch_ref, t_y, pitch, axis="pitch", **fit),
         roll=fit_first_order_delay(t_u, roll_ref, t_y, roll, axis="roll", **fit),
-        latency_s=latency_s, latency_p95_s=latency_p95_s, source=source, notes=list(notes))
+        latency_s=latency_s, latency_p95_s=latency_p95_s, source=source, notes=list(notes),
+        jitter_s=jit[0] if jit else None, latency_p1_s=jit[1] if jit else None, latency_p99_s=jit[2] if jit else None)
 
 
 # --------------------------------------------------------------------------- sources
@@ -405,6 +424,19 @@ def log_latency(records: np.ndarray) -> tuple[np.ndarray, bool]:
     return lat[use], False
 
 
+def latency_jitter(ages_s: Sequence[float]) -> tuple[float, float, float]:
+    """(jitter_s, p1, p99) of pose ages (s): jitter_s = 2 max(median − p1, p99 − median),
+    the peak-to-peak width of the band ``median ± jitter_s/2`` that holds the 1st–99th
+    percentiles — what ``[inner_loop_model]`` means by latency_s ± jitter_s/2 (the margin
+    analysis takes the shortest age, latency_s − jitter_s/2, as its nominal loop)."""
+    a = np.asarray(ages_s, dtype=np.float64)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        raise ValueError("no finite pose age")
+    p1, med, p99 = (float(v) for v in np.percentile(a, [1.0, 50.0, 99.0]))
+    return 2.0 * max(med - p1, p99 - med), p1, p99
+
+
 def identify_flight_log(log: Any, *, airborne_only: bool = True, **fit: Any) -> InnerLoopIdentification:
     """Identify the attitude loop from a ``quadadrc fly`` flight log.
 
@@ -425,7 +457,8 @@ def identify_flight_log(log: Any, *, airborne_only: bool = True, **fit: Any) -> 
     accepted samples, at their capture time when the pose source's clock is the loop's
     (:func:`log_latency`), else at their receipt; ``delay_s`` then also holds the
     capture → receipt transport, which ``latency_s`` leaves out (their sum, what the
-    margin uses, is the same). ``latency_s`` is the median pose latency of the samples used.
+    margin uses, is the same). ``latency_s`` is the median pose latency of the samples used,
+    ``jitter_s`` its spread (:func:`latency_jitter`).
     """
     from quadadrc.runtime.flightlog import FlightLog, read_flight_log
     from quadadrc.runtime.safety import STATE_CODES
@@ -473,7 +506,8 @@ def identify_flight_log(log: Any, *, airborne_only: bool = True, **fit: Any) -> 
     p95 = float(np.percentile(lat_all, 95)) if lat_all.size else None
     return identify_signals(t_u[sent], _col(rec, "setpoint_pitch_rad")[sent], _col(rec, "setpoint_roll_rad")[sent],
                             t_y[rows], _col(rec, "pose_theta_rad")[rows], _col(rec, "pose_phi_rad")[rows],
-                            latency_s=lat, latency_p95_s=p95, source=source or "flight log", notes=notes, **fit)
+                            latency_s=lat, latency_p95_s=p95, source=source or "flight log", notes=notes,
+                            latency_samples_s=lat_all, **fit)
 
 
 def identify_flight_sim(result: Any, *, t_from_s: float = 1.0, **fit: Any) -> InnerLoopIdentification:
@@ -708,9 +742,10 @@ def _margin_lines(params: Any, ident: InnerLoopIdentification, latency_s: float,
     from quadadrc import margin
 
     model = ident.model()
+    jitter = ident.jitter_s or 0.0
     lines = []
     try:
-        problems, warnings = margin.margin_checks(params, model, latency_s, required_s)
+        problems, warnings = margin.margin_checks(params, model, latency_s, required_s, jitter_s=jitter)
         rep = margin.delay_margin(params, model=model, latency_s=latency_s)
     except Exception as exc:  # a logged table the core refuses: say so, the fit stands
         return [f"# margin: the outer loop could not be analysed: {exc}"]
@@ -718,7 +753,7 @@ def _margin_lines(params: Any, ident: InnerLoopIdentification, latency_s: float,
     lines += [f"# PROBLEM: {p}" for p in problems] + [f"# warning: {w}" for w in warnings]
     if problems:
         try:
-            prop = margin.propose_gains(params, model, latency_s, required_s, observer_ratio=None)
+            prop = margin.propose_gains(params, model, latency_s, required_s, observer_ratio=None, jitter_s=jitter)
             lines += ["# gains meeting the margin with this observer (quadadrc.margin.propose_gains):"]
             lines += ["# " + ln for ln in prop.toml().splitlines()]
         except ValueError as exc:
@@ -778,7 +813,7 @@ def run_identify(source: str | None, *, plan: bool = False, betaflight_like: boo
 
                 ident = identify_flight_sim(simulate_flight(cfg))
                 ident = InnerLoopIdentification(ident.pitch, ident.roll, ident.latency_s, None,
-                                                f"{path} flown in silico (still air)", ident.notes)
+                                                f"{path} flown in silico (still air)", ident.notes)   # no pose jitter
             latency = ident.latency_s
         else:
             from quadadrc.runtime.flightlog import FlightLogError, read_flight_log
@@ -789,8 +824,7 @@ def run_identify(source: str | None, *, plan: bool = False, betaflight_like: boo
                 err.write(f"quadadrc identify: {exc}\n")
                 return 2
             ident = identify_flight_log(log)
-            ident = InnerLoopIdentification(ident.pitch, ident.roll, ident.latency_s, ident.latency_p95_s, str(path),
-                                            ident.notes)
+            ident = dataclasses.replace(ident, source=str(path))
             params = log.header.get("config", {}).get("outer_params") if isinstance(log.header, dict) else None
             latency = ident.latency_s
     except ValueError as exc:
@@ -809,7 +843,8 @@ def run_identify(source: str | None, *, plan: bool = False, betaflight_like: boo
             try:
                 rep = margin.delay_margin(params, model=ident.model(), latency_s=latency or 0.0)
                 d["margin"] = {"stable": rep.stable, "margin_s": rep.margin_s, "critical_hz": rep.critical_hz,
-                               "spectral_radius": rep.spectral_radius, "describe": rep.describe()}
+                               "spectral_radius": rep.spectral_radius, "jitter_margin_s": rep.jitter_margin_s,
+                               "jitter_hz": rep.jitter_hz, "describe": rep.describe()}
             except Exception as exc:
                 d["margin"] = {"error": str(exc)}
         out.write(json.dumps(d, indent=2, default=lambda v: None if isinstance(v, float) and not math.isfinite(v)

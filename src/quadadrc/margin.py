@@ -46,6 +46,44 @@ is one crossover.
 A negative margin means the loop is unstable as it is, and says how much delay it would
 have to lose to become stable (or −inf when no reduction helps).
 
+The second criterion: the jitter margin
+---------------------------------------
+A *constant* extra delay is not the worst a late pose does: its age varies from sample to
+sample (issue 10: 30 ± 5 ms on SITL, the fast observers flew worse than (s + 10)³ although
+their delay margin is larger). The jitter margin J is the largest δ for which the loop is
+guaranteed stable for *any* time-varying extra pose delay δ_k ∈ [0, δ] (Kao & Lincoln,
+"Simple stability criteria for systems with time-varying delays", Automatica 40, 2004;
+Cervin, Lincoln, Eker, Årzén, Buttazzo, "The jitter margin and its application in the
+design of real-time control systems", RTCSA 2004). The argument, for our sampled loop:
+
+* The pose is the continuous output y(t) (position, and K a when the observers take the
+  measured attitude) sampled late: y_m[k] = y(t_k − δ_k) = y(t_k) + e[k] with
+  e[k] = −∫₀^δk ẏ(t_k − s) ds. By Minkowski's inequality ‖e‖ ≤ δ sup_s ‖ẏ(t_· − s)‖ (ℓ2;
+  s + Ts is the same sequence one sample later, so s ∈ [0, Ts) suffices): the operator
+  "delay minus nominal", composed with 1/s, has gain ≤ δ — Kao & Lincoln's bound on
+  Δ∘(1/s), here for a sampled output.
+* Broken at the pose measurement, the loop maps e to the sampled velocity ẏ(t_k − s) by
+  G_s = P_v,s K / (1 − K P): K the controller (pose → u, its observers, law, Smith
+  predictor), P the plant at the nominal delay, P_v,s the plant's velocity outputs sampled
+  s earlier (the plant with delay D + s). G_s is jω T at low frequencies, T the
+  complementary sensitivity at the pose; exact for the sampled loop at all of them
+  (aliasing included), which neither |T(e^{jωTs})|·ω nor |T|·|e^{jωTs} − 1|/Ts is.
+* Small gain: stable if δ · sup_{ω ≤ π/Ts, s ∈ [0, Ts)} σ̄(G_s(e^{jωTs})) < 1, so
+  J = 1 / that supremum (σ̄ of the rank-one G_s is |P_v,s| |K| / |1 − K P|), from a dense
+  log grid of ω up to Nyquist, refined around its peak.
+
+With ``whole_samples=True`` the delay is assumed to take whole periods only (0 … N Ts):
+then e[k] = y[k − n_k] − y[k] and the discrete theorem of Cervin et al. applies,
+|T(e^{jωTs})| < 1 / (N |e^{jωTs} − 1|), i.e. the factor |e^{jωTs} − 1|/Ts instead of ω;
+a pose source asynchronous to the loop does not quantize its age, so the default is the
+continuous form. Both are sufficient conditions; J is also at most the delay margin (a
+constant δ is one of the delays allowed), which the tests check. The peak's frequency
+(``jitter_hz``) says what the jitter excites. For every x–y design analysed here (the
+paper's observers and (s + 10)³, 5–60 ms, compensated or not) it is the position loop's
+crossover resonance, 0.5–1 Hz, not the observers' band, and J comes out at 85–95 % of the
+delay margin: this criterion ranks designs as the delay margin does
+(benchmarks/bench_jitter_margin.py compares it with in-silico flights).
+
 Examples
 --------
 >>> p = flight_config(load_scenario("scenarios/paper-flight.toml"))["outer_loop"]   # doctest: +SKIP
@@ -68,7 +106,7 @@ from quadadrc import core
 from quadadrc.config.outer import LATENCY_FIELDS, MEASURED
 
 __all__ = ["InnerModel", "AxisDesign", "MarginReport", "LoopMargins", "axis_design", "closed_loop",
-           "spectral_radius", "delay_margin", "delay_margin_lti", "controller_lti", "loop_margins", "margin_checks", "propose_gains",
+           "spectral_radius", "delay_margin", "delay_margin_lti", "jitter_margin", "jitter_margin_lti", "controller_lti", "loop_margins", "margin_checks", "propose_gains",
            "ProposedGains", "WARN_FACTOR", "DEFAULT_REQUIRED_MARGIN_S", "expm", "resolve_measured", "MEASURED"]
 
 #: A margin below ``WARN_FACTOR`` × the required one is a warning (:func:`margin_checks`).
@@ -369,6 +407,11 @@ class MarginReport:
         D = T + latency the loop was analysed with.
     period_s, tau_s, delay_s, latency_s : float
         The inputs.
+    jitter_margin_s : float or None
+        Jitter margin (s, :func:`jitter_margin`): any time-varying extra pose delay in
+        [0, J] keeps the loop stable; 0 when unstable, None when not computed.
+    jitter_hz : float or None
+        Where |G_s| (≈ |T|·ω) peaks: what the jitter excites.
     """
 
     stable: bool
@@ -382,6 +425,8 @@ class MarginReport:
     tau_s: float
     delay_s: float
     latency_s: float
+    jitter_margin_s: float | None = None
+    jitter_hz: float | None = None
 
     @property
     def margin_ms(self) -> float:
@@ -397,6 +442,9 @@ class MarginReport:
             head = f"stable, spectral radius {self.spectral_radius:.4f}; delay margin {m}"
             if not math.isinf(self.margin_s):
                 head += f" ({where} with that much more delay)"
+            if self.jitter_margin_s is not None:
+                head += f"; jitter margin {self.jitter_margin_s * 1e3:.1f} ms" + (
+                    f" (|T|·ω peaks at {self.jitter_hz:.1f} Hz)" if self.jitter_hz is not None else "")
         else:
             fix = ("no smaller delay stabilises it" if math.isinf(self.margin_s)
                    else "not searched how much less delay it needs" if math.isnan(self.margin_s)
@@ -422,8 +470,8 @@ def _hz(z: complex, ts: float) -> float:
 
 def delay_margin(params: Any, tau_s: float | None = None, delay_s: float | None = None, latency_s: float = 0.0,
                  *, model: Any = None, axis: int = 0, max_extra_s: float = MAX_EXTRA_S,
-                 resolution_s: float = 5e-5, search_unstable: bool = True) -> MarginReport:
-    """Stability and delay margin of one horizontal axis of the outer loop.
+                 resolution_s: float = 5e-5, search_unstable: bool = True, jitter: bool = True) -> MarginReport:
+    """Stability, delay margin and jitter margin of one horizontal axis of the outer loop.
 
     Parameters
     ----------
@@ -444,6 +492,8 @@ def delay_margin(params: Any, tau_s: float | None = None, delay_s: float | None 
     search_unstable : bool
         For an unstable loop, search how much less delay would stabilise it (else its
         ``margin_s`` is NaN).
+    jitter : bool
+        Also compute the jitter margin (:func:`jitter_margin`) at this latency.
 
     Returns
     -------
@@ -452,18 +502,19 @@ def delay_margin(params: Any, tau_s: float | None = None, delay_s: float | None 
     design = params if isinstance(params, AxisDesign) else axis_design(resolve_measured(params, latency_s)[0], axis)
     return delay_margin_lti(_controller(design), design.period_s, model if model is not None else (tau_s, delay_s),
                             latency_s, max_extra_s=max_extra_s, resolution_s=resolution_s,
-                            search_unstable=search_unstable)
+                            search_unstable=search_unstable, jitter=jitter)
 
 
 def delay_margin_lti(controller: tuple, period_s: float, model: Any, latency_s: float = 0.0, *,
                      max_extra_s: float = MAX_EXTRA_S, resolution_s: float = 5e-5,
-                     search_unstable: bool = True) -> MarginReport:
+                     search_unstable: bool = True, jitter: bool = True) -> MarginReport:
     """:func:`delay_margin` of any discrete controller (Ac, Bc, Cc, Dc) from [y; a] to u at
     ``period_s`` (:func:`controller_lti` gives the outer loop's) on the same plant."""
     m = InnerModel.of(model)
     ctrl = tuple(np.atleast_2d(np.asarray(c, dtype=np.float64)) for c in controller)
     ts = float(period_s)
     base = m.delay_s + latency_s
+    jm = _jitter(ctrl, m, ts, base) if jitter else (None, None)
 
     def rho(extra: float) -> tuple[float, complex]:
         e = _dominant(_closed(ctrl, m, ts, base + extra))
@@ -491,24 +542,143 @@ def delay_margin_lti(controller: tuple, period_s: float, model: Any, latency_s: 
             x = float(x)
             if rho(x)[0] >= 1.0:
                 b, e = bisect(prev, x, True)
-                return MarginReport(True, r0, e0, b, e, _hz(e, ts), base, ts, m.tau_s, m.delay_s, latency_s)
+                return MarginReport(True, r0, e0, b, e, _hz(e, ts), base, ts, m.tau_s, m.delay_s, latency_s, *jm)
             prev = x
-        return MarginReport(True, r0, e0, math.inf, None, None, base, ts, m.tau_s, m.delay_s, latency_s)
+        return MarginReport(True, r0, e0, math.inf, None, None, base, ts, m.tau_s, m.delay_s, latency_s, *jm)
     if not search_unstable:
-        return MarginReport(False, r0, e0, math.nan, None, None, base, ts, m.tau_s, m.delay_s, latency_s)
+        return MarginReport(False, r0, e0, math.nan, None, None, base, ts, m.tau_s, m.delay_s, latency_s, *jm)
     # unstable: how much delay would have to go
     prev = 0.0
     x = -step
     while x >= -base - 1e-12:
         if rho(x)[0] < 1.0:
             b, e = bisect(prev, x, False)
-            return MarginReport(False, r0, e0, b, e, _hz(e, ts), base, ts, m.tau_s, m.delay_s, latency_s)
+            return MarginReport(False, r0, e0, b, e, _hz(e, ts), base, ts, m.tau_s, m.delay_s, latency_s, *jm)
         prev = x
         x -= step
     if rho(-base)[0] < 1.0:
         b, e = bisect(prev, -base, False)
-        return MarginReport(False, r0, e0, b, e, _hz(e, ts), base, ts, m.tau_s, m.delay_s, latency_s)
-    return MarginReport(False, r0, e0, -math.inf, None, None, base, ts, m.tau_s, m.delay_s, latency_s)
+        return MarginReport(False, r0, e0, b, e, _hz(e, ts), base, ts, m.tau_s, m.delay_s, latency_s, *jm)
+    return MarginReport(False, r0, e0, -math.inf, None, None, base, ts, m.tau_s, m.delay_s, latency_s, *jm)
+
+
+# --------------------------------------------------------------------------- the jitter margin
+
+#: Frequencies of the log grid (1e-2 rad/s … Nyquist) and capture-instant offsets s over
+#: one period on which the jitter margin's supremum is searched (then refined at its peak).
+JITTER_POINTS = 1200
+JITTER_OFFSETS = 5
+
+
+def _freq(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """c (zI − a)⁻¹ b + d at every z: shape (len(z), rows of c, columns of b)."""
+    n = a.shape[0]
+    m = z[:, None, None] * np.eye(n) - a[None, :, :]
+    x = np.linalg.solve(m, np.broadcast_to(b.astype(complex), (z.size,) + b.shape))
+    return c[None, :, :] @ x + d[None, :, :]
+
+
+def _plant_rates(model: InnerModel, period_s: float, total_delay_s: float) -> tuple[np.ndarray, ...]:
+    """:func:`_plant` with the outputs' time derivatives at the capture instant (just
+    after it) as outputs, (ẏ, K ȧ) with ȧ = (u(t − D) − a)/τ: (Ap, Bp, Cd, Dd)."""
+    ap, bp, _ = _plant(model, period_s, total_delay_s)
+    tau = max(model.tau_s, TAU_FLOOR_S)
+    d = max(total_delay_s, 0.0)
+    n = int(math.floor(d / period_s + 1e-9))
+    frac = d - n * period_s
+    cd = np.zeros((2, ap.shape[0]))
+    dd = np.zeros((2, 1))
+    cd[0, 1] = 1.0
+    cd[1, 2] = -model.gain / tau
+    # the input acting at t_k+ (the register of _plant: entry i holds u[k−1−i])
+    if frac >= 1e-12:
+        cd[1, 3 + n] += model.gain / tau          # u[k−n−1] for the first δ of the sample
+    elif n > 0:
+        cd[1, 3 + n - 1] += model.gain / tau      # u[k−n]
+    else:
+        dd[1, 0] = model.gain / tau               # no delay: u[k] itself
+    return ap, bp[:, None], cd, dd
+
+
+def _jitter_gain(ctrl: tuple, model: InnerModel, ts: float, delay_s: float, w: np.ndarray,
+                 whole_samples: bool) -> np.ndarray:
+    """sup over s of σ̄(G_s(e^{jωTs})) at each ω (module docstring), or with
+    ``whole_samples`` |e^{jωTs} − 1|/Ts · σ̄(T(e^{jωTs}))."""
+    z = np.exp(1j * w * ts)
+    ap, bp, cp = _plant(model, ts, delay_s)
+    ac, bc, cc, dc = ctrl
+    p = _freq(ap, bp[:, None], cp, np.zeros((cp.shape[0], 1)), z)[:, :, 0]     # (nz, 2): u → pose
+    k = _freq(ac, bc, cc, dc, z)[:, 0, :]                                       # (nz, 2): pose → u
+    ret = np.abs(1.0 - np.einsum("ij,ij->i", k, p))                            # |1 − K P|
+    # only the pose channels the controller reads close the loop through the jitter (the
+    # attitude: observer_input = "attitude"); an unread one's error goes nowhere
+    used = np.any(bc != 0, axis=0) | np.any(dc != 0, axis=0)
+    kn = np.linalg.norm(k[:, used], axis=1)
+    if whole_samples:   # Cervin et al.: T = P K / (1 − K P), rank one
+        return np.abs(z - 1.0) / ts * np.linalg.norm(p[:, used], axis=1) * kn / ret
+    g = np.zeros(w.size)
+    for s in np.linspace(0.0, ts, JITTER_OFFSETS, endpoint=False):
+        pv = _freq(*_plant_rates(model, ts, delay_s + s), z)[:, :, 0]          # u → pose rates, s earlier
+        g = np.maximum(g, np.linalg.norm(pv[:, used], axis=1) * kn / ret)
+    return g
+
+
+def _jitter(ctrl: tuple, model: InnerModel, ts: float, delay_s: float, *, points: int = JITTER_POINTS,
+            whole_samples: bool = False) -> tuple[float, float | None]:
+    """(jitter margin in s, frequency of the peak in Hz) of a controller on the plant with
+    nominal delay ``delay_s``; (0, None) when that loop is unstable."""
+    if abs(_dominant(_closed(ctrl, model, ts, delay_s))) >= 1.0:
+        return 0.0, None
+    nyq = math.pi / ts
+    w = np.geomspace(1e-2, nyq, points)
+    g = _jitter_gain(ctrl, model, ts, delay_s, w, whole_samples)
+    i = int(np.argmax(g))
+    fine = np.linspace(w[max(i - 1, 0)], w[min(i + 1, w.size - 1)], 41)      # refine around the peak
+    gf = _jitter_gain(ctrl, model, ts, delay_s, fine, whole_samples)
+    j = int(np.argmax(gf))
+    peak, wp = (gf[j], fine[j]) if gf[j] > g[i] else (g[i], w[i])
+    return (math.inf if peak <= 0 else 1.0 / float(peak)), float(wp) / (2 * math.pi)
+
+
+def jitter_margin(params: Any, model: Any, latency_s: float = 0.0, *, axis: int = 0, points: int = JITTER_POINTS,
+                  whole_samples: bool = False) -> float:
+    """Jitter margin (s) of one horizontal axis: the largest δ for which the criterion of
+    Kao & Lincoln (2004) / Cervin et al. (2004) guarantees stability for any time-varying
+    extra pose delay in [0, δ] above ``latency_s`` (see the module docstring).
+
+    Parameters
+    ----------
+    params : mapping, :class:`quadadrc.core.OuterLoop`, ``OuterLoopSpec`` or :class:`AxisDesign`
+        The outer loop, as :func:`delay_margin` takes it (its compensation included).
+    model : InnerModel, InnerLoopModelSpec, mapping or (τ, T)
+        The inner-loop model.
+    latency_s : float
+        The nominal (shortest) pose latency.
+    axis : int
+    points : int
+        Frequencies of the grid (log-spaced up to Nyquist; the peak is refined).
+    whole_samples : bool
+        The delay varies by whole periods only: Cervin et al.'s discrete criterion, with
+        |e^{jωTs} − 1|/Ts in place of ω (less conservative; not for an asynchronous pose).
+
+    Returns
+    -------
+    float
+        J (s); 0 when the loop is unstable at ``latency_s``.
+    """
+    design = params if isinstance(params, AxisDesign) else axis_design(resolve_measured(params, latency_s)[0], axis)
+    m = InnerModel.of(model)
+    return _jitter(_controller(design), m, design.period_s, m.delay_s + latency_s, points=points,
+                   whole_samples=whole_samples)[0]
+
+
+def jitter_margin_lti(controller: tuple, period_s: float, model: Any, latency_s: float = 0.0, *,
+                      points: int = JITTER_POINTS, whole_samples: bool = False) -> tuple[float, float | None]:
+    """:func:`jitter_margin` of any discrete controller (Ac, Bc, Cc, Dc) from [y; a] to u
+    (as :func:`delay_margin_lti`): (J in s, frequency of the peak in Hz)."""
+    m = InnerModel.of(model)
+    ctrl = tuple(np.atleast_2d(np.asarray(c, dtype=np.float64)) for c in controller)
+    return _jitter(ctrl, m, float(period_s), m.delay_s + latency_s, points=points, whole_samples=whole_samples)
 
 
 @dataclass(frozen=True)
@@ -525,12 +695,19 @@ class LoopMargins:
         min PM_i / ω_i over the crossovers with a positive phase margin (inf: none).
     gain_margin_db : float or None
         −20 log|L| where arg L = −180° (the smallest), None without a phase crossover.
+    jitter_margin_s : float or None
+        :func:`jitter_margin` of the same loop (the loop broken at the pose instead), at
+        this latency; 0 when it is unstable.
+    jitter_hz : float or None
+        Where its |G_s| ≈ |T|·ω peaks.
     """
 
     crossovers_radps: list = field(default_factory=list)
     phase_margins_deg: list = field(default_factory=list)
     delay_margin_s: float = math.inf
     gain_margin_db: float | None = None
+    jitter_margin_s: float | None = None
+    jitter_hz: float | None = None
 
 
 def loop_margins(params: Any, tau_s: float | None = None, delay_s: float | None = None, latency_s: float = 0.0,
@@ -572,7 +749,8 @@ def loop_margins(params: Any, tau_s: float | None = None, delay_s: float | None 
             g = mag[i] + f * (mag[i + 1] - mag[i])
             val = -20 * math.log10(g)
             gm = val if gm is None else min(gm, val)
-    return LoopMargins(out_w, out_pm, min(dm) if dm else math.inf, gm)
+    jm, jhz = _jitter((ac, bc, cc, dc), m, ts, m.delay_s + latency_s)
+    return LoopMargins(out_w, out_pm, min(dm) if dm else math.inf, gm, jm, jhz)
 
 
 def _wrap(a: float) -> float:
@@ -581,8 +759,32 @@ def _wrap(a: float) -> float:
 
 # --------------------------------------------------------------------------- load-time check
 
+def _model_jitter(model: Any, jitter_s: float | None) -> float:
+    """The expected peak-to-peak pose jitter: ``jitter_s``, else the model's (an
+    ``InnerLoopModelSpec`` or a mapping with ``jitter_s``), else 0."""
+    if jitter_s is not None:
+        return float(jitter_s)
+    if isinstance(model, Mapping):
+        return float(model.get("jitter_s", 0.0) or 0.0)
+    return float(getattr(model, "jitter_s", 0.0) or 0.0)
+
+
+def _jitter_at(design: AxisDesign, model: Any, latency_s: float, jitter_s: float) -> tuple[float, float | None, float]:
+    """(jitter margin, peak Hz, shortest age) for a pose age in latency_s ± jitter_s/2: the
+    criterion's nominal loop is the shortest age, its extra delay in [0, jitter_s]."""
+    m = InnerModel.of(model)
+    shortest = max(latency_s - 0.5 * jitter_s, 0.0)
+    jm, hz = _jitter(_controller(design), m, design.period_s, m.delay_s + shortest)
+    return jm, hz, shortest
+
+
+def _observer_text(design: AxisDesign) -> str:
+    return "observer lambda = (" + ", ".join(f"{v:g}" for v in design.lambdas) + ")"
+
+
 def margin_checks(params: Any, model: Any, latency_s: float, required_margin_s: float = DEFAULT_REQUIRED_MARGIN_S,
-                  *, warn_margin_s: float | None = None, where: str = "outer_loop") -> tuple[list[str], list[str]]:
+                  *, warn_margin_s: float | None = None, jitter_s: float | None = None,
+                  where: str = "outer_loop") -> tuple[list[str], list[str]]:
     """Check the x and y axes of an outer loop against the inner-loop model: (problems,
     warnings), one line each with the numbers.
 
@@ -599,6 +801,11 @@ def margin_checks(params: Any, model: Any, latency_s: float, required_margin_s: 
         loops included.
     warn_margin_s : float, optional
         Below this (default :data:`WARN_FACTOR` × required) a warning.
+    jitter_s : float, optional
+        Expected pose jitter, peak to peak (``[inner_loop_model] jitter_s``; default the
+        model's, else 0: not checked). The pose age is taken to lie in ``latency_s ±
+        jitter_s/2``; a jitter margin (:func:`jitter_margin`, at the shortest age) below
+        ``jitter_s`` is a problem, below :data:`WARN_FACTOR` × ``jitter_s`` a warning.
     where : str
         Dotted prefix of the messages (the table checked).
 
@@ -607,6 +814,7 @@ def margin_checks(params: Any, model: Any, latency_s: float, required_margin_s: 
     (list of str, list of str)
     """
     warn = WARN_FACTOR * required_margin_s if warn_margin_s is None else warn_margin_s
+    jit = _model_jitter(model, jitter_s)
     problems: list[str] = []
     warnings: list[str] = []
     p, notes = resolve_measured(params, latency_s)
@@ -614,7 +822,7 @@ def margin_checks(params: Any, model: Any, latency_s: float, required_margin_s: 
     axes = [("x-y", dx)] if dx == dy else [("x", dx), ("y", dy)]
     for name, design in axes:
         try:
-            rep = delay_margin(design, model=model, latency_s=latency_s)
+            rep = delay_margin(design, model=model, latency_s=latency_s, jitter=False)
         except core.CoreError as exc:
             problems.append(f"{where}: the {name} axis cannot be analysed: {exc}")
             continue
@@ -629,6 +837,17 @@ def margin_checks(params: Any, model: Any, latency_s: float, required_margin_s: 
         elif rep.margin_s < warn:
             warnings.append(f"{where}: the {name} loop's delay margin {rep.margin_ms:.1f} ms is below "
                             f"{warn * 1e3:g} ms ({gains}; {_crossing(rep)})")
+        if jit > 0 and rep.stable:   # Kao & Lincoln / Cervin et al.: the age varying in [shortest, + jitter_s]
+            jm, hz, shortest = _jitter_at(design, model, latency_s, jit)
+            what = (f"{gains}, {_observer_text(design)}; pose age {shortest * 1e3:.1f}-{(shortest + jit) * 1e3:.1f} ms"
+                    + (f", |T|·ω peaks at {hz:.2f} Hz" if hz is not None else "") + ")")
+            if jm < jit:
+                problems.append(f"{where}: the {name} loop's jitter margin {jm * 1e3:.1f} ms is below the expected "
+                                f"pose jitter [inner_loop_model] jitter_s = {jit * 1e3:g} ms ({what}; slower gains "
+                                f"or observers meet it (quadadrc.margin.propose_gains)")
+            elif jm < WARN_FACTOR * jit:
+                warnings.append(f"{where}: the {name} loop's jitter margin {jm * 1e3:.1f} ms is below "
+                                f"{WARN_FACTOR:g} x [inner_loop_model] jitter_s = {WARN_FACTOR * jit * 1e3:g} ms ({what}")
     if notes and (problems or warnings):
         (problems or warnings)[-1] += "; " + "; ".join(notes)
     return problems, warnings
@@ -652,6 +871,8 @@ class ProposedGains:
         The x axis at these gains.
     params : dict
         The ``qa_outer_params`` fields with the new gains.
+    jitter_margin_s : float or None
+        The x axis's jitter margin at the shortest pose age (None: no jitter required).
     """
 
     wc_radps: float
@@ -660,10 +881,13 @@ class ProposedGains:
     observer: dict
     report: MarginReport
     params: dict
+    jitter_margin_s: float | None = None
 
     def toml(self) -> str:
         """``[outer_loop.gains]`` and observer tables to paste (z untouched)."""
-        lines = [f"# quadadrc.margin.propose_gains: wc = {self.wc_radps:.3f} rad/s; {self.report.describe()}",
+        jm = ("" if self.jitter_margin_s is None else
+              f"; jitter margin at the shortest pose age {self.jitter_margin_s * 1e3:.1f} ms")
+        lines = [f"# quadadrc.margin.propose_gains: wc = {self.wc_radps:.3f} rad/s; {self.report.describe()}{jm}",
                  "[outer_loop.gains]  # k0z, k1z unchanged",
                  f"k0xy = {self.k0xy:.4f}", f"k1xy = {self.k1xy:.4f}"]
         if self.observer.get("tuning") == "bandwidth":
@@ -686,16 +910,18 @@ def _with_gains(p: dict, wc: float, observer: dict | None) -> dict:
 
 def propose_gains(params: Any, model: Any, latency_s: float, required_margin_s: float = DEFAULT_REQUIRED_MARGIN_S,
                   *, observer_ratio: float | None = 4.0, r: int = 1, wc_range_radps: tuple[float, float] = (0.2, 10.0),
-                  tolerance_radps: float = 0.01) -> ProposedGains:
-    """The fastest x–y design meeting a delay margin, along one line of designs.
+                  tolerance_radps: float = 0.01, jitter_s: float | None = None) -> ProposedGains:
+    """The fastest x–y design meeting a delay margin (and a jitter margin), along one line
+    of designs.
 
     The controller is critically damped, s² + k1 s + k0 = (s + ωc)² (k1 = 2ωc, k0 = ωc²,
     the paper's k1xy = 3, k0xy = 2.25 is ωc = 1.5); the observer is the bandwidth form
     (s + ωo)^(2+r) with ωo = ``observer_ratio`` · ωc (the usual 3–10× separation; None keeps
     the given observer). Everything else (period, discretization, estimator form, observer
     input, ``inner_lag_s``) is ``params``'s. The margin falls as ωc grows; the largest ωc
-    in ``wc_range_radps`` whose margin is at least ``required_margin_s`` is found by a scan
-    and bisection.
+    in ``wc_range_radps`` whose margin is at least ``required_margin_s`` (and, with a
+    jitter, whose jitter margin at the shortest pose age is at least ``jitter_s``, as
+    :func:`margin_checks` requires) is found by a scan and bisection.
 
     Parameters
     ----------
@@ -707,6 +933,8 @@ def propose_gains(params: Any, model: Any, latency_s: float, required_margin_s: 
         Extended states of the proposed observer.
     wc_range_radps : (float, float)
     tolerance_radps : float
+    jitter_s : float, optional
+        Expected pose jitter, peak to peak (default the model's, else 0).
 
     Returns
     -------
@@ -718,26 +946,30 @@ def propose_gains(params: Any, model: Any, latency_s: float, required_margin_s: 
         Not even the slowest design of the range meets the margin.
     """
     p, _ = resolve_measured(params, latency_s)
+    jit = _model_jitter(model, jitter_s)
 
     def design_at(wc: float) -> tuple[dict, dict | None, MarginReport | None]:
         obs = {"tuning": "bandwidth", "r": r, "wo": observer_ratio * wc} if observer_ratio is not None else None
         q = _with_gains(p, wc, obs)
         try:   # only whether the margin reaches the requirement: search no further
             rep = delay_margin(q, model=model, latency_s=latency_s, max_extra_s=1.02 * required_margin_s,
-                               search_unstable=False)
+                               search_unstable=False, jitter=False)
         except core.CoreError:
             return q, obs, None
         return q, obs, rep
 
-    def ok(rep: MarginReport | None) -> bool:
-        return rep is not None and rep.stable and rep.margin_s >= required_margin_s
+    def jitter_ok(q: dict) -> bool:
+        return jit <= 0 or _jitter_at(axis_design(q, 0), model, latency_s, jit)[0] >= jit
+
+    def ok(rep: MarginReport | None, q: dict) -> bool:
+        return rep is not None and rep.stable and rep.margin_s >= required_margin_s and jitter_ok(q)
 
     lo_wc, hi_wc = wc_range_radps
     grid = np.geomspace(lo_wc, hi_wc, 24)
     best = None
     for wc in grid:
         q, obs, rep = design_at(float(wc))
-        if ok(rep):
+        if ok(rep, q):
             best = (float(wc), q, obs, rep)
         elif best is not None:
             break
@@ -745,8 +977,9 @@ def propose_gains(params: Any, model: Any, latency_s: float, required_margin_s: 
         q, _, rep = design_at(lo_wc)
         if rep is not None:
             rep = delay_margin(q, model=model, latency_s=latency_s)
+        jtxt = f" and a jitter margin of {jit * 1e3:g} ms (jitter_s)" if jit > 0 else ""
         raise ValueError(f"no design with wc >= {lo_wc:g} rad/s meets a delay margin of "
-                         f"{required_margin_s * 1e3:g} ms; at wc = {lo_wc:g}: "
+                         f"{required_margin_s * 1e3:g} ms{jtxt}; at wc = {lo_wc:g}: "
                          f"{rep.describe() if rep else 'the observer cannot be discretized'}")
     lo = best[0]
     hi = float(grid[min(int(np.searchsorted(grid, lo)) + 1, grid.size - 1)])
@@ -754,11 +987,12 @@ def propose_gains(params: Any, model: Any, latency_s: float, required_margin_s: 
         while hi - lo > tolerance_radps:
             mid = 0.5 * (lo + hi)
             q, obs, rep = design_at(mid)
-            if ok(rep):
+            if ok(rep, q):
                 lo, best = mid, (mid, q, obs, rep)
             else:
                 hi = mid
     wc, q, obs, _ = best
     rep = delay_margin(q, model=model, latency_s=latency_s)
     observer = obs if obs is not None else {"lambda": list(q["obs"][0]["lambda"]), "r": q["obs"][0].get("r", 1)}
-    return ProposedGains(wc, wc * wc, 2 * wc, observer, rep, q)
+    jm = _jitter_at(axis_design(q, 0), model, latency_s, jit)[0] if jit > 0 else None
+    return ProposedGains(wc, wc * wc, 2 * wc, observer, rep, q, jm)
