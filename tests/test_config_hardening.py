@@ -651,7 +651,7 @@ def test_mocap_latency_beyond_the_ring_names_latency():
     with pytest.raises(ScenarioError) as exc:
         load_scenario(PAPER_FLIGHT, ["sensing.mocap.latency_s=0.5"])
     assert exc.value.problems == ["sensing.mocap.latency_s = 0.5: refused by the core: holds more than 62 frames "
-                                  "(its ring) at rate_hz = 200; allowed: latency_s <= 0.31 s"]
+                                  "(its ring) at rate_hz = 200; allowed: latency_s + jitter_s <= 0.31 s"]
 
 
 def test_a_file_name_with_a_newline_stays_on_one_line(tmp_path):

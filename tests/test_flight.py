@@ -57,9 +57,9 @@ def no_wind():
 
 
 def test_signals_named_with_units():
-    assert len(FLIGHT_SIGNALS) == len(set(FLIGHT_SIGNALS)) == 66
+    assert len(FLIGHT_SIGNALS) == len(set(FLIGHT_SIGNALS)) == 67
     for name in ("t_s", "thrust_n", "thrust_true_n", "xi_z_hat_mps2", "rc_throttle_sent_us",
-                 "rc_throttle_recv_us", "motor_3", "wind_x_mps", "link_lost", "mocap_fresh"):
+                 "rc_throttle_recv_us", "motor_3", "wind_x_mps", "link_lost", "mocap_fresh", "pose_age_s"):
         assert name in FLIGHT_SIGNALS
 
 

@@ -25,7 +25,8 @@ static const char *const fs_names[QA_FS_COUNT] = {
     "thrust_true_n",
     "wind_x_mps", "wind_y_mps", "wind_z_mps",
     "link_lost",
-    "thrust_saturated", "angle_saturated"
+    "thrust_saturated", "angle_saturated",
+    "pose_age_s"
 };
 
 const char *qa_flight_signal_name(int sig)
@@ -178,6 +179,7 @@ typedef struct {
 typedef struct {
     qa_ref_sample r;
     qa_real meas_pos[3], meas_eta[3];
+    qa_real meas_t_capture;        /* capture time of the held frame (NaN: none yet) */
     int fresh;
     qa_outer_output oo;            /* the shared outer loop's output this tick */
     qa_rc_channels rc_sent;
@@ -232,6 +234,7 @@ static void fs_log(const fs_world *w, const fs_tick *k, qa_real t,
     v[QA_FS_LINK_LOST] = (qa_real)k->lost;
     v[QA_FS_SAT_THRUST] = (qa_real)k->oo.sat_thrust;
     v[QA_FS_SAT_ANGLE] = (qa_real)k->oo.sat_angle;
+    v[QA_FS_POSE_AGE] = t - k->meas_t_capture; /* NaN before the first frame */
     for (i = 0; i < QA_FS_COUNT; i++) out[(long)i * capacity + row] = v[i];
 }
 
@@ -251,6 +254,7 @@ static void outer_tick(const qa_flight_config *c, fs_world *w, qa_real t, fs_tic
     k->fresh = qa_mocap_read(&w->mocap, t, &f);
     if (f.index >= 0) {
         for (i = 0; i < 3; i++) { k->meas_pos[i] = f.pos_m[i]; k->meas_eta[i] = f.eta_rad[i]; }
+        k->meas_t_capture = f.t_capture_s;
     } /* else: no frame yet, keep the initial pose set by the caller */
     /* the shared outer loop: laws on this instant's estimates, then the observers advance
      * (correction only with a new frame, prediction otherwise) */
@@ -326,6 +330,7 @@ int qa_flight_run(const qa_flight_config *c, qa_real *out, int capacity, qa_flig
         k = zero;
     }
     for (i = 0; i < 3; i++) k.meas_pos[i] = c->pos0_m[i];
+    k.meas_t_capture = (qa_real)NAN;
     k.meas_eta[0] = c->yaw0_rad; k.meas_eta[1] = QA_R(0.0); k.meas_eta[2] = QA_R(0.0);
     for (i = 0; i < 4; i++) bo.motor[i] = c->bf.motor_idle;
 

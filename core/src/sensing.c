@@ -87,6 +87,7 @@ void qa_mocap_params_default(qa_mocap_params *p)
     if (!p) return;
     p->rate_hz = QA_R(200.0);
     p->latency_s = QA_R(0.005);
+    p->jitter_s = 0;
     p->pos_noise_m = QA_R(0.0005);
     p->ang_noise_rad = QA_R(0.0035);
     p->drop_prob = QA_R(0.01);
@@ -96,13 +97,13 @@ void qa_mocap_params_default(qa_mocap_params *p)
 int qa_mocap_check(const qa_mocap_params *p)
 {
     if (!p) return QA_ERR_NULL;
-    if (!qa_isfinite(p->rate_hz) || !qa_isfinite(p->latency_s) || !qa_isfinite(p->pos_noise_m) ||
-        !qa_isfinite(p->ang_noise_rad) || !qa_isfinite(p->drop_prob))
+    if (!qa_isfinite(p->rate_hz) || !qa_isfinite(p->latency_s) || !qa_isfinite(p->jitter_s) ||
+        !qa_isfinite(p->pos_noise_m) || !qa_isfinite(p->ang_noise_rad) || !qa_isfinite(p->drop_prob))
         return QA_ERR_NONFINITE;
-    if (!(p->rate_hz > 0) || p->latency_s < 0 || p->pos_noise_m < 0 || p->ang_noise_rad < 0 ||
+    if (!(p->rate_hz > 0) || p->latency_s < 0 || p->jitter_s < 0 || p->pos_noise_m < 0 || p->ang_noise_rad < 0 ||
         p->drop_prob < 0 || !(p->drop_prob < QA_R(1.0)))
         return QA_ERR_PARAM;
-    if (p->latency_s * p->rate_hz > (qa_real)(QA_MOCAP_RING - 2)) return QA_ERR_CAPACITY;
+    if ((p->latency_s + p->jitter_s) * p->rate_hz > (qa_real)(QA_MOCAP_RING - 2)) return QA_ERR_CAPACITY;
     return QA_OK;
 }
 
@@ -123,6 +124,7 @@ int qa_mocap_init(qa_mocap *m, const qa_mocap_params *p)
     /* stream constant keeps mocap, link and wind streams apart for equal seeds */
     qa_rng_seed(&m->rng, (uint64_t)(unsigned)p->seed ^ 0x6D6F636170000000ULL);
     m->head = 0; m->count = 0; m->next_index = 0;
+    m->last_due_s = -(qa_real)INFINITY;
     m->captured = 0; m->dropped = 0; m->delivered = 0; m->overwritten = 0;
     frame_none(&m->last);
     return QA_OK;
@@ -157,8 +159,13 @@ int qa_mocap_capture(qa_mocap *m, qa_real t, const qa_real pos_m[3], const qa_re
         m->count--;
         m->overwritten++;
     }
-    f = &m->ring[(m->head + m->count) % QA_MOCAP_RING];
+    i = (m->head + m->count) % QA_MOCAP_RING;
+    f = &m->ring[i];
     m->count++;
+    /* delivery: latency + jitter U[0, 1) (drawn only with jitter), order kept */
+    m->due_s[i] = t + m->p.latency_s + (m->p.jitter_s > 0 ? m->p.jitter_s * qa_rng_uniform(&m->rng) : QA_R(0.0));
+    if (m->due_s[i] < m->last_due_s) m->due_s[i] = m->last_due_s;
+    m->last_due_s = m->due_s[i];
     f->t_capture_s = t;
     f->index = idx;
     for (i = 0; i < 3; i++) {
@@ -175,7 +182,7 @@ int qa_mocap_read(qa_mocap *m, qa_real t, qa_mocap_frame *out)
     if (!m) return 0;
     while (m->count > 0) {
         const qa_mocap_frame *f = &m->ring[m->head];
-        if (f->t_capture_s + m->p.latency_s > t + time_slack(t)) break;
+        if (m->due_s[m->head] > t + time_slack(t)) break;
         m->last = *f;
         m->head = (m->head + 1) % QA_MOCAP_RING;
         m->count--;

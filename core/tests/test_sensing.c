@@ -53,6 +53,49 @@ static void test_mocap_latency(void)
     CHECK(qa_mocap_init(&m, &p) == QA_ERR_CAPACITY);
 }
 
+static void test_mocap_jitter(void)
+{
+    /* Given 200 Hz, 25 ms latency + U[0, 10 ms) jitter, no noise or drops, a reader at
+     * 4 kHz: every frame is read 25–35 ms (+ one reader step) after its capture, in capture
+     * order, none lost; the age's median is about 30 ms (order kept: a frame waits for the
+     * one before it when that one drew 5 ms more, probability 1/8: both are then read at
+     * once, the older one never seen). */
+    qa_mocap_params p;
+    qa_mocap m;
+    qa_mocap_frame f;
+    qa_real eta[3] = { 0, 0, 0 };
+    int k, n = 0, last = -1, order_ok = 1, below = 0;
+    double lo = 1, hi = 0;
+    qa_mocap_params_default(&p);
+    p.latency_s = QA_R(0.025); p.jitter_s = QA_R(0.010); p.pos_noise_m = 0; p.ang_noise_rad = 0; p.drop_prob = 0;
+    CHECK(qa_mocap_init(&m, &p) == QA_OK);
+    for (k = 0; k < 4000 * 20; k++) {
+        qa_real t = (qa_real)k / 4000, pos[3] = { 0, 0, 0 };
+        qa_mocap_capture(&m, t, pos, eta);
+        if (qa_mocap_read(&m, t, &f)) {
+            double a = (double)t - (double)f.t_capture_s;
+            order_ok &= f.index > last;
+            last = f.index;
+            lo = a < lo ? a : lo;
+            hi = a > hi ? a : hi;
+            below += a < 0.030;
+            n++;
+        }
+    }
+    printf("mocap jitter: age %.4f … %.4f s, %d of %d read below 30 ms, %d captured, %d delivered\n",
+           lo, hi, below, n, m.captured, m.delivered);
+    CHECK(order_ok);
+    CHECK(lo >= 0.025 - 1e-6 && hi <= 0.035 + 0.00025 + 1e-6);
+    CHECK(m.delivered + m.count == m.captured && m.dropped == 0);
+    /* read one by one but where a wait made two due at once (~1/8); about half below 30 ms */
+    CHECK(n > 3300 && below > 0.45 * n && below < 0.65 * n);
+    /* the capacity holds latency + jitter */
+    p.latency_s = QA_R(0.25); p.jitter_s = QA_R(0.1);
+    CHECK(qa_mocap_init(&m, &p) == QA_ERR_CAPACITY);
+    p.jitter_s = QA_R(-0.001);
+    CHECK(qa_mocap_check(&p) == QA_ERR_PARAM);
+}
+
 static void test_mocap_noise_drops(void)
 {
     /* Given 1 % drops and 0.5 mm / 3.5 mrad noise, over 100 000 frames the drop rate is
@@ -172,6 +215,7 @@ int main(void)
 {
     test_rng();
     test_mocap_latency();
+    test_mocap_jitter();
     test_mocap_noise_drops();
     test_link_stats();
     test_link_fifo();

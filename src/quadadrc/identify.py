@@ -525,13 +525,23 @@ def identify_flight_sim(result: Any, *, t_from_s: float = 1.0, **fit: Any) -> In
     air = (t >= t_from_s) & (z > z[0] + 0.02)
     if air.sum() < 20:
         raise ValueError("the flight has fewer than 20 airborne samples")
-    ident = identify_signals(t[air], s["theta_ref_rad"][air], s["phi_ref_rad"][air], t[air], s["theta_rad"][air],
-                             s["phi_rad"][air], source="in-silico flight", **fit)
-    # pose latency: the measured pitch is the true one delayed (held samples, no lag)
-    lat = pure_delay(t[air], s["theta_rad"][air], s["theta_meas_rad"][air])
-    return InnerLoopIdentification(ident.pitch, ident.roll, latency_s=lat, source=ident.source,
-                                   notes=["delay_s: setpoint sent -> true angle (link + inner loop); latency_s: "
-                                          "true -> measured pose (motion capture), fitted as a pure delay"])
+    # the pose's age when the loop used it (logged by the core: tick − capture time of the
+    # held frame), on the ticks a new frame arrived, as quadadrc fly's log has it
+    ages = None
+    if "pose_age_s" in s:
+        fresh = np.asarray(s["mocap_fresh"])[air] == 1
+        ages = np.asarray(s["pose_age_s"])[air][fresh]
+        ages = ages[np.isfinite(ages)]
+    if ages is not None and ages.size:
+        lat, lat_note = float(np.median(ages)), "the median pose age (tick - capture)"
+    else:   # the measured pitch is the true one delayed (held samples, no lag)
+        lat, lat_note = pure_delay(t[air], s["theta_rad"][air], s["theta_meas_rad"][air]), \
+            "true -> measured pose (motion capture), fitted as a pure delay"
+    return identify_signals(t[air], s["theta_ref_rad"][air], s["phi_ref_rad"][air], t[air], s["theta_rad"][air],
+                            s["phi_rad"][air], source="in-silico flight", latency_s=lat,
+                            latency_samples_s=ages if ages is not None and ages.size else None,
+                            notes=["delay_s: setpoint sent -> true angle (link + inner loop); latency_s: "
+                                   + lat_note], **fit)
 
 
 def pure_delay(t: Sequence[float], x: Sequence[float], x_delayed: Sequence[float], max_s: float = 0.1,

@@ -70,6 +70,7 @@ typedef enum {
     QA_FS_WIND_X, QA_FS_WIND_Y, QA_FS_WIND_Z,                       /* air velocity at the drone */
     QA_FS_LINK_LOST,                                                /* this tick's packet lost */
     QA_FS_SAT_THRUST, QA_FS_SAT_ANGLE,
+    QA_FS_POSE_AGE,                                                 /* t − capture time of the held pose */
     QA_FS_COUNT
 } qa_flight_signal;
 

@@ -32,12 +32,16 @@ qa_real qa_rng_uniform(qa_rng *r);
 qa_real qa_rng_gauss(qa_rng *r);
 
 /* ---- motion capture ---- */
-/* frames in flight: latency_s * rate_hz <= QA_MOCAP_RING - 2 */
+/* frames in flight: (latency_s + jitter_s) * rate_hz <= QA_MOCAP_RING - 2 */
 #define QA_MOCAP_RING 64
 
+/* Delivery of a frame = capture + latency_s + jitter_s · U[0, 1), never before the frame
+ * captured before it (one wire, one UDP path: no reordering). jitter_s = 0: the fixed
+ * latency (and the noise sequence of a run without jitter). */
 typedef struct {
     qa_real rate_hz;           /* sample rate (VICON about 200, §8) */
-    qa_real latency_s;         /* capture-to-delivery delay, >= 0 */
+    qa_real latency_s;         /* capture-to-delivery delay, >= 0 (the least one with jitter) */
+    qa_real jitter_s;          /* uniform extra delivery delay, >= 0 */
     qa_real pos_noise_m;       /* white Gaussian noise std on x, y, z */
     qa_real ang_noise_rad;     /* white Gaussian noise std on ψ, θ, φ (ψ re-wrapped) */
     qa_real drop_prob;         /* probability a frame is lost, in [0, 1) */
@@ -55,6 +59,8 @@ typedef struct {
     qa_mocap_params p;
     qa_rng rng;
     qa_mocap_frame ring[QA_MOCAP_RING]; /* captured, not yet delivered; oldest at head */
+    qa_real due_s[QA_MOCAP_RING];       /* each one's delivery time */
+    qa_real last_due_s;                 /* the newest frame's: the next is never due before */
     int head, count;
     int next_index;            /* number of the next capture; it is due at next_index / rate */
     int captured, dropped, delivered, overwritten;
@@ -62,7 +68,7 @@ typedef struct {
 } qa_mocap;
 
 /* Defaults (guesses for a 12-camera VICON, document them in the scenario): 200 Hz,
- * 5 ms latency, 0.5 mm and 0.2° (3.5 mrad) noise, 1 % dropped frames, seed 1. */
+ * 5 ms latency, no jitter, 0.5 mm and 0.2° (3.5 mrad) noise, 1 % dropped frames, seed 1. */
 void qa_mocap_params_default(qa_mocap_params *p);
 int qa_mocap_check(const qa_mocap_params *p);
 int qa_mocap_init(qa_mocap *m, const qa_mocap_params *p);
@@ -72,7 +78,7 @@ qa_real qa_mocap_next_capture_s(const qa_mocap *m);
  * call samples once, at t, and skips the missed slots). Noise and drop are drawn here.
  * Returns 1 when a frame was taken (dropped or not), 0 when none was due. */
 int qa_mocap_capture(qa_mocap *m, qa_real t, const qa_real pos_m[3], const qa_real eta_rad[3]);
-/* The consumer looks at time t: the newest frame with t_capture + latency <= t becomes
+/* The consumer looks at time t: the newest frame due (delivered) by t becomes
  * the held frame. Returns 1 when it is newer than the one held before ("fresh"), 0 when
  * there is no new frame (out then repeats the held frame; t_capture_s NaN if none yet). */
 int qa_mocap_read(qa_mocap *m, qa_real t, qa_mocap_frame *out);

@@ -79,10 +79,12 @@ class InnerLoopSpec(Strict):
 
 
 class MocapSpec(Strict):
-    """Motion capture (``qa_mocap_params``): rate, latency, white noise, dropped frames."""
+    """Motion capture (``qa_mocap_params``): rate, latency (delivery latency + U[0, jitter),
+    order kept), white noise, dropped frames."""
 
     rate_hz: PositiveFloat
     latency_s: NonNegativeFloat
+    jitter_s: NonNegativeFloat = 0.0
     pos_noise_m: NonNegativeFloat
     ang_noise_rad: NonNegativeFloat
     drop_prob: Fraction
@@ -311,7 +313,7 @@ def flight_outer_params(scn: "FlightScenarioSpec", sticks: Mapping[str, Any], mo
     # "measured": what quadadrc fly would measure in this flight (runtime/latency.py)
     mocap, link = scn.sensing.mocap, scn.sensing.link
     if params["pose_latency_s"] == MEASURED:
-        params["pose_latency_s"] = mocap.latency_s
+        params["pose_latency_s"] = mocap.latency_s + 0.5 * mocap.jitter_s
     if params["input_latency_s"] == MEASURED:
         params["input_latency_s"] = link.latency_s + 0.5 * link.jitter_s
     return params
@@ -473,10 +475,10 @@ def check_flight_with_core(scn: FlightScenarioSpec, source: str = "") -> None:
     status("inner_loop", lib.qa_bf_init(ffi.new("qa_bf *"), ffi.addressof(c, "bf")), "Betaflight-like loop",
            ("bf",), bf_ok)
     mo = scn.sensing.mocap
-    if mo.latency_s * mo.rate_hz > lib.QA_MOCAP_RING - 2:
+    if (mo.latency_s + mo.jitter_s) * mo.rate_hz > lib.QA_MOCAP_RING - 2:
         problems.append(f"sensing.mocap.latency_s = {mo.latency_s!r}: refused by the core: holds more than "
-                        f"{lib.QA_MOCAP_RING - 2} frames (its ring) at rate_hz = {mo.rate_hz:g}; allowed: latency_s <= "
-                        f"{(lib.QA_MOCAP_RING - 2) / mo.rate_hz:g} s")
+                        f"{lib.QA_MOCAP_RING - 2} frames (its ring) at rate_hz = {mo.rate_hz:g}; allowed: latency_s "
+                        f"+ jitter_s <= {(lib.QA_MOCAP_RING - 2) / mo.rate_hz:g} s")
     else:
         status("sensing.mocap", lib.qa_mocap_check(ffi.addressof(c, "mocap")), "motion capture")
     status("sensing.link", lib.qa_link_check(ffi.addressof(c, "link")), "link")
