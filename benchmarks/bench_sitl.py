@@ -59,23 +59,24 @@ class Case:
     paper: bool = False          # flown --flights times (else --others)
 
 
+#: The paper's x–y observers (ζ 4, ωn 35, p = ωn) instead of lab-sitl's (s + 10)³.
+PAPER_XY_OBSERVERS = [f"outer_loop.observer.{a}.{k}={v}" for a in "xy" for k, v in (("zeta", 4.0), ("wn", 35.0))]
+
 CASES = [
     Case("paper", "paper circle r 0.5 m, 0.1 Hz", "0 breaches, RMS <= 2 cm", paper=True),
     Case("paper_jump", "paper circle, the paper's jump onto it (circle_entry = jump)", "-",
          lab_set=["reference.circle_entry=\"jump\""]),
-    Case("paper_lag", "paper circle, inner_lag_s 0.15", "0 breaches, RMS <= 2 cm",
-         lab_set=["outer_loop.inner_lag_s=0.15"]),
+    Case("paper_nolag", "paper circle, inner_lag_s 0", "-", lab_set=["outer_loop.inner_lag_s=0.0"]),
     Case("latency30_off", "30 ± 5 ms pose latency, no compensation", "-", latency_s=0.030, jitter_s=0.005),
     Case("latency30_on", "30 ± 5 ms pose latency, compensated", "0 breaches, RMS <= 3 cm",
          latency_s=0.030, jitter_s=0.005, compensate=True),
+    Case("latency30_paper_obs", "30 ± 5 ms compensated, the paper's x–y observers", "-",
+         lab_set=PAPER_XY_OBSERVERS, latency_s=0.030, jitter_s=0.005, compensate=True),
     Case("latency60_off", "60 ms pose latency, no compensation", "-", latency_s=0.060),
     Case("latency60_on", "60 ms pose latency, compensated", "0 breaches, RMS <= 5 cm",
          latency_s=0.060, compensate=True),
     Case("fast", "r 1 m at 0.2 Hz", "RMS <= 3 cm, tilt <= 30°", lab_set=FAST_CIRCLE),
-    Case("fast_lag_only", "r 1 m at 0.2 Hz, inner_lag_s 0.15", "RMS <= 3 cm, tilt <= 30°",
-         lab_set=FAST_CIRCLE + ["outer_loop.inner_lag_s=0.15"]),
-    Case("fast_lag", "r 1 m at 0.2 Hz, inner_lag_s 0.15 + input latency", "RMS <= 3 cm, tilt <= 30°",
-         lab_set=FAST_CIRCLE + ["outer_loop.inner_lag_s=0.15"], compensate=True),
+    Case("fast_nolag", "r 1 m at 0.2 Hz, inner_lag_s 0", "-", lab_set=FAST_CIRCLE + ["outer_loop.inner_lag_s=0.0"]),
     Case("heading90", "take-off heading 90°", "as heading 0°", yaw_deg=90.0),
     Case("heading180", "take-off heading 180°", "as heading 0°", yaw_deg=180.0),
     Case("yaw_to_90", "take-off at 0°, reference yaw 90° (turns in the climb)", "as heading 0°",

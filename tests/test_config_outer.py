@@ -69,6 +69,7 @@ def test_the_paper_models_adrc_position_loop_is_the_same_spec():
     lab_data["outer_loop"] = dict(_toml(SIM)["outer_loop"], mass_kg=0.45, period_s=0.005)
     del lab_data["outer_loop"]["thrust_min_n"], lab_data["outer_loop"]["thrust_max_n"]   # the lab's stick map
     lab_data["outer_loop"]["gains"] = lab_data["outer_loop"]["gains"] | {"k0xy": 2.0, "k1xy": 3.0}
+    del lab_data["inner_loop_model"]       # SITL's firmware: that table's margin is not this test's
     lab = validate_lab_config(lab_data)                   # the paper model's table flies too
     assert lab.outer_loop.observer == scn.outer_loop.observer
 
@@ -298,14 +299,32 @@ def test_measured_latency_is_the_fly_loops_word_and_a_flight_scenario_takes_what
         load_scenario(SIM, ["outer_loop.pose_latency_s='measured'"])
 
 
+def test_the_inner_loop_lead_buys_delay_margin_against_sitls_firmware():
+    """examples/lab-sitl.toml carries SITL's identified attitude loop (τ 121 ms, T 24.4 ms)
+    and leads by τ + T (inner_lag_s 0.15): ≈ 155 ms of delay margin, no warning; without
+    the lead the same gains keep ≈ 34 ms, under the 50 ms warning line."""
+    from quadadrc import margin
+
+    def dm(extra):
+        cfg = load_lab_config(LAB_SITL, extra, check_files=False)
+        m = cfg.inner_loop_model
+        rep = margin.delay_margin(lab_outer_params(cfg), m.tau_s, m.delay_s, m.latency_s)
+        return rep.margin_s, [w for w in cfg.warnings if w.startswith("inner_loop_model")]
+
+    led, led_warn = dm([])
+    flat, flat_warn = dm(["outer_loop.inner_lag_s=0.0"])
+    assert 0.130 < led < 0.180 and not led_warn, (led, led_warn)
+    assert 0.025 < flat < 0.045 and len(flat_warn) == 1 and "below 50 ms" in flat_warn[0], (flat, flat_warn)
+
+
 def test_an_identified_inner_loop_refuses_gains_without_delay_margin():
     """[inner_loop_model] (quadadrc identify): the paper's gains and observers keep ≈ 29 ms of
-    delay margin (sampled, current form) with the in-silico Betaflight-like loop (τ 171 ms,
-    T 31.5 ms); ωc = 2.5 rad/s has none."""
+    delay margin (sampled, current form, no inner-loop lead) with the in-silico
+    Betaflight-like loop (τ 171 ms, T 31.5 ms); ωc = 2.5 rad/s has none."""
     from quadadrc.runtime import labconfig
 
     model = ["inner_loop_model.tau_s=0.171", "inner_loop_model.delay_s=0.0315", "inner_loop_model.latency_s=0.005",
-             "inner_loop_model.warn_margin_s=0.025"]
+             "inner_loop_model.warn_margin_s=0.025", "inner_loop_model.jitter_s=0.0", "outer_loop.inner_lag_s=0.0"]
     model += [f"outer_loop.observer.{a}.{k}={v}" for a in "xy" for k, v in (("zeta", 4.0), ("wn", 35.0))]
     ok = labconfig.load_lab_config(LAB_SITL, model, check_files=False)
     assert not [w for w in ok.warnings if w.startswith("inner_loop_model")]

@@ -129,7 +129,7 @@ BAD = {
     "negative CT gain": (["controller.ct.position.L=-1"], ["controller.ct.position.L", "-1", "greater than 0"]),
     "unknown controller": (["run.controllers=['adrc', 'lqr']"], ["run.controllers.1", "'lqr'", "'adrc', 'ct' or 'pid'"]),
     "unknown plant model": (["plant.model='quadx'"], ["plant.model", "'quadx'", "'paper'"]),
-    "unknown reference kind": (["reference.segments.0.kind='spiral'"], ["reference.segments.0.kind", "'spiral'", "'lissajous'"]),
+    "unknown reference kind": (["reference.segments.0.kind='helix'"], ["reference.segments.0.kind", "'helix'", "'lissajous'"]),
     "unknown method": (["outer_loop.observer_method='tustin'"],
                        ["outer_loop.observer_method", "'tustin'", "'euler', 'rk4', 'zoh' or 'sampled'"]),
     "unknown estimator form": (["outer_loop.estimator_form='kalman'"],

@@ -13,8 +13,8 @@ below). Inside the same namespace run
   ANGLE-mode PID loop as the inner loop.
 
 Run 1 flies the LAB.toml's ``[reference]``: take-off, hover at 1 m, the paper's circle
-(r = 0.5 m, ω = 2π/10), hover, land, disarm; the flight log must show hover error
-below 10 cm. Run 2 cuts the pose stream during the hover: the supervisor must go
+(r = 0.5 m, ω = 2π/10, entered and left along 5 s spirals), hover, land, disarm; the
+flight log must show hover error below 10 cm and issue 10's circle RMS <= 2 cm. Run 2 cuts the pose stream during the hover: the supervisor must go
 HOLD → DESCEND → DISARMED, and the drone must come down. Both end with MSP_STATUS
 saying disarmed. Also: the throttle → motor-output curve the LAB.toml's thrust map is
 derived from is re-measured against SITL; a firmware left at serial_update_rate_hz = 100
@@ -161,7 +161,9 @@ def test_sitl_flies_circle_and_lands(sitl_binary, lab, tmp_path):
     assert ph["circle"] is not None and m["circle_samples"] > 1000, detail
     print(f"\nSITL flight: {m} timings={fl.timings}")
     assert m["hover_max_m"] < HOVER_ERROR_MAX_M, f"{m}\n{detail}"
-    assert m["circle_rms_m"] < 0.15 and m["circle_max_m"] < 0.30, f"{m}\n{detail}"
+    # issue 10's target RMS <= 2 cm over the manoeuvre (spiral on, lap, spiral off); flown:
+    # 0.4-0.5 cm, max 0.6-0.8 cm (benchmarks/bench_sitl.py)
+    assert m["circle_rms_m"] < 0.02 and m["circle_max_m"] < 0.03, f"{m}\n{detail}"
     # landed: on the ground, and the firmware itself says disarmed
     assert fl.truth[-1, 3] < 0.05, f"truth z at the end {fl.truth[-1, 3]:.3f} m\n{detail}"
     assert not fl.fc_armed, f"MSP_STATUS still armed after the flight\n{detail}"
@@ -226,9 +228,8 @@ def test_sitl_pose_loss_failsafe_descends_and_disarms(sitl_binary, lab, tmp_path
 
 def _circle_ok(fl: SitlFlight, rms_max_m: float, what: str, steady_max_m: float = 0.03) -> dict:
     """The common asserts of a flown circle: flew, no breach, landed, disarmed, the circle's
-    RMS in the test's window (2 s after the jump: it holds the jump's transient, ~4 cm) and
-    from 5 s after the jump (the tracking: ~0.1 cm at no latency, ~1.2 cm at 30 ms
-    compensated); returns the metrics."""
+    RMS over the manoeuvre (spiral on, lap, spiral off: 0.4-0.5 cm at no latency, ~1.1 cm at
+    30 ms compensated) and over the lap; returns the metrics."""
     names = fl.event_names()
     detail = f"{what}\ntransitions={fl.transitions()}\ntimings={fl.timings}\n{fl.describe()}"
     assert fl.fly_rc == 0, f"quadadrc fly exited {fl.fly_rc}\n{detail}"
@@ -255,7 +256,7 @@ def test_sitl_pose_latency_30ms_compensated(sitl_binary, tmp_path):
 
     sets, measured = compensation_overrides(0.030)
     fl = Flight(sitl_binary, None, tmp_path, lab_set=sets, pose_latency_s=0.030, pose_jitter_s=0.005).run()
-    m = _circle_ok(fl, 0.06, f"30 ± 5 ms pose latency, compensated ({'measured' if measured else 'configured'})")
+    m = _circle_ok(fl, 0.03, f"30 ± 5 ms pose latency, compensated ({'measured' if measured else 'configured'})")
     assert 0.027 < m["pose_age_median_s"] < 0.037, m
     lat = fl.events_of("latency")
     assert len(lat) == 1 and lat[0]["t_s"] == pytest.approx(fl.t_takeoff(), abs=0.01), lat
@@ -269,7 +270,7 @@ def test_sitl_heading_90_flies_the_circle(sitl_binary, tmp_path):
     (angle references (24)–(25) at the measured ψ) flies the world-frame circle as at 0°,
     and the heading is held."""
     fl = Flight(sitl_binary, None, tmp_path, yaw_deg=90.0).run()
-    _circle_ok(fl, 0.06, "take-off heading 90°", steady_max_m=0.02)
+    _circle_ok(fl, 0.02, "take-off heading 90°", steady_max_m=0.02)
     r = fl.rec
     t = r["t_s"] - fl.t_takeoff()
     sel = (t > 3.0) & (t < fl.cfg.reference.phases()["end"])

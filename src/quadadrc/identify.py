@@ -177,6 +177,8 @@ class InnerLoopIdentification:
             spread = (f": p1 {self.latency_p1_s * 1e3:.1f} ms, p99 {self.latency_p99_s * 1e3:.1f} ms"
                       if self.latency_p1_s is not None and self.latency_p99_s is not None else "")
             lines.append(f"jitter_s = {self.jitter_s:.4f}    # its spread, peak to peak about the median{spread}")
+        lines.append(f"# and in [outer_loop]: inner_lag_s = {m['tau_s'] + m['delay_s']:.3f}  (tau + delay: the x-y law leads "
+                     "by the attitude loop's lag; more margin, and fast paths tracked 2-4x closer)")
         return "\n".join(lines) + "\n"
 
     def to_dict(self) -> dict:
