@@ -146,10 +146,14 @@ def test_the_model_is_identified_from_the_paper_flight(paper_flight):
 #: (ωc, observer bandwidth ωo or None for the paper's ζ = 4, ωn = 35, mocap latency or None
 #: for the scenario's 5 ms, outer-loop fields changed)
 LAG = {"inner_lag_s": 0.171}
-TRACKING = [(1.5, None, None, None), (1.5, None, None, LAG), (1.5, None, None, {"pose_latency_s": 0.005})]
+#: The compensated cases fly the paper's RK4 observers: their Smith prediction is the
+#: exactly sampled plant (qa_gpio_predict). It was the observers' own map ad + ld C, whose
+#: velocity-to-position term is 0.45 Ts for RK4, and then both oscillated (margin < 0).
+TRACKING = [(1.5, None, None, None), (1.5, None, None, LAG), (1.5, None, None, {"pose_latency_s": 0.005}),
+            (1.5, None, None, {"pose_latency_s": 0.005, "input_latency_s": 0.0315}),
+            (1.5, None, 0.030, {"pose_latency_s": 0.030, "input_latency_s": 0.015})]
 OSCILLATING = [(2.5, None, None, None), (2.5, 20.0, None, None), (2.5, 30.0, None, None), (2.5, 40.0, None, None),
-               (1.5, 20.0, None, None), (1.5, None, 0.06, None),
-               (1.5, None, None, {"pose_latency_s": 0.005, "input_latency_s": 0.0315})]
+               (1.5, 20.0, None, None), (1.5, None, 0.06, None)]
 
 
 @pytest.mark.parametrize("case", TRACKING + OSCILLATING, ids=str)
@@ -203,11 +207,15 @@ def test_different_axes_are_reported_separately():
 
 def test_latency_compensation_is_part_of_the_design():
     """The core's Smith predictor (pose_latency_s, input_latency_s) is in the linear loop:
-    compensating a 20 ms pose latency raises the margin (16 → 140 ms)."""
+    compensating a 20 ms pose latency raises the margin from 16 to 30 ms, most of the way
+    back to the 36 ms of the loop without that latency (a prediction by the exact plant
+    cannot do better than no delay)."""
+    none = margin.delay_margin(_outer(), model=PAPER_MODEL, latency_s=0.0)
     plain = margin.delay_margin(_outer(), model=PAPER_MODEL, latency_s=0.02)
     comp = margin.delay_margin(_outer(pose_latency_s=0.02), model=PAPER_MODEL, latency_s=0.02)
     assert margin.axis_design(_outer(pose_latency_s=0.02)).delay_samples == 4
-    assert plain.stable and comp.margin_s > plain.margin_s + 0.1
+    assert plain.stable and comp.margin_s > plain.margin_s + 0.010
+    assert none.margin_s - 0.010 < comp.margin_s < none.margin_s
 
 
 @pytest.mark.parametrize("ratio", [4.0, None])

@@ -186,6 +186,27 @@ static int solve(int n, qa_real *a, qa_real *b)
     return QA_OK;
 }
 
+/* The integrator chain exactly sampled: Φ = e^(A0 dt), (A0 dt)^k / k! on the k-th
+ * superdiagonal (A0 is nilpotent), into phi with row stride `stride`; u enters x2, so
+ * Γ_i = dt^(2−i)/(2−i)! for i <= 1: Γ0 = dt²/2, Γ1 = dt, the others 0. */
+static void chain_sampled(int n, qa_real dt, qa_real *phi, int stride, qa_real *gam)
+{
+    int i, k;
+    qa_real fact;
+    for (i = 0; i < n; i++)
+        for (k = 0; k < n; k++) phi[i * stride + k] = 0;
+    for (i = 0; i < n; i++) {
+        fact = QA_R(1.0);
+        for (k = 0; i + k < n; k++) {
+            if (k > 0) fact *= dt / (qa_real)k;
+            phi[i * stride + i + k] = fact;
+        }
+    }
+    for (i = 0; i < n; i++) gam[i] = 0;
+    gam[0] = dt * dt / QA_R(2.0);
+    gam[1] = dt;
+}
+
 /* QA_DISC_SAMPLED: x̂[k+1] = Φ x̂ + Γ u + Ld (y − x̂1) with Φ = e^(A0 dt), Γ = ∫ e^(A0 s) B ds
  * of the integrator chain (exact: A0 is nilpotent), and Ld by Ackermann so that
  * det(zI − (Φ − Ld C)) = Π (z − e^(s_i dt)), the s_i being the roots of the designed
@@ -200,7 +221,6 @@ static int sampled_design(int n, const qa_real lambda[], qa_real dt, qa_real *ph
     qa_real cp[QA_GPIO_MAX_N + 1], gam[QA_GPIO_MAX_N];
     qa_gpio probe;
     int i, j, k, st;
-    qa_real fact;
     /* desired discrete polynomial: characteristic polynomial of e^(C_λ dt), C_λ the companion
      * matrix of the continuous error polynomial (its eigenvalues are e^(s_i dt)) */
     for (i = 0; i < n * n; i++) comp[i] = 0;
@@ -211,19 +231,7 @@ static int sampled_design(int n, const qa_real lambda[], qa_real dt, qa_real *ph
     for (i = 0; i < n; i++)
         for (j = 0; j < n; j++) probe.ad[i * QA_GPIO_MAX_N + j] = ecomp[i * n + j];
     if ((st = qa_gpio_error_charpoly(&probe, cp)) != QA_OK) return st;
-    /* Φ of the chain: (A0 dt)^k / k! on the k-th superdiagonal; Γ = B dt^(1)/1! shifted */
-    for (i = 0; i < n * n; i++) fi[i] = 0;
-    for (i = 0; i < n; i++) {
-        fact = QA_R(1.0);
-        for (k = 0; i + k < n; k++) {
-            if (k > 0) fact *= dt / (qa_real)k;
-            fi[i * n + i + k] = fact;
-        }
-    }
-    /* u enters x2: Γ_i = dt^(2−i)/(2−i)! for i <= 1, i.e. Γ1 = dt, Γ0 = dt²/2, others 0 */
-    for (i = 0; i < n; i++) gam[i] = 0;
-    gam[0] = dt * dt / QA_R(2.0);
-    gam[1] = dt;
+    chain_sampled(n, dt, fi, n, gam);
     /* one pass over the powers Φ^k: p(Φ) = Σ cp_k Φ^k, and the observability matrix
      * rows C Φ^k (C = e1ᵀ): row k = first row of Φ^k */
     for (i = 0; i < n * n; i++) { pphi[i] = 0; pw[i] = 0; }
@@ -365,6 +373,29 @@ void qa_gpio_step(qa_gpio *o, qa_real y, qa_real u)
         if (!qa_isfinite(xn[i])) xn[i] = 0;
     }
     for (i = 0; i < n; i++) o->x[i] = xn[i];
+}
+
+void qa_gpio_plant(const qa_gpio *o, qa_real phi[], qa_real gamma[])
+{
+    if (!o || !phi || !gamma) return;
+    chain_sampled(o->n, o->dt, phi, QA_GPIO_MAX_N, gamma);
+}
+
+void qa_gpio_predict(const qa_gpio *o, qa_real x[], qa_real u)
+{
+    qa_real phi[QA_GPIO_MAX_N * QA_GPIO_MAX_N], gam[QA_GPIO_MAX_N], xn[QA_GPIO_MAX_N];
+    int i, j, n;
+    if (!o || !x) return;
+    n = o->n;
+    if (!qa_isfinite(u)) u = 0;
+    qa_gpio_plant(o, phi, gam);
+    for (i = 0; i < n; i++) {
+        qa_real s = gam[i] * u;
+        for (j = 0; j < n; j++) s += phi[i * QA_GPIO_MAX_N + j] * x[j];
+        xn[i] = qa_clamp(s, -QA_STATE_LIMIT, QA_STATE_LIMIT);
+        if (!qa_isfinite(xn[i])) xn[i] = 0;
+    }
+    for (i = 0; i < n; i++) x[i] = xn[i];
 }
 
 int qa_gpio_error_charpoly(const qa_gpio *o, qa_real c[])

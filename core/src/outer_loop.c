@@ -103,12 +103,8 @@ void qa_outer_step(qa_outer *c, const qa_real pose[6], int fresh, const qa_ref_s
     for (i = 0; i < 3; i++) {
         if (c->p.estimator_form == QA_FORM_CURRENT && fresh) qa_gpio_current(&c->obs[i], pose[i], est);
         else for (j = 0; j < c->obs[i].n; j++) est[j] = c->obs[i].x[j];
-        if (c->delay > 0) { /* Smith predictor: over the loop delay with the inputs sent since */
-            qa_gpio ahead = c->obs[i];
-            for (j = 0; j < ahead.n; j++) ahead.x[j] = est[j];
-            for (j = c->delay - 1; j >= 0; j--) qa_gpio_step(&ahead, (qa_real)NAN, sent_before(c, i, j));
-            for (j = 0; j < ahead.n; j++) est[j] = ahead.x[j];
-        }
+        if (c->delay > 0) /* Smith predictor: the plant over the loop delay with the inputs sent since */
+            for (j = c->delay - 1; j >= 0; j--) qa_gpio_predict(&c->obs[i], est, sent_before(c, i, j));
         out->pos_hat[i] = est[0];
         out->vel_hat[i] = est[1];
         out->xi_hat[i] = est[2];

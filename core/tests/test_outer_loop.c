@@ -482,11 +482,13 @@ static void test_inner_lag_model(void)
 #define NSTEP 1400
 static void test_loop_delay(void)
 {
-    int form, comp;
+    static const int methods[2] = { QA_DISC_SAMPLED, QA_DISC_RK4 };
+    int form, comp, mi;
+    for (mi = 0; mi < 2; mi++)
     for (form = 0; form < 2; form++)
         for (comp = 0; comp < 2; comp++) {
             static double past[NSTEP + 1][3], hat[NSTEP + 1][3];
-            qa_outer_params p = params(QA_DISC_SAMPLED, form);
+            qa_outer_params p = params(methods[mi], form);
             qa_outer c;
             qa_outer_output o;
             qa_real pose[6], cmd[DI + 1][3], pos0[3] = { 0, 0, 1 };
@@ -519,10 +521,14 @@ static void test_loop_delay(void)
                     double e = fabs(hat[k][i] - past[k + DI][i]);
                     if (e > worst) worst = e;
                 }
-            printf("loop delay %d + %d samples, form %d, compensated %d: max |q̂ − q(t + %d Ts)| = %.3g m, "
-                   "final error %.3g m\n", DP, DI, form, comp, DI, worst, fabs(m.pos[0] - 0.5));
+            printf("loop delay %d + %d samples, %s, form %d, compensated %d: max |q̂ − q(t + %d Ts)| = %.3g m, "
+                   "final error %.3g m\n", DP, DI, mi ? "rk4" : "sampled", form, comp, DI, worst,
+                   fabs(m.pos[0] - 0.5));
             if (comp) {
-                CHECK(worst < (QA_TEST_SINGLE ? 1e-3 : 1e-7));
+                /* RK4: the prediction is the plant's (qa_gpio_predict), not the observer's own
+                 * map ad + ld C (its velocity-to-position term is 0.45 Ts: the loop diverged);
+                 * what is left is the observer's hold bias while it moves */
+                CHECK(worst < (QA_TEST_SINGLE ? 1e-3 : (mi ? 5e-4 : 1e-7)));
                 CHECK(fabs(m.pos[0] - 0.5) < 1e-3 && fabs(m.pos[1] + 0.3) < 1e-3 && fabs(m.pos[2] - 1.2) < 1e-3);
             } else {
                 CHECK(worst > 1e-3);        /* the lag the compensation removes */

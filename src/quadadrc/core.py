@@ -197,6 +197,16 @@ class GPIO:
         check(lib.qa_gpio_hold_bias(self._o, out), "GPIO hold bias")
         return float(out[0])
 
+    @property
+    def plant(self) -> tuple[np.ndarray, np.ndarray]:
+        """(Φ, Γ): the plant the observer sees (the integrator chain with its input) exactly
+        sampled at dt (``qa_gpio_plant``), what a prediction without measurement uses
+        (``qa_gpio_predict``; the outer loop's Smith predictor) whatever the discretization."""
+        n, m = self.n, lib.QA_GPIO_MAX_N
+        phi, gam = ffi.new("qa_real[]", m * m), ffi.new("qa_real[]", m)
+        lib.qa_gpio_plant(self._o, phi, gam)
+        return (np.array([[phi[i * m + j] for j in range(n)] for i in range(n)]), np.array([gam[i] for i in range(n)]))
+
     def current(self, y: float) -> np.ndarray:
         """The current estimate x̂[k|k] for measurement ``y`` (``qa_gpio_current``), without
         advancing the observer."""

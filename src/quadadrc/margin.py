@@ -279,11 +279,11 @@ def _controller(design: AxisDesign, obs=None) -> tuple[np.ndarray, np.ndarray, n
     est = X - np.outer(md, X[0]) + np.outer(md, Y) if current else X.copy()
     q = Y
     if d > 0:
-        # ... predicted over d samples without correction (qa_gpio_step with y = NaN:
-        # x̂ <- (A_d + l_d e1ᵀ) x̂ + b_d u) with the inputs sent since, u_cmd[k−d] … u_cmd[k−1]
-        phi_m = ad + np.outer(ld, np.eye(no)[0])
+        # ... predicted over d samples by the exactly sampled plant (qa_gpio_predict:
+        # x̂ <- Φ x̂ + Γ u) with the inputs sent since, u_cmd[k−d] … u_cmd[k−1]
+        phi, gam = core.GPIO(list(design.lambdas), design.period_s, int(design.method)).plant
         for j in range(d, 0, -1):
-            est = phi_m @ est + np.outer(bd, H[j - 1])
+            est = phi @ est + np.outer(gam, H[j - 1])
         q = est[0]                                   # the law compares the predicted position
     v, xi = est[1], est[2]
     u = -xi - k1 * v - k0 * q

@@ -61,6 +61,15 @@ void qa_gpio_step(qa_gpio *o, qa_real y, qa_real u);
  * x̂[k+1|k] = Φm x̂[k|k] + bd u is exactly qa_gpio_step: the same recursion and poles,
  * the law just uses the estimate one sample fresher (current-estimator form). */
 void qa_gpio_current(const qa_gpio *o, qa_real y, qa_real xc[]);
+/* The plant the observer sees, the integrator chain with its input, exactly sampled at dt:
+ * x[k+1] = phi x[k] + gamma u[k], phi = e^(A0 dt) (phi_ij = dt^(j−i)/(j−i)!, row stride
+ * QA_GPIO_MAX_N), gamma = (dt²/2, dt, 0 …): whatever the observer's discretization (for
+ * QA_DISC_SAMPLED phi = ad + ld C and gamma = bd; for RK4 and ZOH ad + ld C is not the
+ * plant: at the paper's gains its velocity-to-position term is 0.45 dt). */
+void qa_gpio_plant(const qa_gpio *o, qa_real phi[], qa_real gamma[]);
+/* One sample of that plant, no measurement: x <- phi x + gamma u (n values), an open-loop
+ * prediction such as the Smith predictor's over a loop delay; non-finite u counts as 0. */
+void qa_gpio_predict(const qa_gpio *o, qa_real x[], qa_real u);
 /* Measurement-hold bias of the design: the steady error of ξ̂ (x̂3) per unit speed while
  * the observer tracks a constant-speed ramp with no disturbance, (m/s²) per (m/s). The
  * constant error solves (I − ad) e = ad x0 + ld dt − x1 with x0 = (0, 1, 0 …) and

@@ -205,8 +205,8 @@ class OuterLoopSpec(Strict):
     ground (:mod:`quadadrc.runtime.latency`), a flight scenario takes what that would
     measure there (the motion capture's latency; the link's latency + half its jitter),
     the paper model (no delays) refuses it. Set the input latency to the transport delay
-    only (link, serial task), never the attitude loop's lag: over-compensation
-    destabilizes (``[inner_loop_model]`` checks the margin). ``hold_bias`` /
+    (link, serial task); the attitude loop's lag is ``inner_lag_s``'s (its model with a
+    lead); ``[inner_loop_model]`` checks the margin of either. ``hold_bias`` /
     ``hold_bias_max_mps2``: what loading does with a design whose held measurement biases
     ξ̂ by more than the bound at the reference's speed (:func:`outer_checks`); 0.02 m/s²
     is a steady error of about 1 cm with k0xy = 2.25 (the error is bias / k0).
