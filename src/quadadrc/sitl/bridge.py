@@ -370,8 +370,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                     next_truth = now + truth_period
                 s = plant.s
                 e = plant.euler()
-                truth.write(",".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in (
-                    now, *s.pos_m, *s.vel_m_s, *e, *cmd, pose_sent)) + "\n")
+                # the time to the microsecond: the monotonic clock's thousands of seconds
+                # leave %.6g 10 ms (too coarse to check a pose's stamp against the truth)
+                truth.write(f"{now:.6f}," + ",".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in (
+                    *s.pos_m, *s.vel_m_s, *e, *cmd, pose_sent)) + "\n")
             next_tick += period
             wake = next_tick
             departure = delay_line.next_departure_s
