@@ -526,9 +526,14 @@ def test_sighup_mid_flight_lands_under_control(tmp_path):
     instead of killing the process with its motors running on the FC's failsafe."""
     import signal
 
-    f = Flight(tmp_path)
-    fault_when(f, 3.0, lambda fl: os.kill(os.getpid(), signal.SIGHUP))
-    r = f.loop.run(duration_s=30.0, max_s=40.0, handle_signals=True)
+    before = signal.signal(signal.SIGHUP, signal.SIG_DFL)     # as from a terminal (not nohup)
+    try:
+        f = Flight(tmp_path)
+        fault_when(f, 3.0, lambda fl: os.kill(os.getpid(), signal.SIGHUP))
+        r = f.loop.run(duration_s=30.0, max_s=40.0, handle_signals=True)
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_DFL      # restored after the run
+    finally:
+        signal.signal(signal.SIGHUP, before)
     f.fc.service()
     f._watch()
     f.result, f.log = r, read_flight_log(f.log_path)
@@ -537,4 +542,27 @@ def test_sighup_mid_flight_lands_under_control(tmp_path):
     land_t = f.result.events[2].t_s - f.loop.t_takeoff_s
     assert 3.0 <= land_t < 3.02
     assert any("SIGHUP" in e["message"] for e in f.events("note"))
-    assert signal.getsignal(signal.SIGHUP) is signal.SIG_DFL      # restored after the run
+
+
+def test_under_nohup_sighup_is_ignored_and_the_flight_goes_on(tmp_path):
+    """Started with SIGHUP ignored (``nohup quadadrc fly …``): the operator asked the
+    flight to outlive the terminal, so a hang-up changes nothing; the flight lands when
+    planned (here after 5 s) and SIGHUP is still ignored afterwards."""
+    import signal
+
+    before = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        f = Flight(tmp_path)
+        fault_when(f, 2.0, lambda fl: os.kill(os.getpid(), signal.SIGHUP))
+        r = f.loop.run(duration_s=5.0, max_s=40.0, handle_signals=True)
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGHUP, before)
+    f.fc.service()
+    f._watch()
+    f.result, f.log = r, read_flight_log(f.log_path)
+    f.assert_landed_under_control()
+    assert r.exit_code == EXIT_OK and f.states() == [S.ARMING, S.FLYING, S.DESCEND, S.DISARMED]
+    land_t = f.result.events[2].t_s - f.loop.t_takeoff_s
+    assert 5.0 <= land_t < 5.02
+    assert not any("SIGHUP" in e["message"] for e in f.events("note"))

@@ -27,7 +27,8 @@ examples:
 process, fed without blocking: rows it cannot take are dropped and counted, never
 waited for); a port that cannot be bound is exit 2 before anything is flown.
 
-Ctrl-C (SIGINT) or SIGTERM disarms at once; SIGHUP (the terminal went away) lands.
+Ctrl-C (SIGINT) or SIGTERM disarms at once; SIGHUP (the terminal went away) lands
+(under nohup, which ignores SIGHUP, the flight goes on).
 Exit codes: 0 ended disarmed, 1 ended disarmed after a component failed (the failsafe
 held and landed; the log's fault events say which), 2 invalid configuration (nothing
 flown, nothing written), 130 killed by Ctrl-C or SIGTERM.

@@ -16,7 +16,8 @@ the ground. Operator commands: ``arm`` is issued automatically once the supervis
 preflight checks pass (``auto_arm``); ``land`` after ``duration_s`` of flight; SIGINT
 (Ctrl-C) or SIGTERM → ``kill``: the supervisor goes KILLED and disarm frames are sent at
 once (within one period), before the loop exits. SIGHUP (the terminal or SSH session
-went away) → ``land``: a controlled descent, not a motor cut. The log is closed (flushed,
+went away) → ``land``: a controlled descent, not a motor cut; a process started with
+SIGHUP ignored (``nohup``) keeps it ignored and flies on. The log is closed (flushed,
 fsynced) on every path; a ``kill -9`` loses at most the writer's flush interval (≤ 100 ms).
 
 Faults never disarm in the air. Every component call is guarded: a pose source that
@@ -281,9 +282,10 @@ class FlyLoop:
                 name = signal.Signals(sig).name
                 prev = signal.signal(sig, lambda s, f, n=name: self.request_kill(f"{n} (Ctrl-C / kill)"))
                 installed.append((sig, prev))
-            if hasattr(signal, "SIGHUP"):
+            if hasattr(signal, "SIGHUP") and signal.getsignal(signal.SIGHUP) is not signal.SIG_IGN:
                 # the terminal went away (an SSH session dropped): nobody asked to cut the
-                # motors, so land under control instead of dying with the default action
+                # motors, so land under control instead of dying with the default action.
+                # Started with SIGHUP ignored (nohup): the operator asked to fly on; kept.
                 installed.append((signal.SIGHUP, signal.signal(signal.SIGHUP, lambda s, f: self._hangup())))
         sched = self.scheduler
         sched.start()
