@@ -521,17 +521,18 @@ def test_an_exception_inside_a_component_mid_flight_never_disarms_in_the_air(tmp
         assert f.deviation_from_circle(t0, 7.0) < 0.08
 
 
-def test_sighup_mid_flight_lands_under_control(tmp_path):
-    """The terminal (an SSH session) goes away mid-circle: SIGHUP lands the drone
-    instead of killing the process with its motors running on the FC's failsafe."""
+def _flight_with_a_hangup(tmp_path, handler, t_hangup_s: float, duration_s: float):
+    """A flight started with SIGHUP's disposition ``handler`` (SIG_DFL: from a terminal;
+    SIG_IGN: under nohup) and a SIGHUP ``t_hangup_s`` after take-off; the disposition
+    after the run is checked to be the one it started with."""
     import signal
 
-    before = signal.signal(signal.SIGHUP, signal.SIG_DFL)     # as from a terminal (not nohup)
+    before = signal.signal(signal.SIGHUP, handler)
     try:
         f = Flight(tmp_path)
-        fault_when(f, 3.0, lambda fl: os.kill(os.getpid(), signal.SIGHUP))
-        r = f.loop.run(duration_s=30.0, max_s=40.0, handle_signals=True)
-        assert signal.getsignal(signal.SIGHUP) is signal.SIG_DFL      # restored after the run
+        fault_when(f, t_hangup_s, lambda fl: os.kill(os.getpid(), signal.SIGHUP))
+        r = f.loop.run(duration_s=duration_s, max_s=40.0, handle_signals=True)
+        assert signal.getsignal(signal.SIGHUP) is handler          # restored after the run
     finally:
         signal.signal(signal.SIGHUP, before)
     f.fc.service()
@@ -539,7 +540,15 @@ def test_sighup_mid_flight_lands_under_control(tmp_path):
     f.result, f.log = r, read_flight_log(f.log_path)
     f.assert_landed_under_control()
     assert r.exit_code == EXIT_OK and f.states() == [S.ARMING, S.FLYING, S.DESCEND, S.DISARMED]
-    land_t = f.result.events[2].t_s - f.loop.t_takeoff_s
+    return f, f.result.events[2].t_s - f.loop.t_takeoff_s
+
+
+def test_sighup_mid_flight_lands_under_control(tmp_path):
+    """The terminal (an SSH session) goes away mid-circle: SIGHUP lands the drone
+    instead of killing the process with its motors running on the FC's failsafe."""
+    import signal
+
+    f, land_t = _flight_with_a_hangup(tmp_path, signal.SIG_DFL, 3.0, 30.0)
     assert 3.0 <= land_t < 3.02
     assert any("SIGHUP" in e["message"] for e in f.events("note"))
 
@@ -550,19 +559,6 @@ def test_under_nohup_sighup_is_ignored_and_the_flight_goes_on(tmp_path):
     planned (here after 5 s) and SIGHUP is still ignored afterwards."""
     import signal
 
-    before = signal.signal(signal.SIGHUP, signal.SIG_IGN)
-    try:
-        f = Flight(tmp_path)
-        fault_when(f, 2.0, lambda fl: os.kill(os.getpid(), signal.SIGHUP))
-        r = f.loop.run(duration_s=5.0, max_s=40.0, handle_signals=True)
-        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
-    finally:
-        signal.signal(signal.SIGHUP, before)
-    f.fc.service()
-    f._watch()
-    f.result, f.log = r, read_flight_log(f.log_path)
-    f.assert_landed_under_control()
-    assert r.exit_code == EXIT_OK and f.states() == [S.ARMING, S.FLYING, S.DESCEND, S.DISARMED]
-    land_t = f.result.events[2].t_s - f.loop.t_takeoff_s
+    f, land_t = _flight_with_a_hangup(tmp_path, signal.SIG_IGN, 2.0, 5.0)
     assert 5.0 <= land_t < 5.02
     assert not any("SIGHUP" in e["message"] for e in f.events("note"))
