@@ -67,19 +67,21 @@ def Flight(binary: Path, cfg, workdir: Path, **kw) -> SitlFlight:  # noqa: N802 
     return SitlFlight(binary, LAB, workdir, **kw)
 
 
-def once_more_on_a_slow_host(test):
-    """SITL runs on the host's clock: on this shared 2-core machine a flight now and then
-    meets a firmware that lags (its motors 0.3 s behind the throttle, a preflight with 2
-    usable read-backs) and fails for that alone. The test is flown again, once, in a fresh
-    directory when its first flight fails; a regression fails both (the first failure is
-    printed)."""
+def once_more_on_a_slow_host(test, attempts: int = 3):
+    """SITL runs on the host's clock: on this shared 2-core machine a firmware now and then
+    stalls for 100-700 ms (its motors 0.3 s behind the throttle in flight, or preflight
+    refusing it: "the newest applied one was 680 ms old") and the flight fails for that
+    alone. The test is flown again in a fresh directory, up to ``attempts`` flights in all;
+    a regression fails every one (each failure is printed)."""
     @functools.wraps(test)
     def run(*args, tmp_path, **kw):
-        try:
-            return test(*args, tmp_path=tmp_path / "first", **kw)
-        except (AssertionError, FlightLogError) as first:
-            print(f"\nSITL flight failed, flown again once: {str(first).splitlines()[0][:300]}")
-            return test(*args, tmp_path=tmp_path / "again", **kw)
+        for k in range(attempts):
+            try:
+                return test(*args, tmp_path=tmp_path / f"flight{k + 1}", **kw)
+            except (AssertionError, FlightLogError) as failure:
+                print(f"\nSITL flight {k + 1} of {attempts} failed: {str(failure).splitlines()[0][:300]}")
+                if k + 1 == attempts:
+                    raise
     return run
 
 
@@ -304,7 +306,7 @@ def test_sitl_heading_90_flies_the_circle(sitl_binary, tmp_path):
     assert np.all(np.abs(psi - 90.0) < 15.0), (psi.min(), psi.max())
 
 
-def test_once_more_on_a_slow_host_flies_again_once_and_a_regression_still_fails(tmp_path):
+def test_once_more_on_a_slow_host_flies_again_and_a_regression_still_fails(tmp_path):
     calls = []
 
     @once_more_on_a_slow_host
@@ -313,7 +315,7 @@ def test_once_more_on_a_slow_host_flies_again_once_and_a_regression_still_fails(
         assert len(calls) > 1, "the host lagged"
 
     flaky(tmp_path=tmp_path)
-    assert calls == ["first", "again"]
+    assert calls == ["flight1", "flight2"]
 
     @once_more_on_a_slow_host
     def broken(tmp_path):
@@ -322,4 +324,4 @@ def test_once_more_on_a_slow_host_flies_again_once_and_a_regression_still_fails(
 
     with pytest.raises(AssertionError, match="a regression"):
         broken(tmp_path=tmp_path)
-    assert calls[2:] == ["first", "again"]
+    assert calls[2:] == ["flight1", "flight2", "flight3"]
