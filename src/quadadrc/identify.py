@@ -824,8 +824,7 @@ def run_identify(source: str | None, *, plan: bool = False, betaflight_like: boo
                 from quadadrc.flight import simulate_flight
 
                 ident = identify_flight_sim(simulate_flight(cfg))
-                ident = InnerLoopIdentification(ident.pitch, ident.roll, ident.latency_s, None,
-                                                f"{path} flown in silico (still air)", ident.notes)   # no pose jitter
+                ident = dataclasses.replace(ident, source=f"{path} flown in silico (still air)")
             latency = ident.latency_s
         else:
             from quadadrc.runtime.flightlog import FlightLogError, read_flight_log
