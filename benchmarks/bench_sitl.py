@@ -28,6 +28,7 @@ link's ``quadadrc.sitl.flight.SITL_INPUT_LATENCY_S``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -95,7 +96,7 @@ def compensation_set(case: Case) -> list[str]:
 
 
 def fly_case(binary: Path, case: Case, n: int, workroot: Path, seed0: int = 1) -> list[dict]:
-    from quadadrc.sitl.flight import FlightError, SitlFlight
+    from quadadrc.sitl.flight import FlightError, SitlFlight, SitlHostError
 
     out = []
     for k in range(n):
@@ -106,6 +107,12 @@ def fly_case(binary: Path, case: Case, n: int, workroot: Path, seed0: int = 1) -
         load = os.getloadavg()[0]
         try:
             fl.run()
+        except SitlHostError as exc:
+            # the firmware itself lagged (measured with our controller not flying): not counted
+            m = {"host": str(exc).splitlines()[0], "load": load}
+            out.append(m)
+            print(f"  {case.name} #{k}: HOST {m['host']}", flush=True)
+            continue
         except FlightError as exc:
             m = {"error": str(exc).splitlines()[0], "load": load}
             out.append(m)
@@ -127,6 +134,8 @@ def fly_case(binary: Path, case: Case, n: int, workroot: Path, seed0: int = 1) -
 def _short(m: dict) -> str:
     if "error" in m:
         return "error"
+    if "host" in m:
+        return "host stalled the firmware"
     if "refused" in m:
         return f"rc {m['fly_rc']} refused={m['refused']} flew={m['flew']} (load {m['load']:.2f})"
     lat = m.get("latency") or {}
@@ -143,6 +152,10 @@ def _ms(v) -> str:
 
 
 def row(case: Case, ms: list[dict]) -> str:
+    host = sum(1 for m in ms if "host" in m)
+    ms = [m for m in ms if "host" not in m]   # the firmware lagged: neither a flight nor a breach
+    if host:
+        case = dataclasses.replace(case, title=f"{case.title} (+{host} not counted: the firmware lagged)")
     if case.refused:
         ok = sum(1 for m in ms if m.get("refused") and not m.get("flew"))
         return f"| {case.title} | {len(ms)} | - | refused {ok}/{len(ms)} | - | - | - | {case.target} |"

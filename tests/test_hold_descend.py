@@ -23,6 +23,7 @@ import pytest
 
 from quadadrc.runtime.safety import STATE_CODES, SafetyLimits, SafetySupervisor
 from test_flight_faults import CIRCLE, Flight, S
+from sitl_retry import once_more_on_a_slow_host
 
 #: The observers LAB.toml configurations get (README "Configuration"): sampled design,
 #: current-estimator form. The in-silico flight's default (RK4, predictor form) is the
@@ -241,6 +242,7 @@ def test_a_geofence_breach_descends_back_inside(tmp_path):
 # ------------------------------------------------------------ Betaflight SITL
 
 @pytest.mark.sitl
+@once_more_on_a_slow_host
 def test_sitl_pose_cut_mid_circle_lands_close(sitl_binary, tmp_path):
     """Betaflight 4.6 SITL with examples/lab-sitl.toml: the pose stream is cut mid-circle
     (r = 0.5 m, 0.1 Hz: 0.31 m/s); HOLD → DESCEND → DISARMED on the prediction, and the

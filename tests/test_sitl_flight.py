@@ -20,12 +20,14 @@ saying disarmed. Also: the throttle → motor-output curve the LAB.toml's thrust
 derived from is re-measured against SITL; a firmware left at serial_update_rate_hz = 100
 is refused at preflight; the circle is flown with 30 ± 5 ms of pose latency, compensated
 (measured on the ground), and after a 90° take-off heading. The session is
-:class:`quadadrc.sitl.flight.SitlFlight` (shared with ``benchmarks/bench_sitl.py``).
+:class:`quadadrc.sitl.flight.SitlFlight` (shared with ``benchmarks/bench_sitl.py``), which
+checks the firmware itself before and after each flight (a firmware that lags on this
+host is restarted, then reported: ``tests/sitl_retry.py`` flies again, and skips only when
+the firmware lagged on every attempt).
 Facts: ``docs/betaflight-sitl.md`` §9–10.
 """
 from __future__ import annotations
 
-import functools
 import socket
 import struct
 import time
@@ -41,8 +43,8 @@ from quadadrc.sitl import (
     unpack_motor_packet,
 )
 from quadadrc.msp import commands as msp_commands
-from quadadrc.runtime.flightlog import FlightLogError
-from quadadrc.sitl.flight import SitlFlight, sitl_cli_lines
+from quadadrc.sitl.flight import FIRMWARE_STARTS, SitlFlight, SitlHostError, sitl_cli_lines
+from sitl_retry import once_more_on_a_slow_host
 from quadadrc.sitl.launcher import _msp_v1_encode, _MspV1Reader
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -65,24 +67,6 @@ def Flight(binary: Path, cfg, workdir: Path, **kw) -> SitlFlight:  # noqa: N802 
     """The shared runner (:class:`quadadrc.sitl.flight.SitlFlight`) on examples/lab-sitl.toml
     (``cfg`` unused: the runner loads the LAB.toml with its overrides itself)."""
     return SitlFlight(binary, LAB, workdir, **kw)
-
-
-def once_more_on_a_slow_host(test, attempts: int = 3):
-    """SITL runs on the host's clock: on this shared 2-core machine a firmware now and then
-    stalls for 100-700 ms (its motors 0.3 s behind the throttle in flight, or preflight
-    refusing it: "the newest applied one was 680 ms old") and the flight fails for that
-    alone. The test is flown again in a fresh directory, up to ``attempts`` flights in all;
-    a regression fails every one (each failure is printed)."""
-    @functools.wraps(test)
-    def run(*args, tmp_path, **kw):
-        for k in range(attempts):
-            try:
-                return test(*args, tmp_path=tmp_path / f"flight{k + 1}", **kw)
-            except (AssertionError, FlightLogError) as failure:
-                print(f"\nSITL flight {k + 1} of {attempts} failed: {str(failure).splitlines()[0][:300]}")
-                if k + 1 == attempts:
-                    raise
-    return run
 
 
 def _event_names(fl: SitlFlight) -> list[tuple[str, str]]:
@@ -222,6 +206,31 @@ def test_sitl_default_serial_rate_refused_at_preflight(sitl_binary, lab, tmp_pat
 
 
 @pytest.mark.sitl
+def test_sitl_lagging_firmware_is_restarted_then_reported(sitl_binary, tmp_path):
+    """The runner's own firmware check (fly's preflight measurement, our controller not
+    flying): a firmware that cannot apply the loop's setpoints (here left at
+    serial_update_rate_hz = 100: one MSP command per serial task run) is restarted until
+    FIRMWARE_STARTS starts have lagged, then SitlHostError carries each start's numbers and
+    the firmware's task table; `fly` is never started."""
+    fl = Flight(sitl_binary, None, tmp_path, extra_cli=("set serial_update_rate_hz = 100",))
+    with pytest.raises(SitlHostError) as info:
+        fl.run()
+    checks, text = info.value.checks, str(info.value)
+    assert len(checks) == FIRMWARE_STARTS and [c.split(":")[0] for c in checks] == \
+        [f"start {k}" for k in range(1, FIRMWARE_STARTS + 1)], text
+    for c in checks:
+        assert "serial_update_rate_hz" in c, c
+        if "applies " in c:   # measured (a slow host may leave too few read-backs to count)
+            assert float(c.split("applies ")[1].split(" of")[0]) < 150, c
+    # configure's start, the restart after save, then one restart per lagging start (the
+    # launcher's own retries of a start that did not answer are not counted)
+    assert fl.sitl.start_count - fl.sitl.failed_starts == 2 + FIRMWARE_STARTS - 1, fl.sitl.diagnostics()
+    assert "Task list" in text and "SERIAL" in text, text
+    assert (tmp_path / "fly.out").read_text() == "" and not fl.log_path.exists()
+
+
+@pytest.mark.sitl
+@once_more_on_a_slow_host
 def test_sitl_pose_loss_failsafe_descends_and_disarms(sitl_binary, lab, tmp_path):
     fl = Flight(sitl_binary, lab, tmp_path, cut_after_airborne_s=3.0).run()
     detail = f"transitions={fl.transitions()}\ntimings={fl.timings}\n{fl.describe()}"
@@ -325,3 +334,23 @@ def test_once_more_on_a_slow_host_flies_again_and_a_regression_still_fails(tmp_p
     with pytest.raises(AssertionError, match="a regression"):
         broken(tmp_path=tmp_path)
     assert calls[2:] == ["flight1", "flight2", "flight3"]
+
+    # the firmware lagged on the first attempts (our controller not flying), then a real
+    # failure: the test fails with that failure, not a skip
+    @once_more_on_a_slow_host
+    def lagging_then_broken(tmp_path):
+        calls.append(tmp_path.name)
+        if tmp_path.name != "flight3":
+            raise SitlHostError("the firmware could not keep up", ["start 1: lagged"])
+        raise AssertionError("a regression on a healthy firmware")
+
+    with pytest.raises(AssertionError, match="a regression on a healthy firmware"):
+        lagging_then_broken(tmp_path=tmp_path)
+
+    # every attempt on a lagging firmware: skipped, the measurements in the reason
+    @once_more_on_a_slow_host
+    def host_only(tmp_path):
+        raise SitlHostError("the firmware could not keep up", ["start 3: applies 178 of the 200 setpoints"])
+
+    with pytest.raises(pytest.skip.Exception, match="cannot run Betaflight SITL in real time.*applies 178"):
+        host_only(tmp_path=tmp_path)

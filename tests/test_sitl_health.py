@@ -161,3 +161,39 @@ def test_check_can_be_switched_off(fake_firmware):
         assert sitl.start_count == 1 and sitl.stalled_starts == 0 and sitl.last_pid_loop is None
     finally:
         sitl.stop()
+
+
+def test_firmware_dies_with_the_process_that_started_it(fake_firmware, tmp_path):
+    """A test runner killed by a timeout or ``kill -9`` leaves no firmware behind (an orphaned
+    Betaflight SITL spins at real-time priority, 25-30 % of a core, until the machine stops):
+    the firmware is started with a parent-death signal (``setpriv --pdeathsig KILL``)."""
+    import signal
+    import subprocess
+    import time
+
+    from quadadrc.sitl.process import parent_death_prefix
+
+    if not parent_death_prefix():
+        pytest.skip("util-linux setpriv with --pdeathsig is not installed")
+    sitl = fake_firmware(stall_first=0, attempts=1)     # only for its executable and work dir
+    child = subprocess.Popen([sys.executable, "-c", (
+        "import os, signal, sys\n"
+        f"sys.path.insert(0, {str(ROOT / 'src')!r})\n"
+        "from quadadrc.sitl import SitlProcess\n"
+        f"s = SitlProcess({str(sitl.binary)!r}, {str(sitl.workdir)!r}, priority=(), start_attempts=1)\n"
+        "s.start()\n"
+        "print(s.pid, flush=True)\n"
+        "os.kill(os.getpid(), signal.SIGKILL)\n")], stdout=subprocess.PIPE, text=True)
+    out, _ = child.communicate(timeout=30)
+    assert child.returncode == -signal.SIGKILL, out
+    pid = int(out.split()[0])
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    else:
+        os.kill(pid, signal.SIGKILL)
+        raise AssertionError(f"the firmware (pid {pid}) outlived the process that started it")

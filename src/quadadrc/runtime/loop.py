@@ -774,15 +774,20 @@ def make_pose_source(cfg: Any, *, clock: Callable[[], float] = time.monotonic) -
                      "use the SITL harness (quadadrc.sitl) or FlyLoop with SimPoseSource and a fake FC")
 
 
-def make_sink(cfg: Any, sticks: Any, *, clock: Callable[[], float] = time.monotonic, setup: bool = True) -> Any:
+def make_sink(cfg: Any, sticks: Any, *, clock: Callable[[], float] = time.monotonic, setup: bool = True,
+              transport: Any = None) -> Any:
     """An :class:`~quadadrc.runtime.sink.MspSetpointSink` from a LAB.toml (``[fc]``, ``mode``,
-    ``[aux]``, ``[rates]``), set up (bounded handshake) unless ``setup`` is False."""
+    ``[aux]``, ``[rates]``), set up (bounded handshake) unless ``setup`` is False.
+    ``transport``: an open :class:`~quadadrc.msp.transport.Transport` to use instead of
+    opening ``[fc]``'s (the SITL harness's firmware check); the sink owns it."""
     from quadadrc.msp.transport import SerialTransport, TcpTransport, UdpTransport
     from quadadrc.runtime.sink import MspSetpointSink
 
     fc = cfg.fc
     try:
-        if fc.kind == "serial":
+        if transport is not None:
+            pass
+        elif fc.kind == "serial":
             transport = SerialTransport(fc.port, fc.baud)
         elif fc.kind == "tcp":
             transport = TcpTransport(fc.host, fc.port_number)

@@ -31,7 +31,7 @@ import numpy as np
 from quadadrc.sitl.errors import SitlError
 from quadadrc.sitl.process import SitlProcess, realtime_priority_prefix
 
-__all__ = ["SitlFlight", "FlightError", "SITL_EXTRA_CLI", "sitl_cli_lines", "msp_status", "read_truth",
+__all__ = ["SitlFlight", "FlightError", "SitlHostError", "FIRMWARE_STARTS", "SITL_EXTRA_CLI", "sitl_cli_lines", "msp_status", "read_truth",
            "FLY_TIMEOUT_S", "load_lab", "compensation_overrides", "measured_latency_supported",
            "SITL_INPUT_LATENCY_S", "STEADY_AFTER_S"]
 
@@ -50,8 +50,26 @@ STEADY_AFTER_S = 5.0
 FLY_TIMEOUT_S = 60.0
 
 
+#: Firmware starts tried before a flight when the started one cannot apply setpoints at the
+#: loop rate (:meth:`SitlFlight.firmware_check`); each failed start is killed and restarted.
+FIRMWARE_STARTS = 3
+
+
 class FlightError(AssertionError):
     """The flight could not be run or did not end (the message has the processes' tails)."""
+
+
+class SitlHostError(FlightError):
+    """The firmware could not keep up on this host, measured with our controller not flying:
+    before the flight on every one of :data:`FIRMWARE_STARTS` starts, or after it (then the
+    flight's own results are suspect). Betaflight SITL runs on the host's clock; on a shared
+    2-core machine a started firmware sometimes applies only 170-185 of 200 setpoints a
+    second with the newest 85-170 ms old (docs/betaflight-sitl.md §10.2). ``checks``: the
+    one-line verdicts, oldest first."""
+
+    def __init__(self, message: str, checks: Sequence[str] = ()):
+        super().__init__(message)
+        self.checks = list(checks)
 
 
 def unavailable_reason() -> str | None:
@@ -161,8 +179,15 @@ class SitlFlight:
     cut_after_airborne_s : float, optional
         Cut the pose stream this long after first rising above 0.5 m.
     flies : bool
-        False when ``fly`` is expected to refuse (no flight log then).
+        False when ``fly`` is expected to refuse (no flight log then; no firmware check).
     fly_timeout_s : float
+
+    Before ``fly`` starts, and again after it ends, the firmware itself is checked with
+    ``fly``'s own preflight measurement (:meth:`firmware_check`): a start that cannot apply
+    setpoints at the loop rate is restarted (up to :data:`FIRMWARE_STARTS` starts), so that
+    a refusal by ``fly`` is ``fly``'s finding and not the host's; a failed check after the
+    flight raises :class:`SitlHostError` (the outputs are kept). ``firmware_checks`` lists
+    every verdict.
     """
 
     def __init__(self, binary: Path, lab_path: Path, workdir: Path, *, lab_set: Sequence[str] = (),
@@ -183,6 +208,8 @@ class SitlFlight:
         self.truth_path = self.dir / "truth.csv"
         self.timings: dict[str, float] = {}
         self.sitl: SitlProcess | None = None
+        self.firmware_checks: list[str] = []
+        self.firmware_tasks: str = ""
 
     def run(self) -> "SitlFlight":
         from quadadrc.runtime.flightlog import read_flight_log
@@ -210,9 +237,13 @@ class SitlFlight:
             with open(self.dir / "bridge.err", "wb") as berr, open(self.dir / "fly.out", "wb") as fout:
                 bridge = sitl.popen(bridge_cmd, stdout=subprocess.DEVNULL, stderr=berr, cwd=self.dir)
                 fly = None
+                after = None
                 try:
                     self._wait(lambda: self.truth_path.exists() and self.truth_path.stat().st_size > 200,
                                10.0, "the bridge to start streaming (truth log rows)", bridge)
+                    if self.flies:
+                        self._healthy_firmware(sitl, bridge)
+                    self.timings["checked"] = time.monotonic() - t0
                     fly = sitl.popen(fly_cmd, stdout=fout, stderr=subprocess.STDOUT, cwd=self.dir)
                     try:
                         self.fly_rc = fly.wait(timeout=self.fly_timeout_s)
@@ -222,6 +253,8 @@ class SitlFlight:
                         raise FlightError(f"quadadrc fly did not end within {self.fly_timeout_s:.0f} s\n"
                                           f"{self.describe()}") from None
                     self.timings["flown"] = time.monotonic() - t0
+                    if self.flies and bridge.poll() is None:
+                        after = self._verdict(sitl, "after the flight")
                 finally:
                     for proc in (fly, bridge):
                         if proc is not None and proc.poll() is None:
@@ -240,8 +273,70 @@ class SitlFlight:
         self.bridge_err = (self.dir / "bridge.err").read_text(errors="replace")
         self.truth, self.cut_t = read_truth(self.truth_path)
         if self.flies:
+            if not self.log_path.is_file():
+                raise FlightError(f"quadadrc fly exited {self.fly_rc} without a flight log\n{self.describe()}")
             self.header, self.rec, self.events = read_flight_log(self.log_path)
+        if after is False:
+            raise SitlHostError(f"the firmware could not keep up after the flight (the flight's results "
+                                f"are suspect): {self.firmware_checks[-1]}\n{self.describe()}", self.firmware_checks)
         return self
+
+    def firmware_check(self, sitl: SitlProcess) -> Any:
+        """``fly``'s preflight measurement of the firmware (idle frames at the loop rate, a
+        counter on roll, read back with ``MSP_RC``: :meth:`MspSetpointSink.check_setpoint_rate
+        <quadadrc.runtime.sink.MspSetpointSink.check_setpoint_rate>`) on a connection of its
+        own, our controller not running; closed (and UART1 free again) when it returns."""
+        from quadadrc.msp.transport import TcpTransport
+        from quadadrc.runtime import labconfig
+        from quadadrc.runtime.loop import make_sink
+        from quadadrc.sticks import StickMap
+
+        sink = make_sink(self.cfg, StickMap(labconfig.stick_map(self.cfg)), setup=False,
+                         transport=TcpTransport.from_socket(sitl.open_msp(timeout_s=5.0)))
+        try:
+            sink.setup(1.0)
+            return sink.check_setpoint_rate(self.cfg.rates.loop_hz, refuse=False)
+        finally:
+            sink.close()
+            sitl.wait_uart1_free()
+
+    def _verdict(self, sitl: SitlProcess, when: str) -> bool:
+        """:meth:`firmware_check`, kept as a line in ``firmware_checks`` and in
+        ``firmware-checks.txt`` beside the other outputs; a firmware that does not answer
+        the check fails it."""
+        try:
+            check = self.firmware_check(sitl)
+            ok, line = bool(check.ok), check.reason
+        except (SitlError, TimeoutError, OSError, ValueError) as exc:
+            ok, line = False, f"no answer to the check: {str(exc).splitlines()[0]}"
+        self.firmware_checks.append(f"{when}: {line}")
+        with open(self.dir / "firmware-checks.txt", "a") as f:
+            f.write(f"{when}: {line}\n")
+        return ok
+
+    def _healthy_firmware(self, sitl: SitlProcess, bridge: subprocess.Popen) -> None:
+        """Restart the firmware until :meth:`firmware_check` passes (at most
+        :data:`FIRMWARE_STARTS` starts, the bridge streaming throughout); else
+        :class:`SitlHostError` with each verdict and the firmware's task table."""
+        for start in range(1, FIRMWARE_STARTS + 1):
+            if self._verdict(sitl, f"start {start}"):
+                return
+            try:
+                text = sitl.cli(["tasks"])
+                lines = text.splitlines()
+                first = next((i for i, ln in enumerate(lines) if ln.startswith("Task list")), 0)
+                last = next((i for i, ln in enumerate(lines) if ln.startswith("Total")), len(lines) - 1)
+                self.firmware_tasks = "\n".join(lines[first:last + 1])
+            except SitlError as exc:
+                self.firmware_tasks = f"(CLI tasks failed: {str(exc).splitlines()[0]})"
+            (self.dir / f"firmware-tasks.{start}.txt").write_text(self.firmware_tasks + "\n")
+            if bridge.poll() is not None:
+                break
+            if start < FIRMWARE_STARTS:
+                sitl.restart()
+        raise SitlHostError(f"the firmware could not keep up on this host on {len(self.firmware_checks)} "
+                            f"starts (our controller not flying):\n  " + "\n  ".join(self.firmware_checks)
+                            + f"\nthe last start's CLI tasks:\n{self.firmware_tasks}", self.firmware_checks)
 
     def _wait(self, pred, timeout_s, what, proc):
         deadline = time.monotonic() + timeout_s
@@ -255,6 +350,8 @@ class SitlFlight:
 
     def describe(self) -> str:
         out = []
+        if self.firmware_checks:
+            out.append("--- firmware checks\n" + "\n".join(self.firmware_checks))
         for name in ("fly.out", "bridge.err"):
             p = self.dir / name
             if p.exists():

@@ -24,9 +24,32 @@ from .msp_adapter import encode_request as _msp_v1_encode
 from .netns import NetworkNamespace
 from .packets import SITL_PWM_UDP_PORT, SITL_RC_UDP_PORT, SITL_STATE_UDP_PORT, SITL_UART1_TCP_PORT
 
-__all__ = ["SitlProcess", "realtime_priority_prefix"]
+__all__ = ["SitlProcess", "parent_death_prefix", "realtime_priority_prefix"]
 
 _RT_PREFIX: tuple[str, ...] | None = None
+
+
+_PDEATHSIG_PREFIX: tuple[str, ...] | None = None
+
+
+def parent_death_prefix() -> tuple[str, ...]:
+    """``("setpriv", "--pdeathsig", "KILL", "--")`` if util-linux's ``setpriv`` can set a
+    parent-death signal here, else ``()``: a firmware started through it is killed with
+    the process (strictly: the thread) that started it, so a test runner killed by a
+    timeout or ``kill -9`` leaves no SITL spinning at real-time priority (one orphan
+    costs 25-30 % of a core for as long as the machine runs)."""
+    global _PDEATHSIG_PREFIX
+    if _PDEATHSIG_PREFIX is None:
+        setpriv = shutil.which("setpriv")
+        ok = False
+        if setpriv is not None:
+            try:
+                ok = subprocess.run([setpriv, "--pdeathsig", "KILL", "--", "true"], capture_output=True,
+                                    timeout=5).returncode == 0
+            except (OSError, subprocess.TimeoutExpired):
+                ok = False
+        _PDEATHSIG_PREFIX = (setpriv, "--pdeathsig", "KILL", "--") if ok else ()
+    return _PDEATHSIG_PREFIX
 
 
 def realtime_priority_prefix(priority: int = 10) -> tuple[str, ...]:
@@ -220,7 +243,7 @@ class SitlProcess:
         err = open(self.workdir / f"stderr.{n}.log", "wb")
         self._logs = [out, err]
         self._stderr_path = self.workdir / f"stderr.{n}.log"
-        argv, fds = self.netns.wrap_command([*self.priority, str(self.binary)])
+        argv, fds = self.netns.wrap_command([*parent_death_prefix(), *self.priority, str(self.binary)])
         self._proc = subprocess.Popen(
             argv, cwd=self.workdir, stdin=subprocess.DEVNULL, stdout=out, stderr=err,
             pass_fds=fds, start_new_session=True,
@@ -274,6 +297,22 @@ class SitlProcess:
                 f"SITL did not exit within {timeout_s:.1f} s after a reboot request\n"
                 f"{self.diagnostics()}"
             ) from None
+
+    def wait_uart1_free(self, timeout_s: float = 2.0) -> bool:
+        """Wait until SITL has seen every UART1 client leave (its stderr logs ``[NEW]UART1``
+        on a connect and ``[CLS]UART1`` on a close); the next connection is then served.
+        Returns False on timeout (the next connect retries or fails with its own message)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                text = self._stderr_path.read_bytes() if self._stderr_path is not None else b""
+            except OSError:
+                text = b""
+            if text.count(b"[CLS]UART1") >= text.count(b"[NEW]UART1"):
+                return True
+            if time.monotonic() >= deadline or not self.is_running():
+                return False
+            time.sleep(0.02)
 
     def restart(self) -> None:
         """Start again in the same namespace and working directory (keeps ``eeprom.bin``)."""

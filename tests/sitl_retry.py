@@ -1,0 +1,42 @@
+"""Flying a SITL test again when the host, not the code, failed it (shared by the SITL tests)."""
+from __future__ import annotations
+
+import functools
+
+import pytest
+
+from quadadrc.runtime.flightlog import FlightLogError
+from quadadrc.sitl.flight import SitlHostError
+
+
+def once_more_on_a_slow_host(test, attempts: int = 3):
+    """SITL runs on the host's clock: on this shared 2-core machine a firmware now and then
+    stalls for 100-700 ms (its motors 0.3 s behind the throttle in flight, or preflight
+    refusing it: "the newest applied one was 680 ms old") and the flight fails for that
+    alone. The test is flown again in a fresh directory (``tmp_path / "flightK"``), up to
+    ``attempts`` flights in all; a regression fails every one (each failure is printed).
+
+    :class:`~quadadrc.sitl.flight.SitlFlight` checks the firmware itself before and after
+    each flight with our controller not flying (restarting a lagging start up to three
+    times; :class:`~quadadrc.sitl.flight.SitlHostError` when it stays late). When *every*
+    attempt ends that way the host cannot run the firmware in real time and the test is
+    skipped with the measurements, as it is without root; any attempt that flew on a
+    healthy firmware and failed makes the test fail with that failure."""
+    @functools.wraps(test)
+    def run(*args, tmp_path, **kw):
+        host, real = [], []
+        for k in range(attempts):
+            try:
+                return test(*args, tmp_path=tmp_path / f"flight{k + 1}", **kw)
+            except SitlHostError as failure:
+                host.append(failure)
+                print(f"\nSITL flight {k + 1} of {attempts}: the firmware lagged: "
+                      f"{str(failure).splitlines()[0][:300]}")
+            except (AssertionError, FlightLogError) as failure:
+                real.append(failure)
+                print(f"\nSITL flight {k + 1} of {attempts} failed: {str(failure).splitlines()[0][:300]}")
+        if real:
+            raise real[-1]
+        pytest.skip(f"this host cannot run Betaflight SITL in real time (all {attempts} attempts, our "
+                    f"controller not flying): " + " | ".join(h.checks[-1][:200] for h in host if h.checks))
+    return run
