@@ -18,7 +18,8 @@ def once_more_on_a_slow_host(test, attempts: int = 3):
 
     :class:`~quadadrc.sitl.flight.SitlFlight` checks the firmware itself before and after
     each flight with our controller not flying (restarting a lagging start up to three
-    times; :class:`~quadadrc.sitl.flight.SitlHostError` when it stays late). When *every*
+    times; :class:`~quadadrc.sitl.flight.SitlHostError` when it stays late, or when ``fly``'s
+    own preflight refuses it for the setpoint rate). When *every*
     attempt ends that way the host cannot run the firmware in real time and the test is
     skipped with the measurements, as it is without root; any attempt that flew on a
     healthy firmware and failed makes the test fail with that failure."""

@@ -55,6 +55,10 @@ MSP_SET_RAW_RC = 200
 
 HOVER_ERROR_MAX_M = 0.10
 
+#: The latency and heading flights: the example's plan with shorter hovers and half a lap
+#: between the spirals (1.5 turns in all; 10 s less than the baseline's, for make test's budget)
+SHORT_PLAN = ("reference.hover_s=2.0", "reference.hover_after_s=1.0", "reference.circle_laps=0.5")
+
 
 @pytest.fixture(scope="module")
 def lab():
@@ -291,7 +295,8 @@ def test_sitl_pose_latency_30ms_compensated(sitl_binary, tmp_path):
     from quadadrc.sitl.flight import compensation_overrides
 
     sets, measured = compensation_overrides(0.030)
-    fl = Flight(sitl_binary, None, tmp_path, lab_set=sets, pose_latency_s=0.030, pose_jitter_s=0.005).run()
+    fl = Flight(sitl_binary, None, tmp_path, lab_set=[*SHORT_PLAN, *sets], pose_latency_s=0.030,
+                pose_jitter_s=0.005).run()
     m = _circle_ok(fl, 0.06, f"30 ± 5 ms pose latency, compensated ({'measured' if measured else 'configured'})")
     assert 0.027 < m["pose_age_median_s"] < 0.037, m
     lat = fl.events_of("latency")
@@ -306,7 +311,7 @@ def test_sitl_heading_90_flies_the_circle(sitl_binary, tmp_path):
     """Take-off at a 90° heading (the reference holds the take-off heading): the x–y law
     (angle references (24)–(25) at the measured ψ) flies the world-frame circle as at 0°,
     and the heading is held."""
-    fl = Flight(sitl_binary, None, tmp_path, yaw_deg=90.0).run()
+    fl = Flight(sitl_binary, None, tmp_path, lab_set=SHORT_PLAN, yaw_deg=90.0).run()
     _circle_ok(fl, 0.06, "take-off heading 90°", steady_max_m=0.02)
     r = fl.rec
     t = r["t_s"] - fl.t_takeoff()
@@ -354,3 +359,19 @@ def test_once_more_on_a_slow_host_flies_again_and_a_regression_still_fails(tmp_p
 
     with pytest.raises(pytest.skip.Exception, match="cannot run Betaflight SITL in real time.*applies 178"):
         host_only(tmp_path=tmp_path)
+
+
+def test_a_setpoint_rate_refusal_by_fly_is_told_from_other_exits():
+    from quadadrc.sitl.flight import setpoint_rate_refusal
+
+    lagging = ("preflight: ...\ncannot fly: preflight refused: the flight controller applies 147 of the 200 "
+               "setpoints sent per second (…; the newest applied one was 330 ms old), it cannot keep up")
+    assert setpoint_rate_refusal(2, lagging, False).startswith("preflight refused: the flight controller applies 147")
+    silent = "cannot fly: preflight: the flight controller did not apply the test setpoints (…: 2 usable read-backs)"
+    assert setpoint_rate_refusal(2, silent, False).startswith("preflight: the flight controller did not apply")
+    # anything else is fly's own finding or a flight
+    assert setpoint_rate_refusal(2, "invalid lab configuration x.toml:\n  reference.hover_s: …", False) is None
+    assert setpoint_rate_refusal(2, "cannot fly: cannot listen for poses on UDP 127.0.0.1 port 9100", False) is None
+    assert setpoint_rate_refusal(0, lagging, True) is None and setpoint_rate_refusal(1, lagging, False) is None
+    assert setpoint_rate_refusal(2, lagging, True) is None
+

@@ -197,3 +197,32 @@ def test_firmware_dies_with_the_process_that_started_it(fake_firmware, tmp_path)
     else:
         os.kill(pid, signal.SIGKILL)
         raise AssertionError(f"the firmware (pid {pid}) outlived the process that started it")
+
+
+def _cpu_latency_target_us() -> int:
+    """The kernel's aggregate PM QoS CPU latency target (reading the device returns it)."""
+    fd = os.open("/dev/cpu_dma_latency", os.O_RDONLY)
+    try:
+        return int.from_bytes(os.read(fd, 4), "little", signed=True)
+    finally:
+        os.close(fd)
+
+
+def test_the_cpus_are_kept_awake_while_the_firmware_runs_and_released_after(fake_firmware):
+    """A 0 µs CPU wake-up latency request (PM QoS) is held from start to stop, so a VM's
+    idle vCPUs poll instead of halting while the firmware paces itself with short sleeps."""
+    if not os.path.exists("/dev/cpu_dma_latency"):
+        pytest.skip("no /dev/cpu_dma_latency (PM QoS) on this kernel")
+    before = _cpu_latency_target_us()
+    if before == 0:
+        pytest.skip("another process already holds a 0 µs CPU latency request")
+    sitl = fake_firmware(stall_first=0, attempts=1)
+    try:
+        sitl.start()
+        assert sitl.cpu_awake_held and _cpu_latency_target_us() == 0
+        assert "cpu_awake=True" in sitl.diagnostics()
+        sitl.restart()                                   # a restart keeps the one request
+        assert _cpu_latency_target_us() == 0
+    finally:
+        sitl.stop()
+    assert _cpu_latency_target_us() == before

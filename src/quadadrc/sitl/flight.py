@@ -31,7 +31,7 @@ import numpy as np
 from quadadrc.sitl.errors import SitlError
 from quadadrc.sitl.process import SitlProcess, realtime_priority_prefix
 
-__all__ = ["SitlFlight", "FlightError", "SitlHostError", "FIRMWARE_STARTS", "SITL_EXTRA_CLI", "sitl_cli_lines", "msp_status", "read_truth",
+__all__ = ["SitlFlight", "FlightError", "SitlHostError", "FIRMWARE_STARTS", "setpoint_rate_refusal", "SITL_EXTRA_CLI", "sitl_cli_lines", "msp_status", "read_truth",
            "FLY_TIMEOUT_S", "load_lab", "compensation_overrides", "measured_latency_supported",
            "SITL_INPUT_LATENCY_S", "STEADY_AFTER_S"]
 
@@ -156,6 +156,20 @@ def read_truth(path: Path) -> tuple[np.ndarray, float | None]:
     return arr, cut
 
 
+def setpoint_rate_refusal(fly_rc: int | None, fly_out: str, logged: bool) -> str | None:
+    """``fly``'s preflight refusal of a firmware that does not apply the loop's setpoints
+    (exit 2, no flight log, the ``cannot fly: preflight refused: the flight controller
+    applies …`` or ``… did not apply the test setpoints …`` line), without ``cannot fly: ``;
+    None for any other outcome (a configuration error, a flight)."""
+    if fly_rc != 2 or logged:
+        return None
+    for line in fly_out.splitlines():
+        if line.startswith("cannot fly: preflight") and (
+                "the flight controller applies" in line or "did not apply the test setpoints" in line):
+            return line[len("cannot fly: "):]
+    return None
+
+
 class SitlFlight:
     """One SITL session: configure, bridge, ``quadadrc fly``; results for the asserts.
 
@@ -273,6 +287,13 @@ class SitlFlight:
         self.bridge_err = (self.dir / "bridge.err").read_text(errors="replace")
         self.truth, self.cut_t = read_truth(self.truth_path)
         if self.flies:
+            refusal = setpoint_rate_refusal(self.fly_rc, self.fly_out, self.log_path.is_file())
+            if refusal is not None:
+                # the same measurement as firmware_check, made by fly seconds later: the
+                # firmware lagged before our controller flew
+                self.firmware_checks.append(f"fly's preflight: {refusal}")
+                raise SitlHostError(f"quadadrc fly refused the firmware at preflight (it lagged after the "
+                                    f"runner's check passed)\n{self.describe()}", self.firmware_checks)
             if not self.log_path.is_file():
                 raise FlightError(f"quadadrc fly exited {self.fly_rc} without a flight log\n{self.describe()}")
             self.header, self.rec, self.events = read_flight_log(self.log_path)

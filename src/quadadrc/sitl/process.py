@@ -24,7 +24,7 @@ from .msp_adapter import encode_request as _msp_v1_encode
 from .netns import NetworkNamespace
 from .packets import SITL_PWM_UDP_PORT, SITL_RC_UDP_PORT, SITL_STATE_UDP_PORT, SITL_UART1_TCP_PORT
 
-__all__ = ["SitlProcess", "parent_death_prefix", "realtime_priority_prefix"]
+__all__ = ["SitlProcess", "hold_cpu_awake", "parent_death_prefix", "realtime_priority_prefix"]
 
 _RT_PREFIX: tuple[str, ...] | None = None
 
@@ -50,6 +50,36 @@ def parent_death_prefix() -> tuple[str, ...]:
                 ok = False
         _PDEATHSIG_PREFIX = (setpriv, "--pdeathsig", "KILL", "--") if ok else ()
     return _PDEATHSIG_PREFIX
+
+
+#: Linux's PM QoS interface for a CPU wake-up latency bound (µs), held while the file is open.
+CPU_DMA_LATENCY_PATH = "/dev/cpu_dma_latency"
+
+
+def hold_cpu_awake(path: str = CPU_DMA_LATENCY_PATH) -> int | None:
+    """Ask the kernel to keep the CPUs out of every idle state that takes time to leave (a
+    PM QoS CPU latency request of 0 µs, as ``cyclictest`` makes): an open file descriptor
+    that holds the request until it is closed, or None where that cannot be asked (not
+    root, no such device).
+
+    Betaflight SITL paces its scheduler with short sleeps (8 kHz gyro and PID tasks). In a
+    virtual machine an idle vCPU halts and is woken by the host, as late as the host's own
+    load makes it: the firmware's loop then runs slow and its serial task falls behind the
+    200 Hz setpoints (docs/betaflight-sitl.md §10.2). With the request the guest polls
+    instead of halting; measured on this 2-core VM (haltpoll idle driver,
+    ``guest_halt_poll_ns`` 0): 100 µs sleeps at SCHED_FIFO overshoot by 20 µs (p50) and
+    up to 133-425 µs without it, by 9 µs and up to 112-169 µs with it. The cost is the idle
+    CPUs' time, for as long as the firmware runs."""
+    try:
+        fd = os.open(path, os.O_WRONLY | getattr(os, "O_CLOEXEC", 0))
+    except OSError:
+        return None
+    try:
+        os.write(fd, (0).to_bytes(4, "little", signed=True))
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
 
 
 def realtime_priority_prefix(priority: int = 10) -> tuple[str, ...]:
@@ -116,7 +146,7 @@ class SitlProcess:
     def __init__(self, binary: str | os.PathLike, workdir: str | os.PathLike | None = None,
                  *, start_timeout_s: float = 15.0, keep_workdir: bool = False,
                  priority: Sequence[str] | str = "auto", start_attempts: int = 4,
-                 answer_timeout_s: float = 3.0, check_pid_loop: bool = True) -> None:
+                 answer_timeout_s: float = 3.0, check_pid_loop: bool = True, cpu_awake: bool = True) -> None:
         self.binary = Path(binary)
         if not self.binary.is_file():
             raise SitlError(f"SITL binary not found: {self.binary}")
@@ -141,6 +171,11 @@ class SitlProcess:
         self.last_pid_loop: PidLoopVerdict | None = None
         self.last_start_duration_s: float | None = None
         self._stderr_path: Path | None = None
+        #: Hold a 0 µs CPU wake-up latency request while the firmware runs (:func:`hold_cpu_awake`).
+        self.cpu_awake = cpu_awake
+        self._qos_fd: int | None = None
+        #: True once the request was granted (False: not asked, or not possible here).
+        self.cpu_awake_held = False
 
     # -- addresses inside the namespace -----------------------------------
     state_address = ("127.0.0.1", SITL_STATE_UDP_PORT)
@@ -187,6 +222,9 @@ class SitlProcess:
             raise SitlError("SITL is already running")
         if self.netns is None:
             self.netns = NetworkNamespace()
+        if self.cpu_awake and self._qos_fd is None:
+            self._qos_fd = hold_cpu_awake()
+            self.cpu_awake_held = self._qos_fd is not None
         if self.workdir is None:
             self.workdir = Path(tempfile.mkdtemp(prefix="quadadrc-sitl-"))
         self.workdir.mkdir(parents=True, exist_ok=True)
@@ -334,6 +372,9 @@ class SitlProcess:
     def stop(self) -> str:
         """Kill SITL (always), close the namespace, return the diagnostics text."""
         self._kill()
+        if self._qos_fd is not None:
+            os.close(self._qos_fd)
+            self._qos_fd = None
         text = self.diagnostics() if self.workdir is not None else ""
         if self.netns is not None:
             self.netns.close()
@@ -361,7 +402,8 @@ class SitlProcess:
             chunks.append(f"--- {path.name} ---\n{body[-max_chars:]}")
         code = self._proc.poll() if self._proc is not None else None
         return (f"SITL pid={self.pid} exit={code} starts={self.start_count} "
-                f"failed_starts={self.failed_starts} stalled_starts={self.stalled_starts} workdir={self.workdir}\n" + "\n".join(chunks))
+                f"failed_starts={self.failed_starts} stalled_starts={self.stalled_starts} "
+                f"cpu_awake={self.cpu_awake_held} workdir={self.workdir}\n" + "\n".join(chunks))
 
     # -- sockets and processes inside the namespace --------------------------
     def socket(self, family: int = socket.AF_INET, type: int = socket.SOCK_DGRAM) -> socket.socket:
