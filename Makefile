@@ -12,6 +12,9 @@ $(STAMP): $(DEPS)
 	@test -x $(VPY) || $(PYTHON) -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip
 	$(VPY) -m pip install -q -e ".[test]"
+	@# bytecode for the package once (the editable install compiles none, and with
+	@# PYTHONDONTWRITEBYTECODE every test's subprocess would compile it again)
+	$(VPY) -m compileall -q src/quadadrc
 	@touch $@
 
 install: $(STAMP)

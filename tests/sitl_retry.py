@@ -22,22 +22,33 @@ def once_more_on_a_slow_host(test, attempts: int = 3):
     own preflight refuses it for the setpoint rate). When *every*
     attempt ends that way the host cannot run the firmware in real time and the test is
     skipped with the measurements, as it is without root; any attempt that flew on a
-    healthy firmware and failed makes the test fail with that failure."""
+    healthy firmware and failed makes the test fail with that failure. After a test skipped
+    that way, the next one gets a single attempt until one finds the firmware healthy (a
+    host that lags lags for minutes: three more attempts would only cost time)."""
     @functools.wraps(test)
     def run(*args, tmp_path, **kw):
         host, real = [], []
-        for k in range(attempts):
+        tries = 1 if _host_lagged["skipped"] else attempts
+        for k in range(tries):
             try:
-                return test(*args, tmp_path=tmp_path / f"flight{k + 1}", **kw)
+                result = test(*args, tmp_path=tmp_path / f"flight{k + 1}", **kw)
+                _host_lagged["skipped"] = 0
+                return result
             except SitlHostError as failure:
                 host.append(failure)
-                print(f"\nSITL flight {k + 1} of {attempts}: the firmware lagged: "
+                print(f"\nSITL flight {k + 1} of {tries}: the firmware lagged: "
                       f"{str(failure).splitlines()[0][:300]}")
             except (AssertionError, FlightLogError) as failure:
                 real.append(failure)
-                print(f"\nSITL flight {k + 1} of {attempts} failed: {str(failure).splitlines()[0][:300]}")
+                print(f"\nSITL flight {k + 1} of {tries} failed: {str(failure).splitlines()[0][:300]}")
         if real:
+            _host_lagged["skipped"] = 0
             raise real[-1]
-        pytest.skip(f"this host cannot run Betaflight SITL in real time (all {attempts} attempts, our "
+        _host_lagged["skipped"] += 1
+        pytest.skip(f"this host cannot run Betaflight SITL in real time (all {tries} attempts, our "
                     f"controller not flying): " + " | ".join(h.checks[-1][:200] for h in host if h.checks))
     return run
+
+
+#: Tests skipped in a row because the firmware lagged on every attempt (this session).
+_host_lagged = {"skipped": 0}

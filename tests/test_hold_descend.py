@@ -245,9 +245,11 @@ def test_a_geofence_breach_descends_back_inside(tmp_path):
 @once_more_on_a_slow_host
 def test_sitl_pose_cut_mid_circle_lands_close(sitl_binary, tmp_path):
     """Betaflight 4.6 SITL with examples/lab-sitl.toml: the pose stream is cut mid-circle
-    (r = 0.5 m, 0.1 Hz: 0.31 m/s); HOLD → DESCEND → DISARMED on the prediction, and the
-    drone lands within 0.5 m of where the pose was lost, never tilted beyond 25° (the
-    issue: 2–12 m, 65°)."""
+    (r = 0.5 m, 0.1 Hz: 0.31 m/s); HOLD → DESCEND → DISARMED on the prediction, on time
+    (the loss seen within pose_timeout_s, HOLD for hold_duration_s, the height held), and
+    the drone lands within 0.5 m of where the pose was lost, never tilted beyond 25° (the
+    issue: 2–12 m, 65°), the firmware disarmed. The SITL proof of the pose-loss failsafe
+    (a cut in the hover, the easier case, is not flown separately)."""
     from pathlib import Path
 
     from quadadrc.runtime.labconfig import load_lab_config
@@ -276,3 +278,15 @@ def test_sitl_pose_cut_mid_circle_lands_close(sitl_binary, tmp_path):
     assert speed > 0.2, detail
     assert d.max() < 0.5 and tilt.max() < 25.0, detail
     assert tr[-1, 3] < 0.05, detail
+    # on time: the loss seen after pose_timeout_s (+ scheduling slack), HOLD for
+    # hold_duration_s at the height of the cut, on the ground at the disarm
+    i = names.index(("flying", "hold"))
+    (t_hold, _, _), (t_desc, _, _), (t_disarm, _, _) = transitions[i:i + 3]
+    assert 0.0 < t_hold - cut_t < lab.limits.pose_timeout_s + 0.15, detail
+    assert t_desc - t_hold == pytest.approx(lab.limits.hold_duration_s, abs=0.1), detail
+    assert "pose" in fl.transitions()[i][3].lower(), detail
+    t, z = tr[:, 0], tr[:, 3]
+    z_cut = float(np.interp(cut_t, t, z))
+    assert abs(z[(t >= t_hold) & (t < t_desc)] - z_cut).max() < 0.2, detail
+    assert float(np.interp(t_disarm, t, z)) < 0.15, detail
+    assert not fl.fc_armed, f"MSP_STATUS still armed after the failsafe\n{detail}"

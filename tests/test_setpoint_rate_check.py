@@ -88,3 +88,41 @@ def test_without_the_override_switch_nothing_is_measured(make):
     check = sink.setup(2.0, setpoint_rate_hz=200.0)["setpoint_rate"]
     assert check.ok is None and "MSP OVERRIDE is not active" in check.reason
     assert not fc.received_frames(msp.MSP_SET_RAW_RC)
+
+
+@pytest.mark.parametrize("rate_hz, lag_min_s, lag_max_s", [(1000.0, 0.0, 0.03), (100.0, 0.15, 1.0)])
+def test_the_read_back_tells_how_late_setpoints_reach_the_fc_in_flight(make, rate_hz, lag_min_s, lag_max_s):
+    """In flight the roll channel carries no counter, but the sticks change every frame: the
+    MSP_RC read-back matched to the frames sent tells how old the setpoint the FC holds is
+    (SinkTelemetry.setpoint_lag_s, logged as setpoint_lag_s). A fast FC: a few ms; one at
+    Betaflight's default 100 Hz serial task: the queue grows (~0.1 s a second here)."""
+    from quadadrc.runtime.types import AttitudeSetpoint
+
+    sink, fc = make(rate_hz, telemetry_rate_hz=30.0)
+    lags = []
+    t0 = time.monotonic()
+    k = 0
+    while time.monotonic() - t0 < 2.0:
+        # a roll ramp of distinct µs values (a flight's sticks rarely repeat within a second)
+        sp = AttitudeSetpoint(roll_rad=-0.7 + 0.0035 * (k % 400), pitch_rad=0.0, yaw_rate_rad_s=0.0, thrust_n=3.0)
+        sink.send(sp, arm=True)
+        if sink.telemetry.setpoint_lag_s is not None and sink.telemetry.rc_t_s is not None:
+            lags.append((sink.telemetry.rc_t_s, sink.telemetry.setpoint_lag_s))
+        k += 1
+        time.sleep(0.005)
+    late = [lag for t, lag in lags if t > t0 + 1.5]
+    assert late, (lags[-5:], sink.stats)
+    assert lag_min_s <= max(late) <= lag_max_s, (late, rate_hz)
+    if rate_hz >= 1000:
+        assert sink.stats.readbacks_unmatched == 0, sink.stats
+    # held sticks: several frames had them, so no lag is claimed
+    for _ in range(60):
+        sink.send(AttitudeSetpoint(0.0, 0.0, 0.0, 3.0), arm=True)
+        time.sleep(0.005)
+    before = sink.stats.readbacks_ambiguous
+    t1 = time.monotonic()
+    while time.monotonic() - t1 < 0.5:
+        sink.send(AttitudeSetpoint(0.0, 0.0, 0.0, 3.0), arm=True)
+        time.sleep(0.005)
+    if rate_hz >= 1000:
+        assert sink.stats.readbacks_ambiguous > before and sink.telemetry.setpoint_lag_s is None, sink.stats

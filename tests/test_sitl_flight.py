@@ -14,9 +14,9 @@ below). Inside the same namespace run
 
 Run 1 flies the LAB.toml's ``[reference]``: take-off, hover at 1 m, the paper's circle
 (r = 0.5 m, ω = 2π/10, entered and left along 5 s spirals), hover, land, disarm; the
-flight log must show hover error below 10 cm and issue 10's circle RMS <= 2 cm. Run 2 cuts the pose stream during the hover: the supervisor must go
-HOLD → DESCEND → DISARMED, and the drone must come down. Both end with MSP_STATUS
-saying disarmed. Also: the throttle → motor-output curve the LAB.toml's thrust map is
+flight log must show hover error below 10 cm and issue 10's circle RMS <= 2 cm, and end
+with MSP_STATUS saying disarmed. (The pose cut, HOLD → DESCEND → DISARMED on time, is
+flown mid-circle in tests/test_hold_descend.py.) Also: the throttle → motor-output curve the LAB.toml's thrust map is
 derived from is re-measured against SITL; a firmware left at serial_update_rate_hz = 100
 is refused at preflight; the circle is flown with 30 ± 5 ms of pose latency, compensated
 (measured on the ground), and after a 90° take-off heading. The session is
@@ -233,38 +233,6 @@ def test_sitl_lagging_firmware_is_restarted_then_reported(sitl_binary, tmp_path)
     assert (tmp_path / "fly.out").read_text() == "" and not fl.log_path.exists()
 
 
-@pytest.mark.sitl
-@once_more_on_a_slow_host
-def test_sitl_pose_loss_failsafe_descends_and_disarms(sitl_binary, lab, tmp_path):
-    fl = Flight(sitl_binary, lab, tmp_path, cut_after_airborne_s=3.0).run()
-    detail = f"transitions={fl.transitions()}\ntimings={fl.timings}\n{fl.describe()}"
-    assert fl.cut_t is not None, f"the bridge never cut the pose stream\n{detail}"
-    tr = fl.transitions()
-    names = [(a, b) for _t, a, b, _m in tr]
-    i = names.index(("flying", "hold")) if ("flying", "hold") in names else None
-    assert i is not None, detail
-    assert names[i:] == [("flying", "hold"), ("hold", "descend"), ("descend", "disarmed")], detail
-    t_hold, t_desc, t_disarm = tr[i][0], tr[i + 1][0], tr[i + 2][0]
-    limits = lab.limits
-    # pose loss detected after pose_timeout_s (+ scheduling slack), hold for hold_duration_s
-    assert 0.0 < t_hold - fl.cut_t < limits.pose_timeout_s + 0.15, (fl.cut_t, detail)
-    assert t_desc - t_hold == pytest.approx(limits.hold_duration_s, abs=0.1), detail
-    assert "pose" in tr[i][3].lower(), detail
-    # the drone held its height, then came down to the ground before or at the disarm
-    t = fl.truth[:, 0]
-    z = fl.truth[:, 3]
-    during_hold = (t >= t_hold) & (t < t_desc)
-    z_cut = float(np.interp(fl.cut_t, t, z))
-    assert abs(z[during_hold] - z_cut).max() < 0.2, (z_cut, z[during_hold].min(), z[during_hold].max())
-    assert float(np.interp(t_disarm, t, z)) < 0.15, detail
-    assert z[-1] < 0.05, detail
-    assert fl.fly_rc == 0, f"quadadrc fly exited {fl.fly_rc}\n{detail}"
-    assert not fl.fc_armed, f"MSP_STATUS still armed after the failsafe\n{detail}"
-    fl.metrics = {"cut_t": fl.cut_t, "hold_after_s": t_hold - fl.cut_t, "descend_after_s": t_desc - fl.cut_t,
-                  "disarm_after_s": t_disarm - fl.cut_t, "z_cut": z_cut}
-    print(f"\nSITL failsafe: {fl.metrics} timings={fl.timings}")
-
-
 def _circle_ok(fl: SitlFlight, rms_max_m: float, what: str, steady_max_m: float = 0.03) -> dict:
     """The common asserts of a flown circle: flew, no breach, landed, disarmed, the circle's
     RMS over the manoeuvre (spiral on, lap, spiral off: 0.4-0.5 cm at no latency, ~1.1 cm at
@@ -352,13 +320,35 @@ def test_once_more_on_a_slow_host_flies_again_and_a_regression_still_fails(tmp_p
     with pytest.raises(AssertionError, match="a regression on a healthy firmware"):
         lagging_then_broken(tmp_path=tmp_path)
 
-    # every attempt on a lagging firmware: skipped, the measurements in the reason
+    # every attempt on a lagging firmware: skipped, the measurements in the reason; the next
+    # test then gets one attempt until a firmware is found healthy again
+    import sitl_retry
+
     @once_more_on_a_slow_host
     def host_only(tmp_path):
+        calls.append(tmp_path.name)
         raise SitlHostError("the firmware could not keep up", ["start 3: applies 178 of the 200 setpoints"])
 
-    with pytest.raises(pytest.skip.Exception, match="cannot run Betaflight SITL in real time.*applies 178"):
-        host_only(tmp_path=tmp_path)
+    saved = dict(sitl_retry._host_lagged)
+    try:
+        del calls[:]
+        with pytest.raises(pytest.skip.Exception, match="cannot run Betaflight SITL in real time.*applies 178"):
+            host_only(tmp_path=tmp_path)
+        assert calls == ["flight1", "flight2", "flight3"]
+        with pytest.raises(pytest.skip.Exception, match=r"all 1 attempts"):
+            host_only(tmp_path=tmp_path)
+        assert calls[3:] == ["flight1"]
+
+        @once_more_on_a_slow_host
+        def healthy(tmp_path):
+            calls.append(tmp_path.name)
+
+        healthy(tmp_path=tmp_path)     # a healthy firmware again: three attempts from now on
+        assert sitl_retry._host_lagged["skipped"] == 0
+        with pytest.raises(pytest.skip.Exception, match=r"all 3 attempts"):
+            host_only(tmp_path=tmp_path)
+    finally:
+        sitl_retry._host_lagged.update(saved)
 
 
 def test_a_setpoint_rate_refusal_by_fly_is_told_from_other_exits():

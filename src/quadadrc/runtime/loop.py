@@ -76,6 +76,8 @@ RUNTIME_FIELDS: tuple = (*FLIGHT_FIELDS,
     {"name": "pose_source_t_s", "unit": "s", "doc": "the pose source's own timestamp of that pose (NaN: none)"},
     {"name": "pose_accepted", "unit": "1", "doc": "1: this iteration's sample passed the supervisor"},
     {"name": "link_age_s", "unit": "s", "doc": "age of the newest MSP reply"},
+    {"name": "setpoint_lag_s", "unit": "s", "doc": "age of the sent frame the FC's MSP_RC read-back "
+     "shows (SinkTelemetry.setpoint_lag_s; NaN: no read-back yet, or no unique match)"},
     {"name": "fc_armed", "unit": "1", "doc": "FC armed flag from MSP_STATUS (NaN: unknown)"},
     {"name": "pose_status", "unit": "1", "doc": "the supervisor's verdict on this iteration's sample "
      "(PoseStatus: 0 none, 1 accepted, 2 malformed, 3 jump, 4 stale, 5 repeated, 6 frozen, 7 unpredicted)"},
@@ -646,6 +648,8 @@ class FlyLoop:
         row[ix["arm"]] = 1.0 if decision.arm else 0.0
         row[ix["use_controller"]] = 1.0 if decision.use_controller else 0.0
         row[ix["link_age_s"]] = self.sink.reply_age_s(now)
+        lag = getattr(getattr(self.sink, "telemetry", None), "setpoint_lag_s", None)
+        row[ix["setpoint_lag_s"]] = _NAN if lag is None else lag
         row[ix["pose_status"]] = int(self.supervisor.pose_status)
         row[ix["fault_count"]] = sum(self.fault_counts.values())
         armed = getattr(self.sink, "fc_armed", None)

@@ -25,6 +25,7 @@ Modes
 """
 from __future__ import annotations
 
+import collections
 import logging
 import time
 from dataclasses import dataclass
@@ -61,6 +62,13 @@ _RATE_CODE_SPAN = 64
 #: USB buffers what it cannot handle, so the lag only grows during a flight).
 SETPOINT_RATE_MIN_FRACTION = 0.95
 SETPOINT_LAG_MAX_S = 0.05
+#: Sent frames kept (at most this long, and at most ``_SENT_HISTORY_MAX`` of them) to tell how
+#: old the frame is that an ``MSP_RC`` read-back shows (:attr:`SinkTelemetry.setpoint_lag_s`).
+SETPOINT_HISTORY_S = 1.0
+_SENT_HISTORY_MAX = 1024
+#: A read-back's lag is reported when the frames with its sticks span at most this (one
+#: run of consecutive frames): the lag is then known to within it.
+SETPOINT_LAG_RESOLUTION_S = 0.05
 
 
 class SetpointRateError(ValueError):
@@ -121,6 +129,13 @@ class SinkStats:
     encode_errors : int
         Frames that could not be built (``ValueError`` from the stick map or packer);
         nothing is sent for them.
+    readbacks_unmatched : int
+        ``MSP_RC`` read-backs whose sticks match no frame sent in the last
+        :data:`SETPOINT_HISTORY_S` (older, or not ours: the pilot's radio in
+        ``msp_override`` mode with the box off).
+    readbacks_ambiguous : int
+        ``MSP_RC`` read-backs whose sticks were sent more than once, apart or over longer
+        than :data:`SETPOINT_LAG_RESOLUTION_S` (no lag then).
     """
 
     setpoints_sent: int = 0
@@ -131,6 +146,8 @@ class SinkStats:
     write_errors: int = 0
     read_errors: int = 0
     encode_errors: int = 0
+    readbacks_unmatched: int = 0
+    readbacks_ambiguous: int = 0
 
 
 @dataclass
@@ -148,6 +165,14 @@ class SinkTelemetry:
         Channels the FC sees (``MSP_RC``), reordered to AETR (Betaflight replies roll,
         pitch, yaw, throttle).
     rc_t_s : float or None
+    setpoint_lag_s : float or None
+        How old, when ``rc_us`` arrived, the newest sent frame was whose roll, pitch, yaw
+        and throttle it shows: the time a setpoint takes to reach the FC's receiver (the
+        queue in front of its serial task) plus the reply's way back. Only when the frames
+        of the last :data:`SETPOINT_HISTORY_S` that had those sticks are one run spanning
+        at most :data:`SETPOINT_LAG_RESOLUTION_S` (in flight mostly; on the ground or
+        with a held stick, None: which one the FC holds cannot be told); None too when
+        none had them.
     last_reply_t_s : float or None
         Newest reply of any kind.
     """
@@ -158,6 +183,7 @@ class SinkTelemetry:
     attitude_t_s: float | None = None
     rc_us: tuple | None = None
     rc_t_s: float | None = None
+    setpoint_lag_s: float | None = None
     last_reply_t_s: float | None = None
 
 
@@ -247,6 +273,7 @@ class MspSetpointSink:
         self._rr = 0
         self.last_frame: RcFrame | None = None
         self.last_sent_t_s: float | None = None
+        self._sent_sticks: collections.deque = collections.deque(maxlen=_SENT_HISTORY_MAX)  # (t, AETR)
         self._opened_t_s = clock()
         self._last_io_error_t_s: float | None = None
         #: Rate-limited logger of link and payload errors (one line per second per kind).
@@ -475,8 +502,37 @@ class MspSetpointSink:
         if self._write(msp.MSP_SET_RAW_RC, payload, now):
             self.stats.setpoints_sent += 1
             self.last_frame, self.last_sent_t_s = frame, now
+            self._remember(channels, now)
         self.service(now, poll=poll)
         return frame
+
+    def _remember(self, channels: Any, now: float) -> None:
+        """Keep a sent frame's sticks for the read-back lag (bounded in time and count)."""
+        sent = self._sent_sticks
+        sent.append((now, tuple(channels[:4])))
+        while sent and sent[0][0] < now - SETPOINT_HISTORY_S:
+            sent.popleft()
+
+    def _setpoint_lag(self, sticks: tuple, now: float) -> float | None:
+        """Age of the newest sent frame with these sticks, when the frames that had them
+        are one run of consecutive frames spanning at most :data:`SETPOINT_LAG_RESOLUTION_S`
+        (the FC holds one of them: the age is known to that much). None when no frame had
+        them (counted), or several runs or a longer one did (on the ground, a held stick)."""
+        first = last = None
+        count = 0
+        for k, (t, sent) in enumerate(self._sent_sticks):
+            if sent == sticks:
+                first = k if first is None else first
+                last = k
+                count += 1
+        if first is None:
+            self.stats.readbacks_unmatched += 1
+            return None
+        t_first, t_last = self._sent_sticks[first][0], self._sent_sticks[last][0]
+        if count != last - first + 1 or t_last - t_first > SETPOINT_LAG_RESOLUTION_S:
+            self.stats.readbacks_ambiguous += 1
+            return None
+        return max(0.0, now - t_last)
 
     def _write(self, cmd: int, payload: bytes, now: float) -> bool:
         """Send one request; an ``OSError``/``ValueError`` is counted, logged and returns False."""
@@ -548,6 +604,7 @@ class MspSetpointSink:
                 if len(ch) >= 4:
                     ch = ch[:2] + ch[3:4] + ch[2:3] + ch[4:]
                 tel.rc_us, tel.rc_t_s = ch, now
+                tel.setpoint_lag_s = self._setpoint_lag(tuple(ch[:4]), now) if len(ch) >= 4 else None
         except ValueError as error:
             self.stats.bad_payloads += 1
             self.log.log(logging.WARNING, "payload", "bad %s payload: %s", msp.command_name(f.cmd), error)
@@ -592,6 +649,7 @@ class MspSetpointSink:
         self._write(msp.MSP_SET_ARMING_DISABLED, msp.pack_set_arming_disabled(True), now)
         if sent:
             self.last_frame, self.last_sent_t_s = RcFrame(channels), now
+            self._remember(channels, now)
         deadline = time.monotonic() + flush_timeout_s
         try:
             while transport.queued_bytes and not transport.closed and time.monotonic() < deadline:

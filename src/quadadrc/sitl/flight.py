@@ -53,6 +53,9 @@ FLY_TIMEOUT_S = 60.0
 #: Firmware starts tried before a flight when the started one cannot apply setpoints at the
 #: loop rate (:meth:`SitlFlight.firmware_check`); each failed start is killed and restarted.
 FIRMWARE_STARTS = 3
+#: Length of that check's measured window (fly's preflight: 1 s; a lagging firmware shows a
+#: queue of 85-400 ms, far beyond the 50 ms it may have, within half a second).
+FIRMWARE_CHECK_S = 0.6
 
 
 class FlightError(AssertionError):
@@ -316,7 +319,7 @@ class SitlFlight:
                          transport=TcpTransport.from_socket(sitl.open_msp(timeout_s=5.0)))
         try:
             sink.setup(1.0)
-            return sink.check_setpoint_rate(self.cfg.rates.loop_hz, refuse=False)
+            return sink.check_setpoint_rate(self.cfg.rates.loop_hz, duration_s=FIRMWARE_CHECK_S, refuse=False)
         finally:
             sink.close()
             sitl.wait_uart1_free()
@@ -464,7 +467,26 @@ class SitlFlight:
         ages = ages[np.isfinite(ages)]
         if ages.size:
             out["pose_age_median_s"] = float(np.median(ages))
+        lags = self.setpoint_lags()
+        if lags.size:
+            out.update(setpoint_lag_median_s=float(np.median(lags)), setpoint_lag_max_s=float(lags.max()),
+                       setpoint_lag_samples=int(lags.size))
         return out
+
+    def setpoint_lags(self) -> np.ndarray:
+        """The FC's read-back lag (``setpoint_lag_s``: how old the setpoint it held was) at
+        each new read-back while airborne (FLYING, HOLD, DESCEND)."""
+        from quadadrc.runtime.safety import STATE_CODES
+        from quadadrc.runtime.types import FlightState
+
+        r = self.rec
+        if "setpoint_lag_s" not in r.dtype.names:
+            return np.zeros(0)
+        air = np.isin(r["state_code"], [STATE_CODES[s] for s in (FlightState.FLYING, FlightState.HOLD,
+                                                                    FlightState.DESCEND)])
+        lag = r["setpoint_lag_s"]
+        new = np.isfinite(lag) & np.concatenate([[True], lag[1:] != lag[:-1]])   # one per read-back
+        return lag[air & new]
 
 
 #: Input latency of the SITL link when it is not measured: half the ~10 ms MSP round trip
