@@ -429,6 +429,39 @@ def test_a_signal_during_the_swap_waits_until_the_new_set_is_in_place(tmp_path, 
     assert sorted(p.name for p in tmp_path.iterdir()) == ["set"]
 
 
+@pytest.mark.parametrize("library", ["replaces", "swallows"])
+def test_a_signal_a_library_replaces_or_swallows_still_interrupts(tmp_path, library):
+    """The handler's exception is raised wherever the main thread is: inside matplotlib's
+    renderer (C++ calling back into Python) it came out as ``ValueError: Invalid bounding
+    box`` and the CLI exited 1 with a traceback (make test, 2026-12-24). The job must end
+    interrupted all the same, its unfinished set removed."""
+    from quadadrc.outputs import Interrupted, abort_on_signals
+
+    def library_call():
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1.0)                   # the handler raises here
+        except KeyboardInterrupt:
+            if library == "replaces":
+                raise ValueError("Invalid bounding box") from None
+            return                            # swallowed
+
+    final = tmp_path / "set"
+    with pytest.raises(Interrupted) as info:
+        with abort_on_signals(), outputs.RunSet(final, "test") as rs:
+            outputs.write_text(rs.dir / "comparison.md", "new")
+            library_call()
+            if library == "swallows":
+                rs.commit()                   # the job went on and finished: the new set
+    assert info.value.signum == signal.SIGTERM
+    if library == "replaces":
+        assert isinstance(info.value.__cause__, ValueError)
+        assert not final.exists() and list(tmp_path.iterdir()) == []
+    else:
+        assert (final / "comparison.md").read_text() == "new"
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
 def test_a_signal_while_writing_removes_the_unfinished_set(tmp_path):
     from quadadrc.outputs import Interrupted, abort_on_signals
 

@@ -60,8 +60,11 @@ def test_takeoff_hover_then_ctrl_c_disarms_real_time(tmp_path):
     sees ARM-low frames and MSP_SET_ARMING_DISABLED and disarms; the log is complete."""
     loop, fc, sim, sm = build(tmp_path, time.monotonic, fc_thread=True)
     kill_at = {}
+    ran = threading.Event()
 
     def ctrl_c():
+        if ran.is_set():   # the loop is over: a SIGINT now would hit pytest itself
+            return
         kill_at["t"] = time.monotonic()
         os.kill(os.getpid(), signal.SIGINT)
 
@@ -76,8 +79,10 @@ def test_takeoff_hover_then_ctrl_c_disarms_real_time(tmp_path):
     timer = threading.Thread(target=arm_timer, daemon=True)
     timer.start()
     try:
-        result = loop.run(max_s=9.5)
+        # longer than the timer's latest Ctrl-C (8 + 3.5 s): the flight ends by the signal
+        result = loop.run(max_s=14.0)
     finally:
+        ran.set()
         timer.join(2.0)
         time.sleep(0.05)
         fc.stop()

@@ -32,13 +32,14 @@ class Interrupted(KeyboardInterrupt):
 
 #: The signal state of :func:`abort_on_signals`: a signal that arrived inside
 #: :func:`uninterruptible` waits there until the step is done.
-_SIGNALS = {"depth": 0, "deferred": None, "fired": False}
+_SIGNALS = {"depth": 0, "deferred": None, "fired": False, "signum": None}
 
 
 def _on_signal(signum, frame) -> None:
     if _SIGNALS["fired"]:  # a second signal cannot cut the clean-up of the first
         return
     _SIGNALS["fired"] = True
+    _SIGNALS["signum"] = signum
     if _SIGNALS["depth"]:
         _SIGNALS["deferred"] = signum
     else:
@@ -49,16 +50,31 @@ def _on_signal(signum, frame) -> None:
 def abort_on_signals() -> Iterator[None]:
     """Turn the first SIGINT or SIGTERM into :class:`Interrupted` (main thread only; a
     no-op elsewhere); the previous handlers come back on exit. Inside
-    :func:`uninterruptible` the exception waits until that step is complete."""
+    :func:`uninterruptible` the exception waits until that step is complete.
+
+    The exception is raised wherever the main thread is, which may be inside a library
+    that calls back into Python from C (matplotlib's renderer turned one into ``ValueError:
+    Invalid bounding box``) or catches it: a signal that fired still leaves as
+    :class:`Interrupted`, chained to what came out instead, or raised on the way out when
+    nothing did."""
     import threading
 
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    _SIGNALS.update(depth=0, deferred=None, fired=False)
+    _SIGNALS.update(depth=0, deferred=None, fired=False, signum=None)
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
+    except Interrupted:
+        raise
+    except BaseException as exc:
+        if _SIGNALS["signum"] is not None:   # the signal's exception was replaced on its way up
+            raise Interrupted(_SIGNALS["signum"]) from exc
+        raise
+    else:
+        if _SIGNALS["signum"] is not None:   # ... or swallowed: the job is still interrupted
+            raise Interrupted(_SIGNALS["signum"])
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
