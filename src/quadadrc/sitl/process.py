@@ -40,16 +40,19 @@ def parent_death_prefix() -> tuple[str, ...]:
     costs 25-30 % of a core for as long as the machine runs)."""
     global _PDEATHSIG_PREFIX
     if _PDEATHSIG_PREFIX is None:
-        setpriv = shutil.which("setpriv")
-        ok = False
-        if setpriv is not None:
-            try:
-                ok = subprocess.run([setpriv, "--pdeathsig", "KILL", "--", "true"], capture_output=True,
-                                    timeout=5).returncode == 0
-            except (OSError, subprocess.TimeoutExpired):
-                ok = False
-        _PDEATHSIG_PREFIX = (setpriv, "--pdeathsig", "KILL", "--") if ok else ()
+        prefix = (shutil.which("setpriv"), "--pdeathsig", "KILL", "--")
+        _PDEATHSIG_PREFIX = prefix if _prefix_works(prefix) else ()
     return _PDEATHSIG_PREFIX
+
+
+def _prefix_works(prefix: tuple) -> bool:
+    """Whether ``prefix true`` runs and exits 0 here (the tool exists and is permitted)."""
+    if prefix[0] is None:
+        return False
+    try:
+        return subprocess.run([*prefix, "true"], capture_output=True, timeout=5).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
 
 
 #: Linux's PM QoS interface for a CPU wake-up latency bound (µs), held while the file is open.
@@ -91,15 +94,8 @@ def realtime_priority_prefix(priority: int = 10) -> tuple[str, ...]:
     """
     global _RT_PREFIX
     if _RT_PREFIX is None:
-        chrt = shutil.which("chrt")
-        ok = False
-        if chrt is not None:
-            try:
-                ok = subprocess.run([chrt, "-f", str(priority), "true"], capture_output=True,
-                                    timeout=5).returncode == 0
-            except (OSError, subprocess.TimeoutExpired):
-                ok = False
-        _RT_PREFIX = (chrt, "-f", str(priority)) if ok else ()
+        prefix = (shutil.which("chrt"), "-f", str(priority))
+        _RT_PREFIX = prefix if _prefix_works(prefix) else ()
     return _RT_PREFIX
 
 
