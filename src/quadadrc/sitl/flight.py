@@ -31,7 +31,8 @@ import numpy as np
 from quadadrc.sitl.errors import SitlError
 from quadadrc.sitl.process import SitlProcess, realtime_priority_prefix
 
-__all__ = ["SitlFlight", "FlightError", "SitlHostError", "FIRMWARE_STARTS", "setpoint_rate_refusal", "SITL_EXTRA_CLI", "sitl_cli_lines", "msp_status", "read_truth",
+__all__ = ["SitlFlight", "FlightError", "SitlHostError", "FIRMWARE_STARTS", "FIRMWARE_CHECK_S",
+           "setpoint_rate_refusal", "SITL_EXTRA_CLI", "sitl_cli_lines", "msp_status", "read_truth",
            "FLY_TIMEOUT_S", "load_lab", "compensation_overrides", "measured_latency_supported",
            "SITL_INPUT_LATENCY_S", "STEADY_AFTER_S"]
 
@@ -330,7 +331,7 @@ class SitlFlight:
         the check fails it."""
         try:
             check = self.firmware_check(sitl)
-            ok, line = bool(check.ok), check.reason
+            ok, line = check.ok is not False, check.reason     # None: not measurable (msp_override)
         except (SitlError, TimeoutError, OSError, ValueError) as exc:
             ok, line = False, f"no answer to the check: {str(exc).splitlines()[0]}"
         self.firmware_checks.append(f"{when}: {line}")
