@@ -14,7 +14,9 @@ test's and the issue's window (the whole manoeuvre: the spiral from the centre o
 circle, the laps and the spiral back, ``[reference] circle_entry = "spiral"``; for the
 paper's ``"jump"`` 2 s after the jump to the jump back, which still holds the jump's
 transient) and "steady" (the laps on the full circle; after a jump from 5 s after it),
-median and worst over the flights, the largest true tilt in flight
+median and worst over the flights, all of the true position (the bridge's truth log at
+the loop's ticks; "as seen": the steady error of the pose the loop received, which is as
+old as its latency), the largest true tilt in flight
 (bridge truth, take-off to landing; in brackets over the steady window), and the
 compensated delay in controller periods. The firmware case checks that ``fly`` refuses at
 preflight naming ``serial_update_rate_hz`` (exit 2, nothing flown). ``--json FILE``
@@ -63,18 +65,26 @@ class Case:
 #: The paper's x–y observers (ζ 4, ωn 35, p = ωn) instead of lab-sitl's (s + 10)³.
 PAPER_XY_OBSERVERS = [f"outer_loop.observer.{a}.{k}={v}" for a in "xy" for k, v in (("zeta", 4.0), ("wn", 35.0))]
 
+#: With the loop delay compensated, the lead is lowered (docs/betaflight-sitl.md §10.3).
+COMPENSATED_LEAD = ["outer_loop.inner_lag_s=0.09"]
+
 CASES = [
     Case("paper", "paper circle r 0.5 m, 0.1 Hz", "0 breaches, RMS <= 2 cm", paper=True),
     Case("paper_jump", "paper circle, the paper's jump onto it (circle_entry = jump)", "-",
          lab_set=["reference.circle_entry=\"jump\""]),
     Case("paper_nolag", "paper circle, inner_lag_s 0", "-", lab_set=["outer_loop.inner_lag_s=0.0"]),
+    Case("paper_on", "paper circle, compensated (the bridge's own ~3 ms and the link)", "-", compensate=True),
     Case("latency30_off", "30 ± 5 ms pose latency, no compensation", "-", latency_s=0.030, jitter_s=0.005),
-    Case("latency30_on", "30 ± 5 ms pose latency, compensated", "0 breaches, RMS <= 3 cm",
+    Case("latency30_on", "30 ± 5 ms pose latency, compensated, inner_lag_s 0.09", "0 breaches, RMS <= 3 cm",
+         lab_set=COMPENSATED_LEAD, latency_s=0.030, jitter_s=0.005, compensate=True),
+    Case("latency30_on_lead150", "30 ± 5 ms compensated, the example's inner_lag_s 0.15", "-",
          latency_s=0.030, jitter_s=0.005, compensate=True),
     Case("latency30_paper_obs", "30 ± 5 ms compensated, the paper's x–y observers", "-",
          lab_set=PAPER_XY_OBSERVERS, latency_s=0.030, jitter_s=0.005, compensate=True),
     Case("latency60_off", "60 ms pose latency, no compensation", "-", latency_s=0.060),
-    Case("latency60_on", "60 ms pose latency, compensated", "0 breaches, RMS <= 5 cm",
+    Case("latency60_on", "60 ms pose latency, compensated, inner_lag_s 0.09", "0 breaches, RMS <= 5 cm",
+         lab_set=COMPENSATED_LEAD, latency_s=0.060, compensate=True),
+    Case("latency60_on_lead150", "60 ms compensated, the example's inner_lag_s 0.15", "-",
          latency_s=0.060, compensate=True),
     Case("fast", "r 1 m at 0.2 Hz", "RMS <= 3 cm, tilt <= 30°", lab_set=FAST_CIRCLE),
     Case("fast_nolag", "r 1 m at 0.2 Hz, inner_lag_s 0", "-", lab_set=FAST_CIRCLE + ["outer_loop.inner_lag_s=0.0"]),
@@ -96,6 +106,7 @@ def compensation_set(case: Case) -> list[str]:
 
 
 def fly_case(binary: Path, case: Case, n: int, workroot: Path, seed0: int = 1) -> list[dict]:
+    from quadadrc.sitl.errors import SitlError
     from quadadrc.sitl.flight import FlightError, SitlFlight, SitlHostError
 
     out = []
@@ -107,8 +118,9 @@ def fly_case(binary: Path, case: Case, n: int, workroot: Path, seed0: int = 1) -
         load = os.getloadavg()[0]
         try:
             fl.run()
-        except SitlHostError as exc:
-            # the firmware itself lagged (measured with our controller not flying): not counted
+        except (SitlHostError, SitlError) as exc:
+            # the firmware itself lagged (measured with our controller not flying) or did
+            # not start: not counted
             m = {"host": str(exc).splitlines()[0], "load": load}
             out.append(m)
             print(f"  {case.name} #{k}: HOST {m['host']}", flush=True)
@@ -155,21 +167,24 @@ def row(case: Case, ms: list[dict]) -> str:
     host = sum(1 for m in ms if "host" in m)
     ms = [m for m in ms if "host" not in m]   # the firmware lagged: neither a flight nor a breach
     if host:
-        case = dataclasses.replace(case, title=f"{case.title} (+{host} not counted: the firmware lagged)")
+        case = dataclasses.replace(case, title=f"{case.title} (+{host} not counted: the firmware lagged "
+                                                f"or did not start)")
     if case.refused:
         ok = sum(1 for m in ms if m.get("refused") and not m.get("flew"))
-        return f"| {case.title} | {len(ms)} | - | refused {ok}/{len(ms)} | - | - | - | {case.target} |"
+        return f"| {case.title} | {len(ms)} | - | refused {ok}/{len(ms)} | - | - | - | - | {case.target} |"
     good = [m for m in ms if "error" not in m and "circle_rms_m" in m]
     breaches = sum(1 for m in ms if "error" in m or m.get("breaches"))
     if not good:
-        return f"| {case.title} | {len(ms)} | {breaches} | - | - | - | - | {case.target} |"
+        return f"| {case.title} | {len(ms)} | {breaches} | - | - | - | - | - | {case.target} |"
     rms = [m["circle_rms_m"] * 100 for m in good]
     steady = [m.get("circle_steady_rms_m", math.nan) * 100 for m in good]
+    seen = [m.get("circle_steady_rms_measured_m", math.nan) * 100 for m in good]
     tilt = [m["tilt_max_deg"] for m in good]
     tilt_s = [m.get("tilt_steady_max_deg", math.nan) for m in good]
     lat = good[0].get("latency") or {}
     return (f"| {case.title} | {len(ms)} | {breaches} | {statistics.median(rms):.2f} ({max(rms):.2f}) | "
-            f"{statistics.median(steady):.2f} ({max(steady):.2f}) | {max(tilt):.1f} ({max(tilt_s):.1f}) | "
+            f"{statistics.median(steady):.2f} ({max(steady):.2f}) | {statistics.median(seen):.2f} | "
+            f"{max(tilt):.1f} ({max(tilt_s):.1f}) | "
             f"{lat.get('delay_samples', '-')} | {case.target} |")
 
 
@@ -210,8 +225,8 @@ def main(argv=None) -> int:
         results[c.name] = fly_case(binary, c, n, workroot)
     print(f"\n{time.monotonic() - t0:.0f} s\n")
     print("| case | flights | breaches | circle RMS cm, median (worst) | steady RMS cm, median (worst) | "
-          "max tilt ° (steady) | delay (samples) | target |")
-    print("|---|---|---|---|---|---|---|---|")
+          "steady as seen cm | max tilt ° (steady) | delay (samples) | target |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for c in cases:
         print(row(c, results[c.name]))
     if args.json:

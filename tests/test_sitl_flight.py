@@ -171,7 +171,7 @@ def test_sitl_flies_circle_and_lands(sitl_binary, lab, tmp_path):
     print(f"\nSITL flight: {m} timings={fl.timings}")
     assert m["hover_max_m"] < HOVER_ERROR_MAX_M, f"{m}\n{detail}"
     # over the manoeuvre (spiral on, lap, spiral off); benchmarks/bench_sitl.py flies issue
-    # 10's target (RMS <= 2 cm: 0.43 cm median of 20, max 0.6-0.8 cm). The bound here leaves
+    # 10's target (RMS <= 2 cm: 0.36 cm median of 10, max 0.5-0.6 cm). The bound here leaves
     # room for a slow host: SITL's timing is the host's (3.6 cm max seen at a load of 0.5)
     assert m["circle_rms_m"] < 0.05 and m["circle_max_m"] < 0.15, f"{m}\n{detail}"
     # landed: on the ground, and the firmware itself says disarmed
@@ -235,8 +235,8 @@ def test_sitl_lagging_firmware_is_restarted_then_reported(sitl_binary, tmp_path)
 
 def _circle_ok(fl: SitlFlight, rms_max_m: float, what: str, steady_max_m: float = 0.03) -> dict:
     """The common asserts of a flown circle: flew, no breach, landed, disarmed, the circle's
-    RMS over the manoeuvre (spiral on, lap, spiral off: 0.4-0.5 cm at no latency, ~1.1 cm at
-    30 ms compensated) and over the lap; returns the metrics."""
+    true RMS over the manoeuvre (spiral on, lap, spiral off: 0.3-0.5 cm at no latency and
+    at 30 ms compensated) and over the lap; returns the metrics."""
     names = fl.event_names()
     detail = f"{what}\ntransitions={fl.transitions()}\ntimings={fl.timings}\n{fl.describe()}"
     assert fl.fly_rc == 0, f"quadadrc fly exited {fl.fly_rc}\n{detail}"
@@ -263,8 +263,10 @@ def test_sitl_pose_latency_30ms_compensated(sitl_binary, tmp_path):
     from quadadrc.sitl.flight import compensation_overrides
 
     sets, measured = compensation_overrides(0.030)
-    fl = Flight(sitl_binary, None, tmp_path, lab_set=[*SHORT_PLAN, *sets], pose_latency_s=0.030,
-                pose_jitter_s=0.005).run()
+    # with the delay compensated the lead is lowered (docs/betaflight-sitl.md §10.3: 0.15 s
+    # 0.73 cm, 0.09 s 0.47 cm over the manoeuvre)
+    fl = Flight(sitl_binary, None, tmp_path, lab_set=[*SHORT_PLAN, *sets, "outer_loop.inner_lag_s=0.09"],
+                pose_latency_s=0.030, pose_jitter_s=0.005).run()
     m = _circle_ok(fl, 0.06, f"30 ± 5 ms pose latency, compensated ({'measured' if measured else 'configured'})")
     assert 0.027 < m["pose_age_median_s"] < 0.037, m
     lat = fl.events_of("latency")
@@ -365,3 +367,36 @@ def test_a_setpoint_rate_refusal_by_fly_is_told_from_other_exits():
     assert setpoint_rate_refusal(0, lagging, True) is None and setpoint_rate_refusal(1, lagging, False) is None
     assert setpoint_rate_refusal(2, lagging, True) is None
 
+
+
+def test_the_errors_are_the_true_positions_not_the_late_pose():
+    """A drone exactly on the paper circle (r 0.5 m, 0.1 Hz) whose poses reach the loop
+    30 ms late: the true error at the loop's ticks (truth at 100 Hz, interpolated) is the
+    interpolation's few µm; the error of the pose the loop saw is the chord 2 r sin(ω L / 2)
+    = 9.42 mm it moved in those 30 ms."""
+    from quadadrc.sitl.flight import SitlFlight
+
+    r, w, lat, t0 = 0.5, 2 * np.pi / 10, 0.030, 100.0
+
+    def circle(t):
+        return np.stack([r * np.cos(w * (t - t0)), r * np.sin(w * (t - t0)), np.ones_like(t)], axis=1)
+
+    fl = SitlFlight.__new__(SitlFlight)        # the flight's files only, no firmware
+    tt = np.arange(t0 - 1.0, t0 + 21.0, 0.01)
+    fl.truth = np.zeros((tt.size, 15))
+    fl.truth[:, 0], fl.truth[:, 1:4] = tt, circle(tt)
+    tick = np.arange(t0, t0 + 20.0, 0.005)
+    names = ["t_s"] + [f"{k}_{a}_m" for k in ("ref", "pose") for a in "xyz"]
+    fl.rec = np.zeros(tick.size, dtype=[(n, "f8") for n in names])
+    fl.rec["t_s"] = tick
+    for i, a in enumerate("xyz"):
+        fl.rec[f"ref_{a}_m"] = circle(tick)[:, i]
+        fl.rec[f"pose_{a}_m"] = circle(tick - lat)[:, i]
+    fl.t_takeoff = lambda: t0
+    true = fl.errors(1.0, 19.0)
+    seen = fl.errors(1.0, 19.0, measured=True)
+    assert true.size == seen.size == 3600
+    assert true.max() < 5e-6
+    assert np.allclose(seen, 2 * r * np.sin(w * lat / 2), atol=1e-9) and abs(seen[0] - 0.00942) < 1e-5
+    fl.truth = np.zeros((0, 15))                # no truth log: no true error, not the pose's
+    assert fl.errors(1.0, 19.0).size == 0

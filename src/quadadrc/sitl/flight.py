@@ -405,13 +405,29 @@ class SitlFlight:
                 return t
         raise FlightError(f"never FLYING: {self.transitions()}\n{self.describe()}")
 
-    def errors(self, t_from: float, t_to: float) -> np.ndarray:
-        """|pose − reference| (m) between two times from take-off."""
+    def errors(self, t_from: float, t_to: float, measured: bool = False) -> np.ndarray:
+        """|position − reference| (m) at the loop's ticks between two times from take-off.
+
+        The position is the body's true one at the tick (the bridge's truth log, on the
+        same monotonic clock, interpolated: 100 Hz), as the in-silico indices use. With
+        ``measured`` it is the pose the loop last received instead, which is as old as its
+        latency: a drone on the reference shows v × latency there (0.31 m/s × 30 ms = 0.9 cm
+        on the paper circle), and a loop that tracks its late pose looks that much better
+        than it flies."""
         r = self.rec
         t = r["t_s"] - self.t_takeoff()
-        sel = (t >= t_from) & (t < t_to) & np.isfinite(r["ref_x_m"]) & np.isfinite(r["pose_x_m"])
-        d = np.stack([r[f"pose_{a}_m"][sel] - r[f"ref_{a}_m"][sel] for a in "xyz"], axis=1)
-        return np.linalg.norm(d, axis=1)
+        sel = (t >= t_from) & (t < t_to) & np.isfinite(r["ref_x_m"])
+        if measured:
+            sel &= np.isfinite(r["pose_x_m"])
+            pos = np.stack([r[f"pose_{a}_m"][sel] for a in "xyz"], axis=1)
+        else:
+            tr = self.truth
+            if tr.shape[0] < 2:
+                return np.zeros(0)
+            sel &= (r["t_s"] >= tr[0, 0]) & (r["t_s"] <= tr[-1, 0])
+            pos = np.stack([np.interp(r["t_s"][sel], tr[:, 0], tr[:, 1 + i]) for i in range(3)], axis=1)
+        ref = np.stack([r[f"ref_{a}_m"][sel] for a in "xyz"], axis=1)
+        return np.linalg.norm(pos - ref, axis=1)
 
     def breaches(self) -> list[str]:
         """Reasons FLYING was left other than the planned landing (tilt, geofence, pose …)."""
@@ -437,7 +453,8 @@ class SitlFlight:
         jump's transient: about 10 cm at 2 s after a 0.5 m jump) to the jump back.
         ``circle_steady_rms_m`` / ``_max_m``: the laps on the full circle (after a jump from
         ``steady_after_s`` after it: the tracking itself); ``tilt_steady_max_deg`` over the
-        same window."""
+        same window. Every error is the true position's (:meth:`errors`);
+        ``circle_steady_rms_measured_m`` is the laps' error of the pose the loop saw."""
         ph = self.cfg.reference.phases()
         out: dict[str, Any] = {"breaches": self.breaches()}
         hover = self.errors(ph["hover"] + 2.0, ph["circle"] if ph["circle"] is not None else ph["hover"] + 5.0)
@@ -456,6 +473,9 @@ class SitlFlight:
                 out.update(circle_steady_rms_m=float(np.sqrt(np.mean(steady ** 2))),
                            circle_steady_max_m=float(steady.max()),
                            tilt_steady_max_deg=float(tilt.max()) if tilt.size else math.nan)
+            seen = self.errors(steady_from, ph["laps_end"], measured=True)
+            if seen.size:
+                out["circle_steady_rms_measured_m"] = float(np.sqrt(np.mean(seen ** 2)))
         end = ph["land"] if ph["land"] is not None else math.inf
         tilt = self.true_tilt_deg(0.0, end)
         out["tilt_max_deg"] = float(tilt.max()) if tilt.size else math.nan
