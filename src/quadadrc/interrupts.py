@@ -32,13 +32,12 @@ class Interrupted(KeyboardInterrupt):
 
 #: The signal state of :func:`abort_on_signals`: a signal that arrived inside
 #: :func:`uninterruptible` waits there until the step is done.
-_SIGNALS = {"depth": 0, "deferred": None, "fired": False, "signum": None}
+_SIGNALS = {"depth": 0, "deferred": None, "signum": None}
 
 
 def _on_signal(signum, frame) -> None:
-    if _SIGNALS["fired"]:  # a second signal cannot cut the clean-up of the first
+    if _SIGNALS["signum"] is not None:  # a second signal cannot cut the clean-up of the first
         return
-    _SIGNALS["fired"] = True
     _SIGNALS["signum"] = signum
     if _SIGNALS["depth"]:
         _SIGNALS["deferred"] = signum
@@ -62,7 +61,7 @@ def abort_on_signals() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    _SIGNALS.update(depth=0, deferred=None, fired=False, signum=None)
+    _SIGNALS.update(depth=0, deferred=None, signum=None)
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield

@@ -788,18 +788,17 @@ def make_sink(cfg: Any, sticks: Any, *, clock: Callable[[], float] = time.monoto
     from quadadrc.runtime.sink import MspSetpointSink
 
     fc = cfg.fc
-    try:
-        if transport is not None:
-            pass
-        elif fc.kind == "serial":
-            transport = SerialTransport(fc.port, fc.baud)
-        elif fc.kind == "tcp":
-            transport = TcpTransport(fc.host, fc.port_number)
-        else:
-            transport = UdpTransport(fc.host, fc.port_number, fc.local_port)
-    except OSError as exc:
-        where = f"serial port {fc.port} (fc.port)" if fc.kind == "serial" else f"{fc.kind} {fc.address} (fc.address)"
-        raise OSError(f"cannot open the flight-controller link, {where}: {exc.strerror or exc}") from None
+    if transport is None:
+        try:
+            if fc.kind == "serial":
+                transport = SerialTransport(fc.port, fc.baud)
+            elif fc.kind == "tcp":
+                transport = TcpTransport(fc.host, fc.port_number)
+            else:
+                transport = UdpTransport(fc.host, fc.port_number, fc.local_port)
+        except OSError as exc:
+            where = f"serial port {fc.port} (fc.port)" if fc.kind == "serial" else f"{fc.kind} {fc.address} (fc.address)"
+            raise OSError(f"cannot open the flight-controller link, {where}: {exc.strerror or exc}") from None
     aux = cfg.aux
     arm_ch, angle_ch = aux.arm + 3, aux.angle + 3
     sink = MspSetpointSink(transport, sticks, mode=cfg.mode, channel_count=max(8, arm_ch + 1, angle_ch + 1),
